@@ -1,0 +1,224 @@
+"""Dynamics: a small step-function protocol, exact-ZOH linear systems and the pendulum.
+
+The learner never sees these models (the paper's dynamics are *unknown*); they are what the
+environments simulate and what the exact oracle searches over.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from spt_dgpq._errors import ConfigError
+
+__all__ = ["Dynamics", "LinearSystem", "PendulumDynamics", "as_control"]
+
+FloatArray = NDArray[np.float64]
+
+
+@runtime_checkable
+class Dynamics(Protocol):
+    """A deterministic discrete-time system ``x_{k+1} = f(x_k, u_k)``.
+
+    Implementations provide ``state_dim``, ``control_dim``, ``dt`` (seconds per step) and
+    ``step`` for one state; ``step_batch`` maps ``(n, d)`` states and ``(n, m)`` controls to
+    ``(n, d)`` next states (used by the oracle).
+    """
+
+    @property
+    def state_dim(self) -> int:
+        """State dimension ``d``."""
+        ...
+
+    @property
+    def control_dim(self) -> int:
+        """Control dimension ``m``."""
+        ...
+
+    @property
+    def dt(self) -> float:
+        """Sampling period (s)."""
+        ...
+
+    def step(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        """One step from state ``(d,)`` under a held control ``(m,)``; returns ``(d,)``."""
+        ...
+
+    def step_batch(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        """Vectorised step: ``(n, d)`` states, ``(n, m)`` controls -> ``(n, d)``."""
+        ...
+
+
+def as_control(actions: ArrayLike, control_dim: int) -> FloatArray:
+    """Normalise a discrete action set to shape ``(k, control_dim)``.
+
+    Raises:
+        ConfigError: Empty, non-finite or wrongly shaped action sets.
+    """
+    try:
+        arr = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"actions: must be a list of control values (got {actions!r})") from None
+    if arr.ndim == 1:
+        arr = arr[:, None] if control_dim == 1 else arr[None, :]
+    if arr.ndim != 2 or arr.shape[0] == 0:
+        raise ConfigError("actions: the action set is empty; pass e.g. [-1.0, 1.0]")
+    if arr.shape[1] != control_dim:
+        raise ConfigError(
+            f"actions: each action needs {control_dim} control value(s), got {arr.shape[1]}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError("actions: contains NaN or inf; pass finite control values")
+    if len({tuple(a) for a in arr.tolist()}) != arr.shape[0]:
+        raise ConfigError("actions: contains duplicates; list each control value once")
+    return arr
+
+
+class LinearSystem:
+    """Continuous LTI model ``x' = A x + B u`` discretised once by exact zero-order hold.
+
+    ``[[Ad, Bd], [0, I]] = expm([[A, B], [0, 0]] * dt)``, exact for piecewise-constant
+    inputs (the control is held for one step of ``dt`` seconds).
+
+    Args:
+        A: ``(d, d)`` state matrix.
+        B: ``(d, m)`` (or ``(d,)`` for one input) input matrix.
+        dt: Sampling period (s), ``> 0``.
+    """
+
+    def __init__(self, A: ArrayLike, B: ArrayLike, dt: float) -> None:
+        a = np.asarray(A, dtype=np.float64)
+        b = np.asarray(B, dtype=np.float64)
+        if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
+            raise ConfigError(f"A: must be a square (d, d) matrix (got shape {a.shape})")
+        if b.ndim == 1:
+            b = b[:, None]
+        if b.ndim != 2 or b.shape[0] != a.shape[0]:
+            raise ConfigError(
+                f"B: must have shape ({a.shape[0]}, m) to match A (got {np.asarray(B).shape})"
+            )
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            raise ConfigError("A: A and B must be finite")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ConfigError(f"dt: must be > 0 seconds (got {dt!r}); pass e.g. 0.05")
+        self.A = a
+        self.B = b
+        self._dt = float(dt)
+        d, m = int(b.shape[0]), int(b.shape[1])
+        aug = np.zeros((d + m, d + m))
+        aug[:d, :d] = a
+        aug[:d, d:] = b
+        phi = scipy.linalg.expm(aug * self._dt)
+        self.Ad: FloatArray = np.ascontiguousarray(phi[:d, :d])
+        self.Bd: FloatArray = np.ascontiguousarray(phi[:d, d:])
+        self._d = d
+        self._m = m
+
+    @property
+    def state_dim(self) -> int:
+        """State dimension ``d``."""
+        return self._d
+
+    @property
+    def control_dim(self) -> int:
+        """Control dimension ``m``."""
+        return self._m
+
+    @property
+    def dt(self) -> float:
+        """Sampling period (s)."""
+        return self._dt
+
+    def step(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        """``Ad x + Bd u`` for one state."""
+        out: FloatArray = self.Ad @ x + self.Bd @ u
+        return out
+
+    def step_batch(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        """``x Ad^T + u Bd^T`` for a batch."""
+        out: FloatArray = x @ self.Ad.T + u @ self.Bd.T
+        return out
+
+    def __repr__(self) -> str:
+        return f"LinearSystem(d={self._d}, m={self._m}, dt={self._dt})"
+
+
+class PendulumDynamics:
+    """Gymnasium ``Pendulum-v1`` dynamics on the observation ``[cos th, sin th, thdot]``.
+
+    Same update as Gymnasium (semi-implicit Euler): with ``th = atan2(sin, cos)``,
+    ``thdot' = clip(thdot + (3 g / (2 l) sin th + 3 / (m l^2) u) dt, -max_speed, max_speed)``,
+    ``th' = th + thdot' dt``; the torque is clipped to ``[-max_torque, max_torque]``.
+    ``th = 0`` is upright, angles in rad, speeds in rad/s, torque in N m.
+
+    Working on the observation (not on the unwrapped angle) makes the task sets of the paper,
+    which live in observation space, apply directly; ``cos``/``sin`` are ``2 pi``-periodic so
+    trajectories equal Gymnasium's up to floating-point rounding.
+    """
+
+    def __init__(
+        self,
+        g: float = 10.0,
+        m: float = 1.0,
+        length: float = 1.0,
+        dt: float = 0.05,
+        max_speed: float = 8.0,
+        max_torque: float = 2.0,
+    ) -> None:
+        for name, v in (("g", g), ("m", m), ("length", length), ("dt", dt)):
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name}: must be > 0 (got {v})")
+        if not (max_speed > 0 and max_torque > 0):
+            raise ConfigError("max_speed: max_speed and max_torque must be > 0")
+        self.g, self.m, self.length = float(g), float(m), float(length)
+        self._dt = float(dt)
+        self.max_speed = float(max_speed)
+        self.max_torque = float(max_torque)
+        self._ka = 3.0 * self.g / (2.0 * self.length)
+        self._kb = 3.0 / (self.m * self.length**2)
+
+    @property
+    def state_dim(self) -> int:
+        """3: ``[cos th, sin th, thdot]``."""
+        return 3
+
+    @property
+    def control_dim(self) -> int:
+        """1: the torque."""
+        return 1
+
+    @property
+    def dt(self) -> float:
+        """Sampling period (s)."""
+        return self._dt
+
+    def step_angle(
+        self, th: FloatArray, thdot: FloatArray, u: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The Gymnasium update on angles (vectorised); returns ``(th', thdot')``."""
+        uc = np.clip(u, -self.max_torque, self.max_torque)
+        new_thdot = thdot + (self._ka * np.sin(th) + self._kb * uc) * self._dt
+        new_thdot = np.clip(new_thdot, -self.max_speed, self.max_speed)
+        return th + new_thdot * self._dt, new_thdot
+
+    def step(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        """One step on ``[cos, sin, thdot]``."""
+        th = math.atan2(x[1], x[0])
+        uc = min(max(float(u[0]), -self.max_torque), self.max_torque)
+        thdot = float(x[2]) + (self._ka * math.sin(th) + self._kb * uc) * self._dt
+        thdot = min(max(thdot, -self.max_speed), self.max_speed)
+        th = th + thdot * self._dt
+        return np.array([math.cos(th), math.sin(th), thdot])
+
+    def step_batch(self, x: FloatArray, u: FloatArray) -> FloatArray:
+        """Vectorised step."""
+        th = np.arctan2(x[:, 1], x[:, 0])
+        th2, thd2 = self.step_angle(th, x[:, 2], u[:, 0])
+        return np.stack([np.cos(th2), np.sin(th2), thd2], axis=1)
+
+    def __repr__(self) -> str:
+        return f"PendulumDynamics(g={self.g}, dt={self._dt}, max_speed={self.max_speed})"

@@ -1,0 +1,247 @@
+"""A generic reach-avoid Gymnasium environment over a discrete set of control values."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from spt_dgpq._errors import ConfigError
+from spt_dgpq.envs.dynamics import Dynamics, as_control
+from spt_dgpq.rewards import Reward, make_reward
+from spt_dgpq.tasks import ReachAvoidTask
+
+__all__ = ["ReachAvoidEnv"]
+
+FloatArray = NDArray[np.float64]
+
+
+class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
+    """Reach a target set within ``T`` steps while keeping ``d_safe`` away from an unsafe set.
+
+    ## Action Space
+    ``Discrete(k)``: action ``i`` holds the control value ``actions[i]`` for one step.
+
+    ## Observation Space
+    ``Box(float32)`` holding the state ``s_t`` (``d`` components) followed by the reward's
+    extra components (for ``reward="spt"`` one component, ``r_prev`` of Eq. 9, which makes the
+    reward Markovian). Internals are float64; observations are float32.
+
+    ## Episode End
+    * ``terminated``: the state enters the target (``is_success``; unless
+      ``terminate_on_target=False``), comes within ``safety_margin`` of the unsafe set
+      (``cost = 1.0``), becomes NaN/inf, or leaves the task's ``state_bounds``;
+    * ``truncated``: ``T`` steps were taken (the learner bootstraps on truncation only).
+
+    ## Info
+    ``cost`` (1.0 on a safety violation), ``is_success`` (target reached in this episode),
+    ``robustness`` (reach-avoid robustness of the prefix), ``distance_to_target``,
+    ``t`` (steps taken), ``reach_time`` (first step in the target or ``None``) and
+    ``termination_reason`` (``"target" | "unsafe" | "non_finite" | "out_of_bounds" |
+    "horizon" | None``).
+
+    ## Starting State
+    Uniform over ``initial_set \\ (target ∪ inflated unsafe)`` drawn with ``self.np_random``;
+    ``reset(options={"initial_state": x0})`` starts at ``x0`` instead.
+
+    Args:
+        dynamics: The simulated (for the learner: unknown) system.
+        task: The reach-avoid task; its sets live in the dynamics' state space.
+        actions: Discrete control values, ``(k,)`` or ``(k, m)``.
+        reward: ``"spt" | "phi" | "distance"``, a dict with a ``name``, or a
+            :class:`~spt_dgpq.rewards.Reward`.
+        reward_kwargs: Constructor arguments for a reward given by name.
+        terminate_on_target: End the episode at the first target entry (the paper's
+            setting). ``False`` lets the episode run to ``T`` (for the pendulum's stable rate).
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
+
+    def __init__(
+        self,
+        dynamics: Dynamics,
+        task: ReachAvoidTask,
+        actions: ArrayLike,
+        reward: str | Reward | dict[str, Any] = "spt",
+        reward_kwargs: dict[str, Any] | None = None,
+        terminate_on_target: bool = True,
+        render_mode: str | None = None,
+    ) -> None:
+        if not isinstance(task, ReachAvoidTask):
+            raise ConfigError(f"task: expected a ReachAvoidTask (got {type(task).__name__})")
+        if not isinstance(dynamics, Dynamics):
+            raise ConfigError(
+                f"dynamics: expected an object with state_dim, control_dim, dt, step and "
+                f"step_batch (got {type(dynamics).__name__})"
+            )
+        if dynamics.state_dim != task.dim:
+            raise ConfigError(
+                f"task: state dimension {task.dim} differs from the dynamics' "
+                f"{dynamics.state_dim}; define the sets in the system's state space"
+            )
+        if render_mode is not None:
+            raise ConfigError(f"render_mode: rendering is not supported (got {render_mode!r})")
+        self.dynamics = dynamics
+        self.task = task
+        self.controls = as_control(actions, dynamics.control_dim)
+        self.reward_fn: Reward = make_reward(reward, **(reward_kwargs or {}))
+        self.reward_fn.bind(task)
+        self.terminate_on_target = bool(terminate_on_target)
+        self.render_mode = render_mode
+        d = task.dim
+        self._obs_dim = d + int(self.reward_fn.extra_obs_dim)
+        self.action_space = spaces.Discrete(self.controls.shape[0])
+        self.observation_space = spaces.Box(
+            -np.inf, np.inf, shape=(self._obs_dim,), dtype=np.float32
+        )
+        self._controls_rows = [np.ascontiguousarray(c) for c in self.controls]
+        self._margin = task.safety_margin
+        self._horizon = task.horizon
+        self._state = np.zeros(d)
+        self._t = 0
+        self._reach_time: int | None = None
+        self._monitor_reach = -math.inf
+        self._monitor_avoid = math.inf
+        self._done = True
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def state(self) -> FloatArray:
+        """Current state ``(d,)`` (float64 copy)."""
+        return self._state.copy()
+
+    @property
+    def t(self) -> int:
+        """Steps taken in the current episode."""
+        return self._t
+
+    @property
+    def horizon(self) -> int:
+        """``T``."""
+        return self._horizon
+
+    @property
+    def actions(self) -> FloatArray:
+        """The discrete control values ``(k, m)``."""
+        return self.controls.copy()
+
+    # ------------------------------------------------------------------ gym API
+    def _obs(self) -> NDArray[np.float32]:
+        extra = self.reward_fn.extra_obs()
+        if extra.shape[0]:
+            return np.concatenate([self._state, extra]).astype(np.float32)
+        return self._state.astype(np.float32)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Start an episode (see the class docstring for ``options``)."""
+        super().reset(seed=seed)
+        opts = dict(options or {})
+        x0 = opts.pop("initial_state", None)
+        if opts:
+            raise ConfigError(f"options: unknown keys {sorted(opts)}; allowed: ['initial_state']")
+        if x0 is None:
+            state = self.task.sample_initial(self.np_random)
+        else:
+            state = np.array(x0, dtype=np.float64)
+            if state.shape != (self.task.dim,):
+                raise ConfigError(
+                    f"initial_state: expected shape ({self.task.dim},), got {state.shape}"
+                )
+            if not np.all(np.isfinite(state)):
+                raise ConfigError("initial_state: contains NaN or inf; pass a finite state")
+        self._state = state
+        self._t = 0
+        self._done = False
+        dt = float(self.task.target_distance(state))
+        du = float(self.task.unsafe_distance(state))
+        self.reward_fn.reset(dt, du)
+        self._monitor_reach = -dt
+        self._monitor_avoid = du - self._margin
+        self._reach_time = 0 if dt <= 0.0 else None
+        info = {
+            "cost": 0.0,
+            "is_success": self._reach_time is not None,
+            "robustness": min(self._monitor_reach, self._monitor_avoid),
+            "distance_to_target": dt,
+            "t": 0,
+            "reach_time": self._reach_time,
+            "termination_reason": None,
+        }
+        return self._obs(), info
+
+    def step(
+        self, action: np.int64 | int
+    ) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
+        """Apply ``actions[action]`` for one step."""
+        if self._done:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        a = int(action)
+        if not 0 <= a < len(self._controls_rows):
+            raise ConfigError(
+                f"action: must be in [0, {len(self._controls_rows)}) (got {action!r})"
+            )
+        nxt = self.dynamics.step(self._state, self._controls_rows[a])
+        self._t += 1
+        reason: str | None = None
+        cost = 0.0
+        if not np.all(np.isfinite(nxt)):
+            # keep the last finite state so observations stay finite
+            reason = "non_finite"
+            dt = float(self.task.target_distance(self._state))
+            du = float(self.task.unsafe_distance(self._state))
+            reward = self.reward_fn.step(dt, du, False, False)
+        else:
+            self._state = nxt
+            dt = float(self.task.target_distance(nxt))
+            du = float(self.task.unsafe_distance(nxt))
+            reached = dt <= 0.0
+            unsafe = du <= self._margin
+            if unsafe:
+                reason, cost = "unsafe", 1.0
+            elif reached and self.terminate_on_target:
+                reason = "target"
+            elif self.task.state_bounds is not None and bool(self.task.out_of_bounds(nxt)):
+                reason = "out_of_bounds"
+            if reached and self._reach_time is None and not unsafe:
+                self._reach_time = self._t
+            reward = self.reward_fn.step(dt, du, reached and not unsafe, unsafe)
+            if -dt > self._monitor_reach:
+                self._monitor_reach = -dt
+            if du - self._margin < self._monitor_avoid:
+                self._monitor_avoid = du - self._margin
+        terminated = reason is not None
+        truncated = (not terminated) and self._t >= self._horizon
+        if truncated:
+            reason = "horizon"
+        self._done = terminated or truncated
+        info = {
+            "cost": cost,
+            "is_success": self._reach_time is not None,
+            "robustness": min(self._monitor_reach, self._monitor_avoid),
+            "distance_to_target": dt,
+            "t": self._t,
+            "reach_time": self._reach_time,
+            "termination_reason": reason,
+        }
+        return self._obs(), float(reward), terminated, truncated, info
+
+    def state_from_obs(self, obs: ArrayLike) -> FloatArray:
+        """The state part ``(d,)`` of an observation (drops the reward's extra components)."""
+        arr = np.asarray(obs, dtype=np.float64)
+        return arr[..., : self.task.dim]
+
+    def describe(self) -> dict[str, Any]:
+        """JSON description of the environment's settings."""
+        return {
+            "task": self.task.to_dict(),
+            "actions": self.controls.tolist(),
+            "reward": self.reward_fn.to_dict(),
+            "terminate_on_target": self.terminate_on_target,
+            "dynamics": repr(self.dynamics),
+        }

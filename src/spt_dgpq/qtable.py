@@ -1,0 +1,618 @@
+"""DGPQ's optimistic Lipschitz Q table (Grande, Walsh & How 2014, Eq. 7).
+
+For every action ``a`` the table stores a set of "basis vectors" ``BV_a = {(s_i, mu_i)}`` and
+represents the optimistic upper bound
+
+.. math::
+
+    \\hat Q_a(s) = \\min\\Big(V_{max},\\; \\min_{(s_i, \\mu_i) \\in BV_a}
+        \\mu_i + L \\, d(s, s_i)\\Big)                                   \\qquad (7)
+
+where ``L`` is the Lipschitz constant ``L_Q`` of ``Q*`` in the chosen metric ``d`` and only the
+points stored for the *same* action enter the minimum. An empty table is ``V_max`` everywhere.
+The metric is evaluated on the weighted difference ``scale * (s - s_i)`` (``scale`` is a
+per-dimension positive weight, e.g. the inverse of each state coordinate's range), with
+``"l1"`` (the paper's choice), ``"l2"`` or ``"linf"``.
+
+Inserting a point ``(s, mu)`` for action ``a`` (DGPQ Algorithm 1, line 14) removes every stored
+point ``j`` of that action whose cone the new one dominates, ``mu + L d(s, s_j) <= mu_j``; by
+the triangle inequality this does not change the represented function other than lowering it
+where the new cone is lower. DGPQ only inserts when the new value is more than ``2 eps1`` below
+``Q_a(s)``, so the new point is never dominated there; this class stays correct regardless: a
+point that is dominated by a stored point (``mu_j + L d(s_j, s) <= mu``) or by the cap
+(``mu >= V_max``) is not inserted, and :meth:`LipschitzQTable.update` returns ``False``.
+Equivalently, a point is inserted iff ``mu < Q_a(s)``.
+
+Layout (for speed): all actions' points live in one preallocated column-major array of shape
+``(d, capacity)`` (capacity doubles on demand), grouped in contiguous per-action blocks. Each
+block starts with a *sentinel* column (coordinates 0, value ``V_max``) so that a single
+``np.minimum.reduceat`` gives every action's minimum even for empty blocks: the sentinel's cone
+``V_max + L d >= V_max`` never changes ``min(V_max, .)``. :meth:`LipschitzQTable.values` thus
+costs a handful of numpy calls for all actions at once (it is the learner's hot path: the greedy
+action and the bootstrap target of Algorithm 1, lines 6 and 8).
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from typing import Any, Literal, cast, get_args
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spt_dgpq._errors import ConfigError, SaveFileError
+
+__all__ = ["LipschitzQTable", "Metric", "StateValue"]
+
+Metric = Literal["l1", "l2", "linf"]
+"""Name of the distance used in Eq. 7: ``"l1"`` (paper, §6), ``"l2"`` or ``"linf"``."""
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+StateValue = NDArray[Any] | float | int | str
+"""Value type of :meth:`LipschitzQTable.state_dict` entries."""
+
+_METRICS: tuple[str, ...] = get_args(Metric)
+_METRIC_CODE = {"l1": 0, "l2": 1, "linf": 2}
+_FORMAT = "spt_dgpq.LipschitzQTable"
+_FORMAT_VERSION = 1
+_INITIAL_CAPACITY = 64
+_BATCH_ELEMENTS = 1 << 21  # float64 elements per (chunk, d, m) temporary in values_batch
+
+
+def _positive_int(value: object, field: str, minimum: int = 1) -> int:
+    """Validate an integer ``>= minimum`` (bools are rejected)."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{field}: must be an integer >= {minimum} (got {value!r})")
+    try:
+        out = operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise ConfigError(
+            f"{field}: must be an integer >= {minimum} (got {value!r}); pass a Python int"
+        ) from None
+    if out < minimum:
+        raise ConfigError(f"{field}: must be an integer >= {minimum} (got {out})")
+    return int(out)
+
+
+def _finite_float(value: object, field: str) -> float:
+    """Validate a finite real scalar."""
+    if isinstance(value, (bool, str, bytes)):
+        raise ConfigError(f"{field}: must be a finite real number (got {value!r})")
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{field}: must be a finite real number (got {value!r})") from None
+    if not math.isfinite(out):
+        raise ConfigError(f"{field}: must be finite (got {out}); pass a finite real number")
+    return out
+
+
+def _scale_vector(scale: ArrayLike | None, dim: int) -> FloatArray:
+    """Validate the per-dimension distance weights, shape ``(dim,)``, all positive and finite."""
+    if scale is None:
+        return np.ones(dim, dtype=np.float64)
+    try:
+        arr = np.array(scale, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"scale: must be a real vector of shape ({dim},) (got {scale!r}); pass None or "
+            "positive weights"
+        ) from None
+    if arr.shape != (dim,):
+        raise ConfigError(
+            f"scale: must have shape ({dim},) (got {arr.shape}); pass one weight per dimension"
+        )
+    if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+        raise ConfigError(
+            f"scale: every weight must be finite and > 0 (got {arr.tolist()}); pass positive "
+            "weights"
+        )
+    return arr
+
+
+class LipschitzQTable:
+    """Optimistic Lipschitz upper-bound Q table for ``n_actions`` actions (DGPQ Eq. 7).
+
+    Args:
+        n_actions: Number of discrete actions ``|A| >= 1``.
+        dim: State dimension ``d >= 1``.
+        lipschitz: Lipschitz constant ``L_Q > 0`` of ``Q*`` in the chosen metric (value units
+            per unit of weighted distance).
+        v_max: Value cap ``V_max`` (finite), the value of an empty table, typically
+            ``R_max / (1 - gamma)``.
+        metric: Distance ``d`` of Eq. 7: ``"l1"`` (the paper's), ``"l2"`` or ``"linf"``.
+        scale: Per-dimension positive weights, shape ``(d,)``; distances are computed on
+            ``scale * (s - s_i)``. ``None`` means all ones.
+
+    Raises:
+        ConfigError: If an argument is invalid.
+    """
+
+    def __init__(
+        self,
+        n_actions: int,
+        dim: int,
+        lipschitz: float,
+        v_max: float,
+        metric: Metric = "l1",
+        scale: ArrayLike | None = None,
+    ) -> None:
+        self._n_actions = _positive_int(n_actions, "n_actions")
+        self._dim = _positive_int(dim, "dim")
+        lip = _finite_float(lipschitz, "lipschitz")
+        if lip <= 0:
+            raise ConfigError(
+                f"lipschitz: must be > 0 (got {lip}); pass a positive Lipschitz constant"
+            )
+        self._lipschitz = lip
+        self._v_max = _finite_float(v_max, "v_max")
+        if metric not in _METRICS:
+            raise ConfigError(f"metric: must be one of {list(_METRICS)} (got {metric!r})")
+        self._metric: Metric = metric
+        self._metric_code = _METRIC_CODE[metric]
+        self._scale = _scale_vector(scale, self._dim)
+        self._scaled = bool(np.any(self._scale != 1.0))
+        self._reset_storage(_INITIAL_CAPACITY)
+
+    # ------------------------------------------------------------------ storage
+
+    def _reset_storage(self, capacity: int) -> None:
+        """Allocate empty storage: one sentinel column per action, no points."""
+        n_act = self._n_actions
+        cap = max(capacity, 2 * n_act)
+        # Scaled coordinates used for distances, and raw coordinates returned to users.
+        self._pts = np.zeros((self._dim, cap), dtype=np.float64)
+        self._raw = np.zeros((self._dim, cap), dtype=np.float64) if self._scaled else self._pts
+        self._mu = np.empty(cap, dtype=np.float64)
+        self._starts = np.arange(n_act, dtype=np.intp)  # column of each action's sentinel
+        self._counts = np.zeros(n_act, dtype=np.int64)
+        self._mu[:n_act] = self._v_max
+        self._m = n_act  # used columns (sentinels + points)
+        self._refresh_views()
+
+    def _refresh_views(self) -> None:
+        self._pts_used = self._pts[:, : self._m]
+        self._mu_used = self._mu[: self._m]
+
+    def _ensure_capacity(self, columns: int) -> None:
+        cap = self._mu.shape[0]
+        if columns <= cap:
+            return
+        while cap < columns:
+            cap *= 2
+        m = self._m
+        pts = np.zeros((self._dim, cap), dtype=np.float64)
+        pts[:, :m] = self._pts[:, :m]
+        if self._scaled:
+            raw = np.zeros((self._dim, cap), dtype=np.float64)
+            raw[:, :m] = self._raw[:, :m]
+        else:
+            raw = pts
+        mu = np.empty(cap, dtype=np.float64)
+        mu[:m] = self._mu[:m]
+        self._pts, self._raw, self._mu = pts, raw, mu
+
+    def _replace_block(self, a: int, pts: FloatArray, raw: FloatArray, mu: FloatArray) -> None:
+        """Replace action ``a``'s points by ``pts`` / ``raw`` ``(d, k)`` and ``mu`` ``(k,)``."""
+        k_new = mu.shape[0]
+        lo = int(self._starts[a]) + 1
+        hi = lo + int(self._counts[a])
+        delta = k_new - (hi - lo)
+        m = self._m
+        self._ensure_capacity(m + delta)
+        if delta != 0 and hi < m:  # shift the later blocks (numpy handles the overlap)
+            self._pts[:, hi + delta : m + delta] = self._pts[:, hi:m]
+            if self._scaled:
+                self._raw[:, hi + delta : m + delta] = self._raw[:, hi:m]
+            self._mu[hi + delta : m + delta] = self._mu[hi:m]
+        self._pts[:, lo : lo + k_new] = pts
+        if self._scaled:
+            self._raw[:, lo : lo + k_new] = raw
+        self._mu[lo : lo + k_new] = mu
+        self._starts[a + 1 :] += delta
+        self._counts[a] = k_new
+        self._m = m + delta
+        self._refresh_views()
+
+    # ------------------------------------------------------------------ validation
+
+    def _state(self, s: ArrayLike, field: str = "s") -> FloatArray:
+        """Validate one state ``(d,)``; return its *scaled* coordinates."""
+        try:
+            x = np.asarray(s, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"{field}: must be a real vector of shape ({self._dim},) (got {s!r})"
+            ) from None
+        if x.shape != (self._dim,):
+            raise ConfigError(
+                f"{field}: must have shape ({self._dim},) (got {x.shape}); pass one state "
+                "vector of the table's dimension"
+            )
+        if not np.isfinite(x).all():
+            raise ConfigError(f"{field}: must be finite (got {x.tolist()}); remove NaN/inf")
+        return x * self._scale if self._scaled else x
+
+    def _action(self, a: object) -> int:
+        if isinstance(a, bool):
+            raise ConfigError(f"a: must be an integer action index (got {a!r})")
+        try:
+            idx = operator.index(a)  # type: ignore[arg-type]
+        except TypeError:
+            raise ConfigError(f"a: must be an integer action index (got {a!r})") from None
+        if not 0 <= idx < self._n_actions:
+            raise ConfigError(
+                f"a: must be in [0, {self._n_actions - 1}] (got {idx}); pass a valid action index"
+            )
+        return int(idx)
+
+    # ------------------------------------------------------------------ distances
+
+    def _dist(self, pts: FloatArray, x: FloatArray) -> FloatArray:
+        """Distances ``(k,)`` between scaled columns ``pts`` ``(d, k)`` and scaled ``x`` ``(d,)``.
+
+        Every path (values, values_batch, update) uses this same elementwise formula, so a
+        given pair always gets the same bits whatever the table size.
+        """
+        diff = pts - x.reshape(-1, 1)
+        code = self._metric_code
+        out: FloatArray
+        if code == 0:
+            np.abs(diff, out=diff)
+            out = np.add.reduce(diff, axis=0)
+        elif code == 1:
+            np.multiply(diff, diff, out=diff)
+            out = np.add.reduce(diff, axis=0)
+            np.sqrt(out, out=out)
+        else:
+            np.abs(diff, out=diff)
+            out = np.maximum.reduce(diff, axis=0)
+        return out
+
+    # ------------------------------------------------------------------ queries
+
+    def values(self, s: ArrayLike) -> FloatArray:
+        """All actions' values at one state (Eq. 7).
+
+        Args:
+            s: State, shape ``(d,)``.
+
+        Returns:
+            ``Q_a(s)`` for every action, shape ``(n_actions,)`` (a new array).
+
+        Raises:
+            ConfigError: If ``s`` has the wrong shape or is not finite.
+        """
+        x = self._state(s)
+        q = self._dist(self._pts_used, x)
+        q *= self._lipschitz
+        q += self._mu_used
+        out = np.minimum.reduceat(q, self._starts)
+        return np.minimum(out, self._v_max, out=out)
+
+    def value(self, s: ArrayLike, a: int) -> float:
+        """One action's value ``Q_a(s)`` (Eq. 7).
+
+        Args:
+            s: State, shape ``(d,)``.
+            a: Action index in ``[0, n_actions)``.
+
+        Returns:
+            ``Q_a(s)`` as a float; bit-identical to ``values(s)[a]``.
+
+        Raises:
+            ConfigError: If ``s`` or ``a`` is invalid.
+        """
+        x = self._state(s)
+        a = self._action(a)
+        lo = int(self._starts[a]) + 1
+        hi = lo + int(self._counts[a])
+        if hi == lo:
+            return self._v_max
+        q = self._dist(self._pts[:, lo:hi], x)
+        q *= self._lipschitz
+        q += self._mu[lo:hi]
+        return min(float(q.min()), self._v_max)
+
+    def values_batch(self, states: ArrayLike) -> FloatArray:
+        """All actions' values at many states (vectorised Eq. 7).
+
+        Args:
+            states: States, shape ``(n, d)`` (``n`` may be 0).
+
+        Returns:
+            ``Q_a(s_k)``, shape ``(n, n_actions)``; row ``k`` equals ``values(states[k])``
+            bit for bit.
+
+        Raises:
+            ConfigError: If ``states`` has the wrong shape or is not finite.
+        """
+        try:
+            x = np.asarray(states, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"S: must be a real array of shape (n, {self._dim}) (got {states!r})"
+            ) from None
+        if x.ndim != 2 or x.shape[1] != self._dim:
+            raise ConfigError(
+                f"S: must have shape (n, {self._dim}) (got {x.shape}); pass a batch of states"
+            )
+        if not np.isfinite(x).all():
+            raise ConfigError("S: must be finite; remove NaN/inf states")
+        if self._scaled:
+            x = x * self._scale
+        n, m = x.shape[0], self._m
+        out = np.empty((n, self._n_actions), dtype=np.float64)
+        chunk = max(1, _BATCH_ELEMENTS // (m * self._dim))
+        pts = self._pts_used[np.newaxis, :, :]
+        code = self._metric_code
+        for start in range(0, n, chunk):
+            xc = x[start : start + chunk, :, np.newaxis]  # (c, d, 1)
+            diff = pts - xc  # (c, d, m), same elementwise formula as _dist
+            if code == 0:
+                np.abs(diff, out=diff)
+                q = np.add.reduce(diff, axis=1)
+            elif code == 1:
+                np.multiply(diff, diff, out=diff)
+                q = np.add.reduce(diff, axis=1)
+                np.sqrt(q, out=q)
+            else:
+                np.abs(diff, out=diff)
+                q = np.maximum.reduce(diff, axis=1)
+            q *= self._lipschitz
+            q += self._mu_used
+            out[start : start + chunk] = np.minimum.reduceat(q, self._starts, axis=1)
+        return np.minimum(out, self._v_max, out=out)
+
+    # ------------------------------------------------------------------ update
+
+    def update(self, s: ArrayLike, a: int, mu: float) -> bool:
+        """Insert the cone ``mu + L d(s, .)`` for action ``a`` and prune what it dominates.
+
+        Implements the table update of DGPQ (Algorithm 1, line 14, §4.2): the point ``(s, mu)``
+        is added and every stored point ``j`` of action ``a`` with ``mu + L d(s, s_j) <= mu_j``
+        is deleted. If the new point is itself dominated, i.e. ``mu_j + L d(s_j, s) <= mu`` for
+        some stored ``j`` of action ``a`` or ``mu >= v_max``, the table is left unchanged (the
+        point would never be the minimum in Eq. 7). So the point is inserted iff
+        ``mu < Q_a(s)``, and afterwards ``Q_a = min(Q_a_old, mu + L d(s, .), v_max)``.
+
+        Args:
+            s: State, shape ``(d,)``.
+            a: Action index in ``[0, n_actions)``.
+            mu: Value at ``s`` (finite; DGPQ passes the GP mean plus ``eps1``).
+
+        Returns:
+            ``True`` if the point was inserted, ``False`` if it was dominated.
+
+        Raises:
+            ConfigError: If ``s``, ``a`` or ``mu`` is invalid.
+        """
+        x = self._state(s)
+        x_raw = np.array(s, dtype=np.float64)  # a copy: stored below
+        a = self._action(a)
+        mu_new = _finite_float(mu, "mu")
+        if mu_new >= self._v_max:
+            return False
+        lo = int(self._starts[a]) + 1
+        hi = lo + int(self._counts[a])
+        pts, raw, mus = self._pts[:, lo:hi], self._raw[:, lo:hi], self._mu[lo:hi]
+        lip_d = self._dist(pts, x)
+        lip_d *= self._lipschitz
+        if hi > lo and bool(np.any(mus + lip_d <= mu_new)):
+            return False
+        keep = ~(mu_new + lip_d <= mus)
+        self._replace_block(
+            a,
+            np.concatenate([pts[:, keep], x.reshape(-1, 1)], axis=1),
+            np.concatenate([raw[:, keep], x_raw.reshape(-1, 1)], axis=1),
+            np.append(mus[keep], mu_new),
+        )
+        return True
+
+    # ------------------------------------------------------------------ introspection
+
+    @property
+    def n_actions(self) -> int:
+        """Number of actions ``|A|``."""
+        return self._n_actions
+
+    @property
+    def dim(self) -> int:
+        """State dimension ``d``."""
+        return self._dim
+
+    @property
+    def lipschitz(self) -> float:
+        """Lipschitz constant ``L_Q`` of Eq. 7."""
+        return self._lipschitz
+
+    @property
+    def v_max(self) -> float:
+        """Value cap ``V_max`` of Eq. 7 (the value of an empty table)."""
+        return self._v_max
+
+    @property
+    def metric(self) -> Metric:
+        """Distance name: ``"l1"``, ``"l2"`` or ``"linf"``."""
+        return self._metric
+
+    @property
+    def scale(self) -> FloatArray:
+        """Per-dimension distance weights, shape ``(d,)`` (a copy)."""
+        return self._scale.copy()
+
+    @property
+    def size(self) -> int:
+        """Total number of stored points over all actions."""
+        return self._m - self._n_actions
+
+    def sizes(self) -> IntArray:
+        """Number of stored points per action, shape ``(n_actions,)``."""
+        return self._counts.copy()
+
+    def points(self, a: int) -> tuple[FloatArray, FloatArray]:
+        """Copies of the points stored for action ``a``.
+
+        Args:
+            a: Action index in ``[0, n_actions)``.
+
+        Returns:
+            ``(S_a, mu_a)`` with shapes ``(k, d)`` (unscaled states) and ``(k,)``, in storage
+            order (insertion order among the surviving points).
+
+        Raises:
+            ConfigError: If ``a`` is invalid.
+        """
+        a = self._action(a)
+        lo = int(self._starts[a]) + 1
+        hi = lo + int(self._counts[a])
+        return self._raw[:, lo:hi].T.copy(), self._mu[lo:hi].copy()
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __repr__(self) -> str:
+        return (
+            f"LipschitzQTable(n_actions={self._n_actions}, dim={self._dim}, "
+            f"lipschitz={self._lipschitz!r}, v_max={self._v_max!r}, metric={self._metric!r}, "
+            f"size={self.size})"
+        )
+
+    # ------------------------------------------------------------------ save / load
+
+    def state_dict(self) -> dict[str, StateValue]:
+        """Everything needed to rebuild the table bit for bit (numpy arrays and scalars only).
+
+        Returns:
+            A dict with keys ``format``, ``version``, ``n_actions``, ``dim``, ``lipschitz``,
+            ``v_max``, ``metric``, ``scale`` ``(d,)``, ``points`` ``(size, d)`` (unscaled),
+            ``mu`` ``(size,)`` and ``actions`` ``(size,)`` (int64). Arrays are copies.
+        """
+        actions = np.repeat(np.arange(self._n_actions, dtype=np.int64), self._counts)
+        keep = np.ones(self._m, dtype=bool)
+        keep[self._starts] = False
+        return {
+            "format": _FORMAT,
+            "version": _FORMAT_VERSION,
+            "n_actions": self._n_actions,
+            "dim": self._dim,
+            "lipschitz": self._lipschitz,
+            "v_max": self._v_max,
+            "metric": self._metric,
+            "scale": self._scale.copy(),
+            "points": self._raw[:, : self._m][:, keep].T.copy(),
+            "mu": self._mu[: self._m][keep].copy(),
+            "actions": actions,
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, StateValue]) -> LipschitzQTable:
+        """Build a table from :meth:`state_dict` output.
+
+        Args:
+            state: A dict produced by :meth:`state_dict` (e.g. after ``np.savez`` / ``np.load``,
+                where scalars come back as 0-d arrays; both forms are accepted).
+
+        Returns:
+            A new table identical to the saved one.
+
+        Raises:
+            SaveFileError: If keys are missing or arrays are malformed (a ConfigError).
+        """
+        table = cls.__new__(cls)
+        table._load(state, expect=None)
+        return table
+
+    def load_state_dict(self, state: dict[str, StateValue]) -> None:
+        """Replace this table's contents (points and hyper-parameters) by a saved state.
+
+        Args:
+            state: A dict produced by :meth:`state_dict` of a table with the same
+                ``n_actions`` and ``dim``.
+
+        Raises:
+            SaveFileError: If keys are missing, arrays are malformed, or ``n_actions`` / ``dim``
+                differ from this table's.
+        """
+        self._load(state, expect=(self._n_actions, self._dim))
+
+    def _load(self, state: dict[str, StateValue], expect: tuple[int, int] | None) -> None:
+        def get(key: str) -> object:
+            if key not in state:
+                raise SaveFileError(
+                    f"state[{key!r}]: missing; pass a dict produced by LipschitzQTable.state_dict()"
+                )
+            value = state[key]
+            if isinstance(value, np.ndarray) and value.ndim == 0:
+                return value.item()
+            return value
+
+        fmt = get("format")
+        if fmt != _FORMAT:
+            raise SaveFileError(f"state['format']: expected {_FORMAT!r} (got {fmt!r})")
+        version = get("version")
+        if not isinstance(version, int) or version > _FORMAT_VERSION:
+            raise SaveFileError(
+                f"state['version']: unsupported {version!r} (this code reads <= "
+                f"{_FORMAT_VERSION}); upgrade spt_dgpq"
+            )
+        try:
+            fresh = LipschitzQTable(
+                n_actions=cast(int, get("n_actions")),
+                dim=cast(int, get("dim")),
+                lipschitz=cast(float, get("lipschitz")),
+                v_max=cast(float, get("v_max")),
+                metric=cast(Metric, get("metric")),
+                scale=np.asarray(get("scale")),
+            )
+        except SaveFileError:
+            raise
+        except ConfigError as exc:
+            raise SaveFileError(f"state: {exc}") from None
+        if expect is not None and (fresh.n_actions, fresh.dim) != expect:
+            raise SaveFileError(
+                f"state['n_actions'], state['dim']: saved ({fresh.n_actions}, {fresh.dim}) != "
+                f"this table's {expect}; load into a table of the same shape or use "
+                "from_state_dict"
+            )
+        n_act, dim = fresh.n_actions, fresh.dim
+        points = np.asarray(get("points"), dtype=np.float64)
+        mu = np.asarray(get("mu"), dtype=np.float64)
+        actions = np.asarray(get("actions"))
+        k = mu.shape[0] if mu.ndim == 1 else -1
+        if (
+            mu.ndim != 1
+            or points.shape != (k, dim)
+            or actions.shape != (k,)
+            or not np.issubdtype(actions.dtype, np.integer)
+        ):
+            raise SaveFileError(
+                f"state['points'/'mu'/'actions']: inconsistent shapes {points.shape}, "
+                f"{mu.shape}, {actions.shape} (expected (k, {dim}), (k,), (k,) int)"
+            )
+        if k and (actions.min() < 0 or actions.max() >= n_act):
+            raise SaveFileError(f"state['actions']: values must lie in [0, {n_act - 1}]")
+        if not (np.isfinite(points).all() and np.isfinite(mu).all()):
+            raise SaveFileError("state['points'/'mu']: must be finite")
+
+        order = np.argsort(actions, kind="stable")
+        points, mu, actions = points[order], mu[order], actions[order]
+        self.__dict__.update(fresh.__dict__)
+        counts = np.bincount(actions, minlength=n_act).astype(np.int64)
+        self._reset_storage(max(_INITIAL_CAPACITY, int(2 * (k + n_act))))
+        self._counts = counts
+        self._starts = (np.arange(n_act) + np.concatenate([[0], np.cumsum(counts)[:-1]])).astype(
+            np.intp
+        )
+        self._m = n_act + k
+        is_point = np.ones(self._m, dtype=bool)
+        is_point[self._starts] = False
+        self._pts[:, : self._m] = 0.0
+        self._mu[self._starts] = self._v_max
+        self._mu[: self._m][is_point] = mu
+        self._raw[:, : self._m][:, is_point] = points.T
+        if self._scaled:
+            self._pts[:, : self._m][:, is_point] = points.T * self._scale[:, np.newaxis]
+        self._refresh_views()

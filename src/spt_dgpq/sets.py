@@ -1,0 +1,375 @@
+"""Sets with exact signed distance: the building blocks of reach-avoid tasks.
+
+A *set* here is any object implementing :class:`StateSet`: a dimension, a signed distance
+(negative inside, zero on the boundary, positive outside, Euclidean), membership, uniform
+sampling and a bound on the distance over a box (used for ``d_max`` in Eq. 8 of the paper).
+:class:`Ball`, :class:`Box` and :class:`Union` are provided; users add their own by
+implementing the same small protocol (see :class:`PendulumStartSet` in
+:mod:`spt_dgpq.envs.benchmarks` for an example).
+
+All methods accept a single state of shape ``(d,)`` (returning scalars) or a batch of shape
+``(n, d)`` (returning arrays of shape ``(n,)``) and are vectorised.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spt_dgpq._errors import ConfigError
+
+__all__ = [
+    "Ball",
+    "Box",
+    "SetBase",
+    "StateSet",
+    "Union",
+    "as_state_batch",
+    "set_from_dict",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+@runtime_checkable
+class StateSet(Protocol):
+    """Protocol every set used by :class:`~spt_dgpq.tasks.ReachAvoidTask` implements."""
+
+    @property
+    def dim(self) -> int:
+        """State dimension ``d``."""
+        ...
+
+    def distance(self, x: ArrayLike) -> Any:
+        """Signed Euclidean distance: ``< 0`` inside, ``0`` on the boundary, ``> 0`` outside.
+
+        Args:
+            x: One state ``(d,)`` or a batch ``(n, d)``.
+
+        Returns:
+            A float for one state, an array ``(n,)`` for a batch.
+        """
+        ...
+
+    def contains(self, x: ArrayLike) -> Any:
+        """Closed-set membership (``distance(x) <= 0``); bool or bool array ``(n,)``."""
+        ...
+
+    def sample(self, rng: np.random.Generator, n: int) -> FloatArray:
+        """Draw ``n`` points uniformly from the set; shape ``(n, d)``."""
+        ...
+
+    def max_distance_over_box(self, low: FloatArray, high: FloatArray) -> float:
+        """An upper bound of ``distance`` over the axis-aligned box ``[low, high]``."""
+        ...
+
+    def bounding_box(self) -> tuple[FloatArray, FloatArray]:
+        """Axis-aligned bounding box ``(low, high)`` of the set, each ``(d,)``."""
+        ...
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable description (inverse of :func:`set_from_dict`)."""
+        ...
+
+
+def _finite_vector(value: ArrayLike, field: str) -> FloatArray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{field}: must be a list of numbers (got {value!r})") from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise ConfigError(
+            f"{field}: must be a non-empty 1-D vector (got shape {arr.shape}); pass e.g. [0.0, 0.0]"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{field}: contains NaN or inf ({arr.tolist()}); pass finite numbers")
+    return arr
+
+
+def as_state_batch(x: ArrayLike, dim: int, field: str = "x") -> tuple[FloatArray, bool]:
+    """Convert ``x`` to a float64 batch ``(n, dim)``.
+
+    Args:
+        x: One state ``(dim,)`` or a batch ``(n, dim)``.
+        dim: Expected state dimension.
+        field: Name used in error messages.
+
+    Returns:
+        ``(batch, single)`` where ``single`` says whether ``x`` was one state.
+
+    Raises:
+        ConfigError: On a shape that does not match ``dim``.
+    """
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim == 1:
+        if arr.shape[0] != dim:
+            raise ConfigError(
+                f"{field}: expected a state of dimension {dim}, got shape {arr.shape}; "
+                "check that the state matches the set's dimension"
+            )
+        return arr[None, :], True
+    if arr.ndim == 2 and arr.shape[1] == dim:
+        return arr, False
+    raise ConfigError(
+        f"{field}: expected shape ({dim},) or (n, {dim}), got {arr.shape}; "
+        "check that the state matches the set's dimension"
+    )
+
+
+class SetBase:
+    """Shared helpers for concrete sets (membership from the signed distance)."""
+
+    _dim: int
+
+    @property
+    def dim(self) -> int:
+        """State dimension ``d``."""
+        return self._dim
+
+    def _signed_distance(self, xs: FloatArray) -> FloatArray:
+        raise NotImplementedError
+
+    def distance(self, x: ArrayLike) -> Any:
+        """Signed Euclidean distance (negative inside); see :class:`StateSet`."""
+        xs, single = as_state_batch(x, self._dim)
+        d = self._signed_distance(xs)
+        return float(d[0]) if single else d
+
+    def contains(self, x: ArrayLike) -> Any:
+        """Closed-set membership, ``distance(x) <= 0``."""
+        xs, single = as_state_batch(x, self._dim)
+        inside = self._signed_distance(xs) <= 0.0
+        return bool(inside[0]) if single else inside
+
+    def _check_box(self, low: FloatArray, high: FloatArray) -> tuple[FloatArray, FloatArray]:
+        lo = np.asarray(low, dtype=np.float64)
+        hi = np.asarray(high, dtype=np.float64)
+        if lo.shape != (self._dim,) or hi.shape != (self._dim,):
+            raise ConfigError(
+                f"box: expected bounds of shape ({self._dim},), got {lo.shape} and {hi.shape}"
+            )
+        return lo, hi
+
+
+class Ball(SetBase):
+    """Closed Euclidean ball ``{x : ||x - center|| <= radius}``.
+
+    Args:
+        center: Centre ``(d,)``.
+        radius: Radius, ``> 0`` (same units as the state).
+    """
+
+    def __init__(self, center: ArrayLike, radius: float) -> None:
+        self.center = _finite_vector(center, "center")
+        self._dim = int(self.center.shape[0])
+        try:
+            r = float(radius)
+        except (TypeError, ValueError):
+            raise ConfigError(f"radius: must be a number (got {radius!r})") from None
+        if not math.isfinite(r) or r <= 0.0:
+            raise ConfigError(f"radius: must be > 0 and finite (got {radius}); pass e.g. 0.5")
+        self.radius = r
+
+    def _signed_distance(self, xs: FloatArray) -> FloatArray:
+        diff = xs - self.center
+        out: FloatArray = np.sqrt(np.einsum("ij,ij->i", diff, diff)) - self.radius
+        return out
+
+    def sample(self, rng: np.random.Generator, n: int) -> FloatArray:
+        """Uniform samples in the ball, ``(n, d)``."""
+        direction = rng.standard_normal((n, self._dim))
+        norms = np.linalg.norm(direction, axis=1, keepdims=True)
+        norms[norms == 0.0] = 1.0
+        radii = self.radius * rng.random((n, 1)) ** (1.0 / self._dim)
+        out: FloatArray = self.center + direction / norms * radii
+        return out
+
+    def max_distance_over_box(self, low: FloatArray, high: FloatArray) -> float:
+        """Exact maximum of the distance over a box (attained at the farthest corner)."""
+        lo, hi = self._check_box(low, high)
+        far = np.maximum(np.abs(lo - self.center), np.abs(hi - self.center))
+        return float(np.linalg.norm(far) - self.radius)
+
+    def bounding_box(self) -> tuple[FloatArray, FloatArray]:
+        """``(center - radius, center + radius)``."""
+        return self.center - self.radius, self.center + self.radius
+
+    def volume(self) -> float:
+        """Lebesgue volume of the ball."""
+        d = self._dim
+        return float(math.pi ** (d / 2) / math.gamma(d / 2 + 1) * self.radius**d)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON description."""
+        return {"type": "ball", "center": self.center.tolist(), "radius": self.radius}
+
+    def __repr__(self) -> str:
+        return f"Ball(center={self.center.tolist()}, radius={self.radius})"
+
+
+class Box(SetBase):
+    """Closed axis-aligned box ``{x : low <= x <= high}`` (degenerate sides allowed).
+
+    The signed distance is exact Euclidean both outside (distance to the nearest point of
+    the box) and inside (minus the distance to the nearest face).
+
+    Args:
+        low: Lower corner ``(d,)``.
+        high: Upper corner ``(d,)``, ``high >= low`` elementwise.
+    """
+
+    def __init__(self, low: ArrayLike, high: ArrayLike) -> None:
+        self.low = _finite_vector(low, "low")
+        self.high = _finite_vector(high, "high")
+        if self.low.shape != self.high.shape:
+            raise ConfigError(
+                f"high: dimension {self.high.shape[0]} differs from low's {self.low.shape[0]}; "
+                "give both corners the same length"
+            )
+        if np.any(self.low > self.high):
+            bad = int(np.argmax(self.low > self.high))
+            raise ConfigError(
+                f"low: low[{bad}]={self.low[bad]} > high[{bad}]={self.high[bad]}; "
+                "each lower bound must be <= its upper bound"
+            )
+        self._dim = int(self.low.shape[0])
+
+    def _signed_distance(self, xs: FloatArray) -> FloatArray:
+        below = self.low - xs
+        above = xs - self.high
+        outside = np.maximum(np.maximum(below, above), 0.0)
+        out_dist = np.sqrt(np.einsum("ij,ij->i", outside, outside))
+        # inside: minus the distance to the nearest face (0 on a degenerate side)
+        depth = np.min(np.minimum(-below, -above), axis=1)
+        result: FloatArray = np.where(out_dist > 0.0, out_dist, -np.maximum(depth, 0.0))
+        return result
+
+    def sample(self, rng: np.random.Generator, n: int) -> FloatArray:
+        """Uniform samples in the box, ``(n, d)``."""
+        out: FloatArray = self.low + (self.high - self.low) * rng.random((n, self._dim))
+        return out
+
+    def max_distance_over_box(self, low: FloatArray, high: FloatArray) -> float:
+        """Exact maximum of the distance over another box (at one of its corners).
+
+        The signed distance to a convex set is convex, so its maximum over a box is attained
+        at a corner; for each coordinate the farther of the two bounds is chosen.
+        """
+        lo, hi = self._check_box(low, high)
+        # farthest corner per coordinate from the box's centre
+        mid = 0.5 * (self.low + self.high)
+        corner = np.where(np.abs(lo - mid) >= np.abs(hi - mid), lo, hi)
+        return float(self._signed_distance(corner[None, :])[0])
+
+    def bounding_box(self) -> tuple[FloatArray, FloatArray]:
+        """``(low, high)``."""
+        return self.low.copy(), self.high.copy()
+
+    def volume(self) -> float:
+        """Lebesgue volume (0 for a degenerate box)."""
+        return float(np.prod(self.high - self.low))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON description."""
+        return {"type": "box", "low": self.low.tolist(), "high": self.high.tolist()}
+
+    def __repr__(self) -> str:
+        return f"Box(low={self.low.tolist()}, high={self.high.tolist()})"
+
+
+class Union(SetBase):
+    """Union of sets of equal dimension.
+
+    The signed distance is ``min_i distance_i``: exact outside and on the boundary; inside it
+    is minus the largest member depth, which equals the union's depth when members do not
+    overlap (otherwise it is a conservative, smaller-magnitude value).
+
+    Args:
+        members: One or more sets of the same dimension.
+    """
+
+    def __init__(self, members: Sequence[StateSet]) -> None:
+        if len(members) == 0:
+            raise ConfigError("members: a Union needs at least one set")
+        dims = {m.dim for m in members}
+        if len(dims) != 1:
+            raise ConfigError(
+                f"members: all sets must have the same dimension (got {sorted(dims)})"
+            )
+        self.members = tuple(members)
+        self._dim = dims.pop()
+
+    def _signed_distance(self, xs: FloatArray) -> FloatArray:
+        ds = [np.asarray(m.distance(xs), dtype=np.float64) for m in self.members]
+        out: FloatArray = np.min(np.stack(ds, axis=0), axis=0)
+        return out
+
+    def sample(self, rng: np.random.Generator, n: int) -> FloatArray:
+        """Uniform samples over the union (volume-weighted members, overlap-corrected).
+
+        Members are picked in proportion to their volume (equal weights when no member has a
+        ``volume()`` or all volumes are zero); a point drawn from one member is kept with
+        probability ``1 / (number of members containing it)``, which makes the overall
+        density uniform on overlaps.
+        """
+        vols = np.array([float(getattr(m, "volume", lambda: 0.0)()) for m in self.members])
+        weights = vols / vols.sum() if vols.sum() > 0 else np.full(len(self.members), 1.0)
+        weights = weights / weights.sum()
+        out = np.empty((0, self._dim))
+        for _ in range(1000):
+            if out.shape[0] >= n:
+                break
+            picks = rng.choice(len(self.members), size=2 * n, p=weights)
+            cand = np.concatenate(
+                [self.members[i].sample(rng, int(np.sum(picks == i))) for i in range(len(weights))]
+            )
+            count = np.sum([np.asarray(m.contains(cand)) for m in self.members], axis=0)
+            keep = rng.random(cand.shape[0]) < 1.0 / np.maximum(count, 1)
+            out = np.concatenate([out, cand[keep]])
+        return out[:n]
+
+    def max_distance_over_box(self, low: FloatArray, high: FloatArray) -> float:
+        """Upper bound ``min_j max_box distance_j`` (``max min <= min max``)."""
+        return min(m.max_distance_over_box(low, high) for m in self.members)
+
+    def bounding_box(self) -> tuple[FloatArray, FloatArray]:
+        """Envelope of the members' bounding boxes."""
+        boxes = [m.bounding_box() for m in self.members]
+        return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON description."""
+        return {"type": "union", "members": [m.to_dict() for m in self.members]}
+
+    def __repr__(self) -> str:
+        return f"Union({list(self.members)!r})"
+
+
+def set_from_dict(spec: dict[str, Any]) -> StateSet:
+    """Rebuild a set from :meth:`StateSet.to_dict` output.
+
+    Raises:
+        ConfigError: On an unknown ``type`` or bad fields.
+    """
+    if not isinstance(spec, dict) or "type" not in spec:
+        raise ConfigError(f"set: expected a mapping with a 'type' key (got {spec!r})")
+    kind = spec["type"]
+    fields = {k: v for k, v in spec.items() if k != "type"}
+    try:
+        if kind == "ball":
+            return Ball(**fields)
+        if kind == "box":
+            return Box(**fields)
+        if kind == "union":
+            return Union([set_from_dict(m) for m in fields["members"]])
+    except TypeError as exc:
+        raise ConfigError(f"set: bad fields for type {kind!r}: {exc}") from None
+    if kind == "pendulum_start":
+        from spt_dgpq.envs.benchmarks import PendulumStartSet
+
+        return PendulumStartSet(**fields)
+    raise ConfigError(f"set.type: unknown set type {kind!r}; use 'ball', 'box' or 'union'")

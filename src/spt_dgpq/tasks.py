@@ -1,0 +1,232 @@
+"""Reach-avoid tasks: initial set, target set, unsafe set (+ safety margin) and horizon.
+
+This is the problem data of Definition 2 of the paper: start in ``S_safe \\ S_target``, reach
+``S_target`` within ``T`` steps, never come within ``safety_margin`` (``d_safe``) of
+``S_unsafe``. All sets live in one state space of dimension ``d``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spt_dgpq._errors import ConfigError
+from spt_dgpq.sets import StateSet, as_state_batch, set_from_dict
+
+__all__ = ["ReachAvoidTask"]
+
+FloatArray = NDArray[np.float64]
+
+_VALIDATION_SAMPLES = 4096
+
+
+@dataclass(frozen=True)
+class ReachAvoidTask:
+    """A reach-avoid task (Definition 2), validated at construction.
+
+    Args:
+        initial_set: Where episodes start (the paper's initial set).
+        target: ``S_target``; reached when ``target.distance(x) <= 0``.
+        unsafe: ``S_unsafe``; a state is a safety violation when
+            ``unsafe.distance(x) <= safety_margin``.
+        horizon: ``T`` >= 1, the maximum tolerable reaching time (steps).
+        safety_margin: ``d_safe`` >= 0 (same units as the state).
+        d_max: Upper bound on ``d_target`` used by Eq. 8. ``None`` derives it as the
+            maximum of the target distance over the initial set's bounding box. That bound is
+            enough for Lemma 1 because the Eq. 9 running maximum includes ``s_0``, so every
+            reward before reaching is ``>= -d_target(s_0) >= -d_max``.
+        state_bounds: Optional box the state must stay in; leaving it ends the episode with
+            the reason ``"out_of_bounds"`` (counted as a failure, not a collision).
+        max_sample_tries: Bound on rejection-sampling rounds in :meth:`sample_initial`.
+
+    Raises:
+        ConfigError: One-line message naming the offending field.
+    """
+
+    initial_set: StateSet
+    target: StateSet
+    unsafe: StateSet
+    horizon: int
+    safety_margin: float = 0.0
+    d_max: float | None = None
+    state_bounds: StateSet | None = None
+    max_sample_tries: int = 1000
+    _d_max: float = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("initial_set", "target", "unsafe"):
+            if not isinstance(getattr(self, name), StateSet):
+                raise ConfigError(
+                    f"{name}: expected a set (Ball, Box, Union or a StateSet implementation), "
+                    f"got {type(getattr(self, name)).__name__}"
+                )
+        d = self.target.dim
+        for name in ("initial_set", "unsafe", "state_bounds"):
+            s = getattr(self, name)
+            if s is not None and s.dim != d:
+                raise ConfigError(
+                    f"{name}: dimension {s.dim} differs from the target's {d}; "
+                    "all sets of a task must share one state space"
+                )
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)):
+            raise ConfigError(f"horizon: must be an integer number of steps (got {self.horizon!r})")
+        if self.horizon < 1:
+            raise ConfigError(f"horizon: must be >= 1 (got {self.horizon}); pass e.g. 100")
+        object.__setattr__(self, "horizon", int(self.horizon))
+        margin = _finite_float(self.safety_margin, "safety_margin")
+        if margin < 0.0:
+            raise ConfigError(f"safety_margin: must be >= 0 (got {margin}); pass e.g. 0.0")
+        object.__setattr__(self, "safety_margin", margin)
+        if self.max_sample_tries < 1:
+            raise ConfigError(f"max_sample_tries: must be >= 1 (got {self.max_sample_tries})")
+        # fixed generator: validation must not consume the caller's randomness
+        rng = np.random.default_rng(0)
+        tgt = self.target.sample(rng, _VALIDATION_SAMPLES)
+        if tgt.shape[0] > 0 and np.all(np.asarray(self.unsafe.distance(tgt)) <= margin):
+            raise ConfigError(
+                "target: lies entirely inside the unsafe set inflated by safety_margin; "
+                "move the target, shrink the unsafe set or reduce safety_margin"
+            )
+        if self.d_max is None:
+            low, high = self.initial_set.bounding_box()
+            d_max = self.target.max_distance_over_box(low, high)
+        else:
+            d_max = _finite_float(self.d_max, "d_max")
+        if not d_max > 0.0:
+            raise ConfigError(
+                f"d_max: must be > 0 (got {d_max}); the initial set lies inside the target, "
+                "so there is nothing to reach"
+            )
+        object.__setattr__(self, "_d_max", float(d_max))
+        starts = self._safe_starts(self.initial_set.sample(rng, _VALIDATION_SAMPLES))
+        if starts.shape[0] == 0:
+            raise ConfigError(
+                "initial_set: no sampled start lies outside the target and the unsafe set "
+                "(inflated by safety_margin); enlarge or move the initial set"
+            )
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def dim(self) -> int:
+        """State dimension ``d``."""
+        return self.target.dim
+
+    @property
+    def distance_bound(self) -> float:
+        """``d_max`` of Eq. 8 (given or derived; see the class docstring)."""
+        return self._d_max
+
+    # ------------------------------------------------------------------ predicates
+    def target_distance(self, x: ArrayLike) -> Any:
+        """Signed distance to the target (``<= 0`` inside); float or ``(n,)``."""
+        return self.target.distance(x)
+
+    def unsafe_distance(self, x: ArrayLike) -> Any:
+        """Signed distance to the unsafe set, *not* including the margin."""
+        return self.unsafe.distance(x)
+
+    def in_target(self, x: ArrayLike) -> Any:
+        """``target_distance(x) <= 0``."""
+        return self.target.contains(x)
+
+    def is_unsafe(self, x: ArrayLike) -> Any:
+        """Within ``safety_margin`` of the unsafe set: ``unsafe_distance(x) <= safety_margin``."""
+        xs, single = as_state_batch(x, self.dim)
+        bad = np.asarray(self.unsafe.distance(xs)) <= self.safety_margin
+        return bool(bad[0]) if single else bad
+
+    def out_of_bounds(self, x: ArrayLike) -> Any:
+        """Outside ``state_bounds`` (always ``False`` when no bounds are declared)."""
+        xs, single = as_state_batch(x, self.dim)
+        if self.state_bounds is None:
+            out = np.zeros(xs.shape[0], dtype=bool)
+        else:
+            out = ~np.asarray(self.state_bounds.contains(xs))
+        return bool(out[0]) if single else out
+
+    def _safe_starts(self, cand: FloatArray) -> FloatArray:
+        if cand.shape[0] == 0:
+            return cand
+        ok = (np.asarray(self.target.distance(cand)) > 0.0) & (
+            np.asarray(self.unsafe.distance(cand)) > self.safety_margin
+        )
+        out: FloatArray = cand[ok]
+        return out
+
+    def sample_initial(self, rng: np.random.Generator, n: int | None = None) -> FloatArray:
+        """Draw initial states uniformly from ``initial_set \\ (target ∪ inflated unsafe)``.
+
+        Args:
+            rng: The caller's generator (e.g. an env's ``np_random``).
+            n: Number of states; ``None`` returns one state ``(d,)``.
+
+        Returns:
+            ``(d,)`` if ``n is None`` else ``(n, d)``.
+
+        Raises:
+            ConfigError: When ``max_sample_tries`` rounds find too few admissible states.
+        """
+        want = 1 if n is None else int(n)
+        batch = max(16, 2 * want)
+        found: list[FloatArray] = []
+        total = 0
+        for _ in range(self.max_sample_tries):
+            good = self._safe_starts(self.initial_set.sample(rng, batch))
+            if good.shape[0]:
+                found.append(good)
+                total += good.shape[0]
+            if total >= want:
+                break
+        if total < want:
+            raise ConfigError(
+                f"initial_set: found only {total} of {want} starts outside the target and the "
+                f"unsafe set in {self.max_sample_tries} rounds; enlarge the initial set"
+            )
+        out = np.concatenate(found)[:want]
+        return out[0] if n is None else out
+
+    # ------------------------------------------------------------------ serialisation
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable description (inverse of :meth:`from_dict`)."""
+        return {
+            "initial_set": self.initial_set.to_dict(),
+            "target": self.target.to_dict(),
+            "unsafe": self.unsafe.to_dict(),
+            "horizon": self.horizon,
+            "safety_margin": self.safety_margin,
+            "d_max": self.d_max,
+            "state_bounds": None if self.state_bounds is None else self.state_bounds.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, spec: dict[str, Any]) -> ReachAvoidTask:
+        """Rebuild a task from :meth:`to_dict` output."""
+        known = {"initial_set", "target", "unsafe", "horizon", "safety_margin", "d_max"}
+        known |= {"state_bounds"}
+        unknown = set(spec) - known
+        if unknown:
+            raise ConfigError(f"task: unknown keys {sorted(unknown)}; allowed: {sorted(known)}")
+        bounds = spec.get("state_bounds")
+        return cls(
+            initial_set=set_from_dict(spec["initial_set"]),
+            target=set_from_dict(spec["target"]),
+            unsafe=set_from_dict(spec["unsafe"]),
+            horizon=spec["horizon"],
+            safety_margin=spec.get("safety_margin", 0.0),
+            d_max=spec.get("d_max"),
+            state_bounds=None if bounds is None else set_from_dict(bounds),
+        )
+
+
+def _finite_float(value: Any, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: must be a number (got {value!r})") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{name}: must be finite (got {value}); pass a finite number")
+    return v
