@@ -1,0 +1,838 @@
+"""SPT-DGPQ: Delayed GP Q-learning (Grande et al. 2014) with the PAC time-optimal reward.
+
+Algorithm 1 of the paper on top of DGPQ's Algorithm 1, per environment step:
+
+1. act greedily on the optimistic Lipschitz table ``Q_hat`` (random tie-breaking);
+2. target ``q_t = r_t + gamma * max_a Q_hat(s_{t+1})`` (``q_t = r_t`` on ``terminated``;
+   truncation at ``T`` bootstraps);
+3. if the latent variance of ``GP_{a_t}`` at ``s_t`` exceeds ``sigma_tol**2``, update the GP
+   with ``q_t``; if that update makes the variance cross the threshold (``sigma_1^2 >
+   sigma_tol^2 >= sigma_2^2``, an *attempted update*) and ``Q_hat(s_t, a_t) - mean > 2 eps1``,
+   insert ``mean + eps1`` into the table and reset **every** action's GP with the new table as
+   prior mean.
+
+The GPs regress residuals ``q_t - Q_hat_a(s_t)`` with a zero prior and the table value is
+added back (the paper's "in practice" implementation of ``GP.init(mu = Q_hat_a)``); since the
+table only changes at a reset, residuals never need recomputing.
+
+Value scale: rewards are divided by ``reward_scale`` (``r_max`` for the SPT reward), so values
+live in ``[-gamma^T-ish, 1]`` whatever ``r_max`` is; a positive scaling does not change the
+greedy policy, and it makes ``epsilon``, ``lipschitz`` and the GP hyperparameters scale-free.
+State scale: observations are mapped to features ``(obs - obs_offset) * obs_scale`` before the
+GP and the table see them (``lipschitz`` and ``length_scale`` are in feature units).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+import zipfile
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spt_dgpq._errors import ConfigError, SaveFileError
+from spt_dgpq._io import atomic_write_bytes
+from spt_dgpq._version import __version__
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.gp import RBFKernel, SparseOnlineGP
+from spt_dgpq.qtable import LipschitzQTable
+from spt_dgpq.rewards import SPTReward
+
+__all__ = ["BENCHMARK_DEFAULTS", "SPTDGPQ", "DGPQConfig", "TrainingStats"]
+
+FloatArray = NDArray[np.float64]
+SAVE_FORMAT = "spt-dgpq-agent"
+SAVE_VERSION = 1
+
+Callback = Callable[["SPTDGPQ"], bool | None]
+
+
+@dataclass(frozen=True)
+class DGPQConfig:
+    """Hyperparameters of the learner (validated at construction; ``None`` = derive).
+
+    Attributes:
+        gamma: Discount factor in (0, 1).
+        epsilon: PAC accuracy ``eps`` of the value, in normalised value units (fraction of
+            ``reward_scale``). The paper's 0.05.
+        epsilon1: DGPQ's ``eps1`` (update margin ``2 eps1`` and optimism bonus ``+eps1``);
+            ``None`` uses DGPQ's Theorem 2 value ``eps (1 - gamma) / 3``. Note that with
+            ``gamma = 0.95`` any ``eps1 >= (1 - gamma) / 2`` blocks every update away from the
+            target, so the paper's 0.05 cannot be ``eps1`` itself.
+        sigma_tol: GP standard-deviation tolerance; the variance gate is ``sigma^2 >
+            sigma_tol^2``. The paper's "delta tolerance" 0.5.
+        lipschitz: ``L_Q`` of the table (normalised value per feature unit).
+        length_scale: RBF length scale(s) in feature units.
+        amplitude: RBF signal variance (prior variance of an empty GP).
+        noise_var: GP observation noise variance ``omega_n^2``.
+        budget: Basis-vector budget per GP.
+        novelty_tol: GP novelty tolerance relative to ``amplitude``.
+        metric: Table metric (``"l1"`` as DGPQ, ``"l2"``, ``"linf"``).
+        obs_scale: Per-observation-component feature scale ``(obs_dim,)``; ``None`` derives
+            ``1 / width`` of the task's characteristic box (see :func:`default_obs_scale`).
+        obs_offset: Feature offset ``(obs_dim,)``; ``None`` = zeros.
+        reward_scale: Divides rewards; ``None`` = ``r_max`` for the SPT reward, else ``d_max``.
+        v_max: Optimistic value bound in normalised units; ``None`` = 1 for the SPT reward
+            (``r_max`` is paid once and the episode ends; every other reward is ``<= 0``), else
+            ``reward_upper / (1 - gamma)`` with ``reward_upper`` from the reward if it has
+            ``upper_bound()`` or 1.
+    """
+
+    gamma: float = 0.95
+    epsilon: float = 0.05
+    epsilon1: float | None = None
+    sigma_tol: float = 0.5
+    lipschitz: float = 1.0
+    length_scale: float | tuple[float, ...] = 0.1
+    amplitude: float = 1.0
+    noise_var: float = 0.1
+    budget: int = 100
+    novelty_tol: float = 1e-3
+    metric: Literal["l1", "l2", "linf"] = "l1"
+    obs_scale: tuple[float, ...] | None = None
+    obs_offset: tuple[float, ...] | None = None
+    reward_scale: float | None = None
+    v_max: float | None = None
+
+    def __post_init__(self) -> None:
+        def num(
+            name: str, lo: float | None = None, hi: float | None = None, strict: bool = True
+        ) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"{name}: must be a finite number (got {v!r})")
+            if lo is not None and (v <= lo if strict else v < lo):
+                raise ConfigError(f"{name}: must be {'>' if strict else '>='} {lo} (got {v})")
+            if hi is not None and v >= hi:
+                raise ConfigError(f"{name}: must be < {hi} (got {v})")
+
+        num("gamma", 0.0, 1.0)
+        num("epsilon", 0.0, strict=False)
+        if self.epsilon1 is not None:
+            num("epsilon1", 0.0, strict=False)
+        num("sigma_tol", 0.0)
+        num("lipschitz", 0.0)
+        num("amplitude", 0.0)
+        num("noise_var", 0.0)
+        num("novelty_tol", 0.0, strict=False)
+        if self.sigma_tol**2 >= self.amplitude:
+            raise ConfigError(
+                f"sigma_tol: sigma_tol^2={self.sigma_tol**2} must be below the kernel amplitude "
+                f"{self.amplitude}, otherwise no GP update ever happens"
+            )
+        if isinstance(self.budget, bool) or not isinstance(self.budget, int) or self.budget < 1:
+            raise ConfigError(f"budget: must be an integer >= 1 (got {self.budget!r})")
+        if self.metric not in ("l1", "l2", "linf"):
+            raise ConfigError(f"metric: must be 'l1', 'l2' or 'linf' (got {self.metric!r})")
+        ls = self.length_scale
+        ls_t = tuple(ls) if isinstance(ls, (list, tuple)) else (ls,)
+        for v in ls_t:
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not (math.isfinite(v) and v > 0)
+            ):
+                raise ConfigError(f"length_scale: must be > 0 and finite (got {ls!r})")
+        if isinstance(ls, list):
+            object.__setattr__(self, "length_scale", tuple(float(v) for v in ls))
+        for name in ("obs_scale", "obs_offset"):
+            vec = getattr(self, name)
+            if vec is None:
+                continue
+            arr = np.asarray(vec, dtype=np.float64)
+            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                raise ConfigError(f"{name}: must be a finite 1-D vector (got {vec!r})")
+            if name == "obs_scale" and np.any(arr <= 0):
+                raise ConfigError(f"obs_scale: every component must be > 0 (got {vec!r})")
+            object.__setattr__(self, name, tuple(float(v) for v in arr))
+        if self.reward_scale is not None:
+            num("reward_scale", 0.0)
+        if self.v_max is not None:
+            num("v_max")
+
+    @property
+    def eps1(self) -> float:
+        """The resolved ``eps1``."""
+        if self.epsilon1 is not None:
+            return float(self.epsilon1)
+        return self.epsilon * (1.0 - self.gamma) / 3.0
+
+    @classmethod
+    def from_dict(cls, spec: dict[str, Any]) -> DGPQConfig:
+        """Build from a mapping, rejecting unknown keys."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(spec) - known
+        if unknown:
+            raise ConfigError(f"config: unknown keys {sorted(unknown)}; allowed: {sorted(known)}")
+        return cls(**spec)
+
+
+#: Per-benchmark defaults, tuned once (see ``docs/learner.md``); passed arguments override.
+BENCHMARK_DEFAULTS: dict[str, dict[str, Any]] = {
+    "spt_dgpq/DCMotor-v0": {},
+    "spt_dgpq/AircraftPitch-v0": {},
+    "spt_dgpq/InvertedPendulum-v0": {},
+}
+
+
+@dataclass
+class TrainingStats:
+    """Counters of a training run (all cumulative)."""
+
+    timesteps: int = 0
+    episodes: int = 0
+    successes: int = 0
+    collisions: int = 0
+    gp_updates: int = 0
+    attempted_updates: int = 0
+    successful_updates: int = 0
+    resets: int = 0
+    non_finite: int = 0
+    wall_time: float = 0.0
+    recent_reach_times: list[int] = field(default_factory=list)
+
+    def as_row(self, agent: SPTDGPQ) -> dict[str, float | int]:
+        """A flat record for CSV / TensorBoard logging."""
+        window = self.recent_reach_times[-100:]
+        return {
+            "time/timesteps": self.timesteps,
+            "time/episodes": self.episodes,
+            "time/wall_s": round(self.wall_time, 4),
+            "time/steps_per_s": round(self.timesteps / self.wall_time, 1)
+            if self.wall_time
+            else 0.0,
+            "rollout/success_rate_100": (
+                round(float(np.mean([t >= 0 for t in window])), 4) if window else 0.0
+            ),
+            "train/table_size": agent.table.size,
+            "train/gp_basis_total": sum(g.n_basis for g in agent.gps),
+            "train/gp_updates": self.gp_updates,
+            "train/attempted_updates": self.attempted_updates,
+            "train/successful_updates": self.successful_updates,
+            "train/resets": self.resets,
+            "safety/collisions": self.collisions,
+            "safety/non_finite": self.non_finite,
+            "rollout/successes": self.successes,
+        }
+
+
+def _env_id(env: gym.Env[Any, Any]) -> tuple[str | None, dict[str, Any]]:
+    spec = getattr(env, "spec", None) or getattr(env.unwrapped, "spec", None)
+    if spec is None:
+        return None, {}
+    return spec.id, dict(spec.kwargs or {})
+
+
+def default_obs_scale(env: ReachAvoidEnv) -> tuple[FloatArray, FloatArray]:
+    """Feature scale and offset from the task's characteristic box.
+
+    The box is the hull of the initial set's and the target's bounding boxes; each state
+    component is divided by the box width (components whose width is below 1e-9, e.g. the
+    aircraft's pitch-rate, use the target's width). Reward extra components (``r_prev``) are
+    divided by ``d_max``.
+    """
+    task = env.task
+    lo_i, hi_i = task.initial_set.bounding_box()
+    lo_t, hi_t = task.target.bounding_box()
+    lo = np.minimum(lo_i, lo_t)
+    hi = np.maximum(hi_i, hi_t)
+    width = hi - lo
+    width = np.where(width > 1e-9, width, np.maximum(hi_t - lo_t, 1e-9))
+    extra = int(env.reward_fn.extra_obs_dim)
+    scale = np.concatenate([1.0 / width, np.full(extra, 1.0 / task.distance_bound)])
+    offset = np.concatenate([lo, np.zeros(extra)])
+    return scale, offset
+
+
+class SPTDGPQ:
+    """The SPT-DGPQ learner with a Stable-Baselines3-shaped API.
+
+    Args:
+        env: A Gymnasium env with ``Discrete`` actions and a ``Box`` observation (normally a
+            :class:`~spt_dgpq.envs.ReachAvoidEnv`, possibly wrapped), or a registered id.
+        gamma, epsilon, sigma_tol, lipschitz, ...: See :class:`DGPQConfig`. Arguments left
+            ``None`` take the registered per-benchmark default (``BENCHMARK_DEFAULTS``) and
+            then the :class:`DGPQConfig` default.
+        kernel: An :class:`~spt_dgpq.gp.RBFKernel` (overrides ``length_scale`` and
+            ``amplitude``).
+        config: A full :class:`DGPQConfig` (keyword arguments override its fields).
+        seed: Seeds the learner's generator (tie-breaking) and the env's first reset.
+        verbose: 0 silent, 1 prints a line per ``log_interval``.
+        tensorboard_log: Directory for TensorBoard scalars (needs ``tensorboardX``).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env[Any, Any] | str,
+        gamma: float | None = None,
+        epsilon: float | None = None,
+        sigma_tol: float | None = None,
+        lipschitz: float | None = None,
+        kernel: RBFKernel | None = None,
+        budget: int | None = None,
+        seed: int | None = None,
+        config: DGPQConfig | None = None,
+        verbose: int = 0,
+        tensorboard_log: str | os.PathLike[str] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(env, str):
+            env = gym.make(env)
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            raise ConfigError(
+                f"env: SPT-DGPQ needs a Discrete action space (got {env.action_space}); "
+                "use a ReachAvoidEnv with a discrete action set"
+            )
+        if (
+            not isinstance(env.observation_space, gym.spaces.Box)
+            or len(env.observation_space.shape) != 1
+        ):
+            raise ConfigError("env: SPT-DGPQ needs a 1-D Box observation space")
+        self.env = env
+        self.env_id, self.env_kwargs = _env_id(env)
+        base = dict(BENCHMARK_DEFAULTS.get(self.env_id or "", {}))
+        cfg = asdict(config) if config is not None else {}
+        if config is None:
+            cfg.update(base)
+        explicit = {
+            "gamma": gamma,
+            "epsilon": epsilon,
+            "sigma_tol": sigma_tol,
+            "lipschitz": lipschitz,
+            "budget": budget,
+        }
+        cfg.update({k: v for k, v in explicit.items() if v is not None})
+        if kernel is not None:
+            cfg["length_scale"] = kernel.length_scale
+            cfg["amplitude"] = kernel.amplitude
+        cfg.update(kwargs)
+        self.config = DGPQConfig.from_dict(cfg)
+        self.seed = seed
+        self.verbose = int(verbose)
+        self.tensorboard_log = tensorboard_log
+        self._setup()
+
+    # ------------------------------------------------------------------ setup
+    def _setup(self) -> None:
+        cfg = self.config
+        env = self.env
+        space = env.action_space
+        assert isinstance(space, gym.spaces.Discrete)
+        self.n_actions = int(space.n)
+        self.obs_dim = int(env.observation_space.shape[0])  # type: ignore[index]
+        inner = env.unwrapped
+        self._ra_env: ReachAvoidEnv | None = inner if isinstance(inner, ReachAvoidEnv) else None
+        scale = np.ones(self.obs_dim)
+        offset = np.zeros(self.obs_dim)
+        if self._ra_env is not None:
+            scale, offset = default_obs_scale(self._ra_env)
+        if cfg.obs_scale is not None:
+            scale = np.asarray(cfg.obs_scale, dtype=np.float64)
+        if cfg.obs_offset is not None:
+            offset = np.asarray(cfg.obs_offset, dtype=np.float64)
+        for name, vec in (("obs_scale", scale), ("obs_offset", offset)):
+            if vec.shape != (self.obs_dim,):
+                raise ConfigError(
+                    f"{name}: needs {self.obs_dim} components to match the observation "
+                    f"(got {vec.shape[0]})"
+                )
+        self.obs_scale = scale
+        self.obs_offset = offset
+        reward_fn = self._ra_env.reward_fn if self._ra_env is not None else None
+        is_spt = isinstance(reward_fn, SPTReward)
+        if cfg.reward_scale is not None:
+            self.reward_scale = float(cfg.reward_scale)
+        elif is_spt:
+            assert isinstance(reward_fn, SPTReward)
+            self.reward_scale = float(reward_fn.r_max)
+        elif self._ra_env is not None:
+            self.reward_scale = float(self._ra_env.task.distance_bound)
+        else:
+            self.reward_scale = 1.0
+        if cfg.v_max is not None:
+            self.v_max = float(cfg.v_max)
+        elif is_spt:
+            self.v_max = 1.0
+        else:
+            upper = getattr(reward_fn, "upper_bound", None)
+            r_up = float(upper()) / self.reward_scale if callable(upper) else 1.0
+            self.v_max = max(r_up, 0.0) / (1.0 - cfg.gamma) if r_up > 0 else 0.0
+        self.eps1 = cfg.eps1
+        self.var_tol = cfg.sigma_tol**2
+        self.kernel = RBFKernel(cfg.length_scale, cfg.amplitude)
+        self.table = LipschitzQTable(
+            self.n_actions, self.obs_dim, cfg.lipschitz, self.v_max, metric=cfg.metric
+        )
+        self.gps = [
+            SparseOnlineGP(
+                self.obs_dim,
+                self.kernel,
+                noise_var=cfg.noise_var,
+                budget=cfg.budget,
+                novelty_tol=cfg.novelty_tol,
+            )
+            for _ in range(self.n_actions)
+        ]
+        self.rng = np.random.default_rng(self.seed)
+        self.stats = TrainingStats()
+        self.num_timesteps = 0
+        self._obs: FloatArray | None = None
+        self._needs_reset = True
+        self._episode_started = False
+        # fast path: skip the checker/order wrappers of gym.make (they only validate)
+        self._step_env: gym.Env[Any, Any] = self.env
+        if self._ra_env is not None and _only_passive_wrappers(self.env):
+            self._step_env = self._ra_env
+
+    # ------------------------------------------------------------------ features
+    def features(self, obs: ArrayLike) -> FloatArray:
+        """Map observations ``(obs_dim,)`` or ``(n, obs_dim)`` to learner features."""
+        arr = np.asarray(obs, dtype=np.float64)
+        out: FloatArray = (arr - self.obs_offset) * self.obs_scale
+        return out
+
+    def q_values(self, obs: ArrayLike) -> FloatArray:
+        """Table values ``(n_actions,)`` or ``(n, n_actions)`` in normalised units."""
+        f = self.features(obs)
+        if f.ndim == 1:
+            return self.table.values(f)
+        return self.table.values_batch(f)
+
+    # ------------------------------------------------------------------ acting
+    def _greedy(self, q: FloatArray, rng: np.random.Generator | None) -> int:
+        best = q.max()
+        ties = np.flatnonzero(q >= best)
+        if ties.shape[0] == 1 or rng is None:
+            return int(ties[0])
+        return int(ties[rng.integers(ties.shape[0])])
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.int64], None]:
+        """Greedy action(s) on the table (SB3 signature; works with ``evaluate_policy``).
+
+        Args:
+            observation: ``(obs_dim,)`` or a batch ``(n, obs_dim)``.
+            state: Ignored (no recurrent state).
+            episode_start: Ignored.
+            deterministic: Ties go to the lowest action index; otherwise they are broken at
+                random with the learner's generator.
+
+        Returns:
+            ``(actions, None)``: a 0-d array for one observation, ``(n,)`` for a batch.
+        """
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape[-1] != self.obs_dim or obs.ndim not in (1, 2):
+            raise ConfigError(
+                f"observation: expected shape ({self.obs_dim},) or (n, {self.obs_dim}), "
+                f"got {obs.shape}"
+            )
+        if not np.all(np.isfinite(obs)):
+            raise ConfigError("observation: contains NaN or inf")
+        rng = None if deterministic else self.rng
+        if obs.ndim == 1:
+            return np.array(self._greedy(self.q_values(obs), rng), dtype=np.int64), None
+        q = self.q_values(obs)
+        return np.array([self._greedy(row, rng) for row in q], dtype=np.int64), None
+
+    # ------------------------------------------------------------------ learning
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: Callback | None = None,
+        progress_bar: bool = False,
+        log_dir: str | os.PathLike[str] | None = None,
+        log_interval: int = 1000,
+        reset_num_timesteps: bool = True,
+    ) -> SPTDGPQ:
+        """Run DGPQ for ``total_timesteps`` environment steps.
+
+        Args:
+            total_timesteps: Number of environment steps (``m`` of Algorithm 1).
+            callback: Called as ``callback(agent)`` after every step; returning ``False``
+                stops training.
+            progress_bar: Show a tqdm progress bar.
+            log_dir: Write ``progress.csv`` (one row per ``log_interval`` steps) here.
+            log_interval: Steps between log rows.
+            reset_num_timesteps: Start the step counter at 0 (``False`` continues).
+
+        Returns:
+            ``self``.
+        """
+        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, (int, np.integer)):
+            raise ConfigError(f"total_timesteps: must be an integer (got {total_timesteps!r})")
+        if total_timesteps < 0:
+            raise ConfigError(f"total_timesteps: must be >= 0 (got {total_timesteps})")
+        if log_interval < 1:
+            raise ConfigError(f"log_interval: must be >= 1 (got {log_interval})")
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+        logger = _Logger(log_dir, self.tensorboard_log, self.verbose)
+        bar = None
+        if progress_bar:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=int(total_timesteps), unit="step", desc="SPT-DGPQ")
+        try:
+            self._run(int(total_timesteps), callback, logger, bar, log_interval)
+        finally:
+            if bar is not None:
+                bar.close()
+            logger.close()
+        return self
+
+    def _reset_env(self) -> FloatArray:
+        if not self._episode_started and self.seed is not None:
+            obs, _ = self._step_env.reset(seed=self.seed)
+        else:
+            obs, _ = self._step_env.reset()
+        self._episode_started = True
+        return np.asarray(obs, dtype=np.float64)
+
+    def _run(
+        self,
+        total: int,
+        callback: Callback | None,
+        logger: _Logger,
+        bar: Any,
+        log_interval: int,
+    ) -> None:
+        env = self._step_env
+        table = self.table
+        gps = self.gps
+        gamma = self.config.gamma
+        var_tol = self.var_tol
+        eps1 = self.eps1
+        two_eps1 = 2.0 * eps1
+        r_scale = 1.0 / self.reward_scale
+        scale, offset = self.obs_scale, self.obs_offset
+        rng = self.rng
+        stats = self.stats
+        start = time.perf_counter()
+        wall0 = stats.wall_time
+        if self._needs_reset or self._obs is None:
+            self._obs = self._reset_env()
+            self._needs_reset = False
+        f = (self._obs - offset) * scale
+        q = table.values(f)
+        done_steps = 0
+        while done_steps < total:
+            best = q.max()
+            ties = np.flatnonzero(q >= best)
+            a = int(ties[0]) if ties.shape[0] == 1 else int(ties[rng.integers(ties.shape[0])])
+            obs2, reward, terminated, truncated, info = env.step(a)
+            f2 = (np.asarray(obs2, dtype=np.float64) - offset) * scale
+            r = float(reward) * r_scale
+            if terminated:
+                target = r
+                q2 = None
+            else:
+                q2 = table.values(f2)
+                target = r + gamma * float(q2.max())
+            gp = gps[a]
+            var1 = gp.variance(f)
+            if var1 > var_tol:
+                qa = float(q[a])
+                gp.update(f, target - qa)
+                stats.gp_updates += 1
+                resid, var2 = gp.predict_point(f)
+                if var2 <= var_tol:
+                    stats.attempted_updates += 1
+                    if -resid > two_eps1:
+                        table.update(f, a, qa + resid + eps1)
+                        for g in gps:
+                            g.reset()
+                        stats.successful_updates += 1
+                        stats.resets += 1
+                        q2 = None  # table changed
+            done_steps += 1
+            self.num_timesteps += 1
+            stats.timesteps += 1
+            if terminated or truncated:
+                stats.episodes += 1
+                reason = info.get("termination_reason")
+                if reason == "unsafe":
+                    stats.collisions += 1
+                elif reason == "non_finite":
+                    stats.non_finite += 1
+                if info.get("is_success"):
+                    stats.successes += 1
+                    stats.recent_reach_times.append(int(info.get("reach_time") or 0))
+                else:
+                    stats.recent_reach_times.append(-1)
+                if len(stats.recent_reach_times) > 1000:
+                    del stats.recent_reach_times[:-100]
+                obs_next = self._reset_env()
+                f = (obs_next - offset) * scale
+                q = table.values(f)
+                self._obs = obs_next
+            else:
+                f = f2
+                q = q2 if q2 is not None else table.values(f2)
+                self._obs = np.asarray(obs2, dtype=np.float64)
+            if bar is not None and done_steps % 500 == 0:
+                bar.update(500)
+            if done_steps % log_interval == 0 or done_steps == total:
+                stats.wall_time = wall0 + time.perf_counter() - start
+                logger.write(stats.as_row(self))
+            if callback is not None and callback(self) is False:
+                break
+        stats.wall_time = wall0 + time.perf_counter() - start
+        if bar is not None:
+            bar.update(done_steps % 500)
+
+    # ------------------------------------------------------------------ persistence
+    def _metadata(self) -> dict[str, Any]:
+        cfg = asdict(self.config)
+        return {
+            "format": SAVE_FORMAT,
+            "format_version": SAVE_VERSION,
+            "library_version": __version__,
+            "class": type(self).__name__,
+            "config": cfg,
+            "seed": self.seed,
+            "env_id": self.env_id,
+            "env_kwargs": _jsonable(self.env_kwargs),
+            "n_actions": self.n_actions,
+            "obs_dim": self.obs_dim,
+            "obs_scale": self.obs_scale.tolist(),
+            "obs_offset": self.obs_offset.tolist(),
+            "reward_scale": self.reward_scale,
+            "v_max": self.v_max,
+            "num_timesteps": self.num_timesteps,
+            "stats": asdict(self.stats),
+            "rng_state": self.rng.bit_generator.state,
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Save to a zip of ``metadata.json`` + ``arrays.npz`` (no pickle), atomically.
+
+        Args:
+            path: Target file; ``.zip`` is appended if missing.
+
+        Returns:
+            The written path.
+        """
+        p = Path(path)
+        if p.suffix != ".zip":
+            p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
+        arrays: dict[str, np.ndarray] = {}
+        scalars: dict[str, Any] = {}
+        for key, tvalue in self.table.state_dict().items():
+            _split(f"table/{key}", tvalue, arrays, scalars)
+        for i, gp in enumerate(self.gps):
+            for key, value in gp.state_dict().items():
+                _split(f"gp{i}/{key}", value, arrays, scalars)
+        meta = self._metadata()
+        meta["scalars"] = scalars
+        import io
+
+        npz = io.BytesIO()
+        np.savez(npz, **arrays)  # type: ignore[arg-type]
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("metadata.json", json.dumps(meta, indent=2, sort_keys=True))
+            zf.writestr("arrays.npz", npz.getvalue())
+        atomic_write_bytes(p, buf.getvalue())
+        return p
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None) -> SPTDGPQ:
+        """Load a saved agent.
+
+        Args:
+            path: A file written by :meth:`save`.
+            env: The env to attach; ``None`` re-makes it from the saved env id and kwargs.
+
+        Raises:
+            SaveFileError: Missing, corrupt, foreign or newer-format file.
+        """
+        meta, arrays = _read_save(Path(path))
+        if env is None:
+            if not meta.get("env_id"):
+                raise SaveFileError(
+                    "env: the saved agent has no registered env id; pass env= to load()"
+                )
+            env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+        try:
+            config = DGPQConfig.from_dict(meta["config"])
+        except (ConfigError, TypeError) as exc:
+            raise SaveFileError(f"metadata.json: invalid config ({exc})") from None
+        agent = cls(env, config=config, seed=meta.get("seed"))
+        if agent.n_actions != meta["n_actions"] or agent.obs_dim != meta["obs_dim"]:
+            raise SaveFileError(
+                f"env: has {agent.n_actions} actions / obs dim {agent.obs_dim}, the file expects "
+                f"{meta['n_actions']} / {meta['obs_dim']}; pass the env the agent was trained on"
+            )
+        agent.obs_scale = np.asarray(meta["obs_scale"], dtype=np.float64)
+        agent.obs_offset = np.asarray(meta["obs_offset"], dtype=np.float64)
+        agent.reward_scale = float(meta["reward_scale"])
+        agent.v_max = float(meta["v_max"])
+        scalars = meta.get("scalars", {})
+        try:
+            agent.table.load_state_dict(_join("table/", arrays, scalars))
+            for i, gp in enumerate(agent.gps):
+                gp.load_state_dict(_join(f"gp{i}/", arrays, scalars))
+            agent.rng.bit_generator.state = meta["rng_state"]
+            agent.num_timesteps = int(meta.get("num_timesteps", 0))
+            st = dict(meta.get("stats", {}))
+            agent.stats = TrainingStats(**st)
+        except (ConfigError, KeyError, TypeError, ValueError) as exc:
+            raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None
+        return agent
+
+    def get_stats(self) -> dict[str, float | int]:
+        """Current training statistics (the same keys as ``progress.csv``)."""
+        return self.stats.as_row(self)
+
+    def __repr__(self) -> str:
+        return (
+            f"SPTDGPQ(env={self.env_id or type(self.env.unwrapped).__name__}, "
+            f"table={self.table.size}, steps={self.num_timesteps})"
+        )
+
+
+# ---------------------------------------------------------------------- helpers
+def _only_passive_wrappers(env: gym.Env[Any, Any]) -> bool:
+    from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
+
+    e: Any = env
+    while isinstance(e, gym.Wrapper):
+        if not isinstance(e, (OrderEnforcing, PassiveEnvChecker)):
+            return False
+        e = e.env
+    return True
+
+
+def _jsonable(value: Any) -> Any:
+    try:
+        json.dumps(value)
+        return value
+    except TypeError:
+        if isinstance(value, dict):
+            return {str(k): _jsonable(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [_jsonable(v) for v in value]
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+        return repr(value)
+
+
+def _split(key: str, value: Any, arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> None:
+    if isinstance(value, np.ndarray):
+        arrays[key] = value
+    elif isinstance(value, (np.integer, np.floating)):
+        scalars[key] = value.item()
+    else:
+        scalars[key] = value
+
+
+def _join(prefix: str, arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {k[len(prefix) :]: v for k, v in scalars.items() if k.startswith(prefix)}
+    out.update({k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)})
+    if not out:
+        raise KeyError(f"no entries for {prefix!r}")
+    return out
+
+
+def _read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    import io
+
+    if not path.exists() and path.with_suffix(".zip").exists():
+        path = path.with_suffix(".zip")
+    if not path.is_file():
+        raise SaveFileError(f"path: no saved agent at {path}; check the file name")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            if "metadata.json" not in names or "arrays.npz" not in names:
+                raise SaveFileError(
+                    f"{path}: not an spt-dgpq agent file (missing metadata.json/arrays.npz)"
+                )
+            meta = json.loads(zf.read("metadata.json").decode("utf-8"))
+            raw = zf.read("arrays.npz")
+    except zipfile.BadZipFile:
+        raise SaveFileError(f"{path}: not a zip file or truncated; re-save the agent") from None
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise SaveFileError(f"{path}: metadata.json is corrupt; re-save the agent") from None
+    except (OSError, zipfile.LargeZipFile, EOFError) as exc:
+        raise SaveFileError(f"{path}: unreadable ({exc}); re-save the agent") from None
+    if not isinstance(meta, dict) or meta.get("format") != SAVE_FORMAT:
+        raise SaveFileError(
+            f"{path}: not an spt-dgpq agent file (format {meta.get('format')!r})"
+            if isinstance(meta, dict)
+            else f"{path}: not an spt-dgpq agent file"
+        )
+    version = meta.get("format_version")
+    if not isinstance(version, int) or version > SAVE_VERSION:
+        raise SaveFileError(
+            f"{path}: format version {version!r} is newer than this library's {SAVE_VERSION}; "
+            "upgrade spt-dgpq to load it"
+        )
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise SaveFileError(f"{path}: arrays.npz is corrupt ({exc}); re-save the agent") from None
+    return meta, arrays
+
+
+class _Logger:
+    """CSV (+ optional TensorBoard, + stdout) training log."""
+
+    def __init__(
+        self,
+        log_dir: str | os.PathLike[str] | None,
+        tb_dir: str | os.PathLike[str] | None,
+        verbose: int,
+    ) -> None:
+        self.verbose = verbose
+        self._file: Any = None
+        self._writer: Any = None
+        self._tb: Any = None
+        if log_dir is not None:
+            d = Path(log_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            self._path = d / "progress.csv"
+            self._file = open(self._path, "w", newline="")
+        if tb_dir is not None:
+            try:
+                from tensorboardX import SummaryWriter
+            except ImportError:
+                raise ConfigError(
+                    "tensorboard_log: needs tensorboardX; pip install 'spt-dgpq[tensorboard]'"
+                ) from None
+            self._tb = SummaryWriter(str(tb_dir))
+
+    def write(self, row: dict[str, float | int]) -> None:
+        if self._file is not None:
+            if self._writer is None:
+                self._writer = csv.DictWriter(self._file, fieldnames=list(row))
+                self._writer.writeheader()
+            self._writer.writerow(row)
+            self._file.flush()
+        if self._tb is not None:
+            step = int(row["time/timesteps"])
+            for k, v in row.items():
+                self._tb.add_scalar(k, v, step)
+        if self.verbose:
+            print(" ".join(f"{k.split('/')[-1]}={v}" for k, v in row.items()))
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+        if self._tb is not None:
+            self._tb.close()
