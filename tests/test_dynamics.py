@@ -24,9 +24,11 @@ def random_system(rng, stable):
     m = int(rng.integers(1, 4))
     a = rng.normal(size=(d, d))
     shift = np.max(np.linalg.eigvals(a).real)
-    a = a - (shift + rng.uniform(0.1, 1.0)) * np.eye(d) if stable else a + (
-        rng.uniform(0.1, 1.0) - min(shift, 0.0)
-    ) * np.eye(d)
+    a = (
+        a - (shift + rng.uniform(0.1, 1.0)) * np.eye(d)
+        if stable
+        else a + (rng.uniform(0.1, 1.0) - min(shift, 0.0)) * np.eye(d)
+    )
     b = rng.normal(size=(d, m))
     return a, b, float(rng.uniform(0.01, 0.5))
 
@@ -166,9 +168,7 @@ def test_pendulum_step_equals_gymnasium_random_states(gym_pendulum):
         np.testing.assert_allclose(ours, obs, rtol=0, atol=1e-6)
         # against gymnasium's float64 internal state the match is much tighter
         th2, thd2 = env.state
-        np.testing.assert_allclose(
-            ours, [math.cos(th2), math.sin(th2), thd2], rtol=0, atol=1e-12
-        )
+        np.testing.assert_allclose(ours, [math.cos(th2), math.sin(th2), thd2], rtol=0, atol=1e-12)
 
 
 def test_pendulum_rollout_equals_gymnasium(gym_pendulum):

@@ -250,9 +250,7 @@ def test_union_distance_vs_brute_force():
     brute = brute_unsigned(pts, union_bnd)
     inside = np.any([np.asarray(m.contains(pts)) for m in members], axis=0)
     assert inside.sum() > 100 and (~inside).sum() > 100
-    np.testing.assert_array_equal(
-        d, np.min([np.asarray(m.distance(pts)) for m in members], axis=0)
-    )
+    np.testing.assert_array_equal(d, np.min([np.asarray(m.distance(pts)) for m in members], axis=0))
     # outside: exact distance to the union
     assert np.all(d[~inside] > 0)
     assert np.all(d[~inside] <= brute[~inside] + SLACK)
@@ -343,7 +341,7 @@ def test_box_sample_uniform():
     frac = np.mean(sub.contains(s))
     assert abs(frac - 0.125) <= binomial_tol(0.125, n)
     # an off-centre sub-box with volume ratio 0.3 * 0.6 * 0.25
-    sub2 = Box(low + [0.4, 0.1, 7.0], low + [1.6, 0.4, 9.5])
+    sub2 = Box(low + np.array([0.4, 0.1, 7.0]), low + np.array([1.6, 0.4, 9.5]))
     p = 0.3 * 0.6 * 0.25
     assert abs(np.mean(sub2.contains(s)) - p) <= binomial_tol(p, n)
 
@@ -382,11 +380,6 @@ def test_union_sample_uniform_on_symmetric_overlap():
     assert abs(np.mean(in_both) - p) <= binomial_tol(p, n)
 
 
-@pytest.mark.xfail(
-    reason="BUG: Union.sample concatenates candidates member by member and returns out[:n], "
-    "so the first member is over-represented (sets.py Union.sample)",
-    strict=True,
-)
 def test_union_sample_uniform_on_asymmetric_members():
     rng = np.random.default_rng(12)
     ball = Ball([0.0, 0.0], 1.0)
@@ -408,11 +401,6 @@ def test_union_sample_uniform_on_asymmetric_members():
         assert abs(frac - area / total) <= binomial_tol(area / total, n)
 
 
-@pytest.mark.xfail(
-    reason="BUG: Union.sample returns out[:n] of member-ordered candidates, so disjoint "
-    "members are not sampled in proportion to their volume (sets.py Union.sample)",
-    strict=True,
-)
 def test_union_sample_disjoint_members_volume_weighted():
     rng = np.random.default_rng(13)
     u = Union([Ball([0.0, 0.0], 1.0), Box([3.0, -1.0], [5.0, 1.0])])
@@ -583,21 +571,11 @@ def test_set_from_dict_errors(spec, field):
         set_from_dict(spec)
 
 
-@pytest.mark.xfail(
-    reason="BUG: set_from_dict({'type': 'union'}) raises KeyError('members') instead of "
-    "ConfigError (sets.py set_from_dict, fields['members'])",
-    strict=True,
-)
 def test_set_from_dict_union_without_members_is_config_error():
     with config_error("set"):
         set_from_dict({"type": "union"})
 
 
-@pytest.mark.xfail(
-    reason="BUG: the 'pendulum_start' branch of set_from_dict is outside the try/except, so bad "
-    "fields raise TypeError instead of ConfigError (sets.py set_from_dict)",
-    strict=True,
-)
 def test_set_from_dict_pendulum_start_bad_fields_is_config_error():
     with config_error("set"):
         set_from_dict({"type": "pendulum_start", "theta": [0.0, 1.0]})

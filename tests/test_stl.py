@@ -149,13 +149,17 @@ def test_online_monitors_equal_offline_functions():
     for dt, du, margin in random_traces(seed=0, count=100, min_len=1):
         offline = reach_avoid_robustness(dt, du, margin)
         m = ReachAvoidMonitor(margin)
-        online = [m.reset(dt[0], du[0])] + [m.update(a, b) for a, b in zip(dt[1:], du[1:])]
+        online = [m.reset(dt[0], du[0])] + [
+            m.update(a, b) for a, b in zip(dt[1:], du[1:], strict=True)
+        ]
         np.testing.assert_array_equal(online, offline)
         assert m.value == offline[-1]
         for window in (1, 2, 3, 7, len(dt), len(dt) + 5):
             w_off = windowed_reach_avoid_robustness(dt, du, window, margin)
             wm = WindowedReachAvoidMonitor(window, margin)
-            w_on = [wm.reset(dt[0], du[0])] + [wm.update(a, b) for a, b in zip(dt[1:], du[1:])]
+            w_on = [wm.reset(dt[0], du[0])] + [
+                wm.update(a, b) for a, b in zip(dt[1:], du[1:], strict=True)
+            ]
             np.testing.assert_array_equal(w_on, w_off)
 
 

@@ -46,9 +46,7 @@ def test_valid_task_properties():
     assert task.unsafe_distance(x_margin) == pytest.approx(0.05)
     assert task.is_unsafe(x_margin) is True
     assert task.is_unsafe([1.0 + 0.41, 1.0]) is False
-    np.testing.assert_array_equal(
-        task.is_unsafe(np.array([x_margin, [-1.0, -1.0]])), [True, False]
-    )
+    np.testing.assert_array_equal(task.is_unsafe(np.array([x_margin, [-1.0, -1.0]])), [True, False])
     assert task.in_target([0.5, 0.0]) is True
     assert task.out_of_bounds([100.0, 100.0]) is False
     bounded = make_task(state_bounds=Box([-3.0, -3.0], [3.0, 3.0]))
@@ -175,10 +173,10 @@ def test_sample_initial_reproducible():
 
 
 def test_construction_does_not_touch_global_numpy_random():
-    np.random.seed(123)
-    before = np.random.get_state()[1].copy()
+    np.random.seed(123)  # noqa: NPY002
+    before = np.random.get_state()[1].copy()  # noqa: NPY002
     make_task()
-    np.testing.assert_array_equal(np.random.get_state()[1], before)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)  # noqa: NPY002
 
 
 def test_sample_initial_raises_when_too_few_admissible_starts():
@@ -202,11 +200,6 @@ def test_sample_initial_raises_when_too_few_admissible_starts():
     assert np.all(np.linalg.norm(x, axis=1) > 1.3)
 
 
-@pytest.mark.xfail(
-    reason="BUG: sample_initial(rng, 0) calls np.concatenate([]) (ValueError) when the first "
-    "round finds no admissible start (tasks.py sample_initial, np.concatenate(found))",
-    strict=True,
-)
 def test_sample_initial_zero_states():
     # admissible fraction ~ 6e-4: the first batch of 16 candidates is empty
     task = make_task(
@@ -222,7 +215,11 @@ def test_sample_initial_zero_states():
 
 @pytest.mark.parametrize(
     "target",
-    [Ball([0.3, -0.2, 0.1], 0.4), Box([-0.5, 0.0, 0.2], [0.5, 0.5, 0.4]), Ball([5.0, 5.0, 5.0], 1.0)],
+    [
+        Ball([0.3, -0.2, 0.1], 0.4),
+        Box([-0.5, 0.0, 0.2], [0.5, 0.5, 0.4]),
+        Ball([5.0, 5.0, 5.0], 1.0),
+    ],
     ids=["ball", "box", "far_ball"],
 )
 def test_d_max_derived_for_box_initial_set(target):
@@ -310,11 +307,6 @@ def test_from_dict_validates_fields():
         ReachAvoidTask.from_dict(spec)
 
 
-@pytest.mark.xfail(
-    reason="BUG: from_dict indexes spec['horizon'] etc. directly, so a missing required key "
-    "raises KeyError instead of ConfigError (tasks.py ReachAvoidTask.from_dict)",
-    strict=True,
-)
 def test_from_dict_missing_required_key_is_config_error():
     spec = make_task().to_dict()
     del spec["horizon"]
@@ -322,11 +314,6 @@ def test_from_dict_missing_required_key_is_config_error():
         ReachAvoidTask.from_dict(spec)
 
 
-@pytest.mark.xfail(
-    reason="BUG (minor): to_dict omits max_sample_tries and from_dict does not accept it, so "
-    "the round trip silently resets it to 1000 (tasks.py to_dict/from_dict)",
-    strict=True,
-)
 def test_round_trip_keeps_max_sample_tries():
     task = make_task(max_sample_tries=7)
     assert ReachAvoidTask.from_dict(task.to_dict()).max_sample_tries == 7

@@ -77,8 +77,9 @@ class DGPQConfig:
         budget: Basis-vector budget per GP.
         novelty_tol: GP novelty tolerance relative to ``amplitude``.
         metric: Table metric (``"l1"`` as DGPQ, ``"l2"``, ``"linf"``).
-        obs_scale: Per-observation-component feature scale ``(obs_dim,)``; ``None`` derives
-            ``1 / width`` of the task's characteristic box (see :func:`default_obs_scale`).
+        obs_scale: Per-observation-component feature scale ``(obs_dim,)``, each ``>= 0`` (0
+            drops a component, e.g. ``r_prev``); ``None`` derives ``1 / width`` of the task's
+            characteristic box (see :func:`default_obs_scale`).
         obs_offset: Feature offset ``(obs_dim,)``; ``None`` = zeros.
         reward_scale: Divides rewards; ``None`` = ``r_max`` for the SPT reward, else ``d_max``.
         v_max: Optimistic value bound in normalised units; ``None`` = 1 for the SPT reward
@@ -151,8 +152,11 @@ class DGPQConfig:
             arr = np.asarray(vec, dtype=np.float64)
             if arr.ndim != 1 or not np.all(np.isfinite(arr)):
                 raise ConfigError(f"{name}: must be a finite 1-D vector (got {vec!r})")
-            if name == "obs_scale" and np.any(arr <= 0):
-                raise ConfigError(f"obs_scale: every component must be > 0 (got {vec!r})")
+            if name == "obs_scale" and (np.any(arr < 0) or not np.any(arr > 0)):
+                raise ConfigError(
+                    f"obs_scale: components must be >= 0 (0 ignores one) and not all 0 "
+                    f"(got {vec!r})"
+                )
             object.__setattr__(self, name, tuple(float(v) for v in arr))
         if self.reward_scale is not None:
             num("reward_scale", 0.0)

@@ -496,7 +496,9 @@ class _Chunk:
         return int(self.xs.shape[0])
 
     def take(self, sel: IntArray | slice) -> _Chunk:
-        return _Chunk(self.xs[sel], self.h[sel], self.depth, self.parent, self.pidx[sel], self.act[sel])
+        return _Chunk(
+            self.xs[sel], self.h[sel], self.depth, self.parent, self.pidx[sel], self.act[sel]
+        )
 
     def path(self, i: int) -> list[int]:
         acts: list[int] = []

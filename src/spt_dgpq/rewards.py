@@ -83,12 +83,12 @@ class SPTReward:
     Args:
         gamma: Discount used in Eq. 8's bound (must match the learner's).
         r_max: Reward on reaching; ``None`` derives it from the task by ``r_max_rule``.
-        r_max_rule: ``"lemma1"`` (default) uses the smallest ``r_max`` for which Lemma 1
-            really holds, ``d_max (gamma^{1-T} - 1) / (1 - gamma)^2``
-            (:func:`~spt_dgpq.bounds.r_max_monotonicity_bound`); ``"eq8"`` uses the paper's
-            Eq. 8 bound ``d_max * sum_{t=0}^T gamma^t / gamma^T``, which is too small for
-            Lemma 1's proof (its Eq. 11 bounds ``gamma^t1 - gamma^t2`` by ``gamma^T``; the true
-            minimum is ``gamma^{T-1} (1 - gamma)``). See ``docs/deviations.md``.
+        r_max_rule: ``"eq8"`` (default) uses the paper's Eq. 8 bound
+            ``d_max * sum_{t=0}^T gamma^t / gamma^T``. That bound is too small for Lemma 1's
+            proof (its Eq. 11 bounds ``gamma^t1 - gamma^t2`` by ``gamma^T``; the true minimum is
+            ``gamma^{T-1} (1 - gamma)``); ``"lemma1"`` uses the smallest ``r_max`` for which
+            Lemma 1 really holds, ``d_max (gamma^{1-T} - 1) / (1 - gamma)^2``
+            (:func:`~spt_dgpq.bounds.r_max_monotonicity_bound`). See ``docs/deviations.md``.
         unsafe_penalty: Added (negated) on a safety violation; 0 is the paper's version
             (safety is encouraged by termination only).
     """
@@ -101,16 +101,16 @@ class SPTReward:
         gamma: float = 0.95,
         r_max: float | None = None,
         unsafe_penalty: float = 0.0,
-        r_max_rule: Literal["lemma1", "eq8"] = "lemma1",
+        r_max_rule: Literal["lemma1", "eq8"] = "eq8",
     ) -> None:
         if r_max_rule not in ("lemma1", "eq8"):
             raise ConfigError(f"r_max_rule: must be 'lemma1' or 'eq8' (got {r_max_rule!r})")
         self.r_max_rule = r_max_rule
         if not (isinstance(gamma, (int, float)) and 0.0 < gamma < 1.0):
             raise ConfigError(f"gamma: must be in (0, 1) (got {gamma!r}); pass e.g. 0.95")
-        if r_max is not None and not (math.isfinite(r_max) and r_max > 0):
+        if r_max is not None and not (_is_real(r_max) and math.isfinite(r_max) and r_max > 0):
             raise ConfigError(f"r_max: must be > 0 and finite (got {r_max!r})")
-        if not (math.isfinite(unsafe_penalty) and unsafe_penalty >= 0):
+        if not (_is_real(unsafe_penalty) and math.isfinite(unsafe_penalty) and unsafe_penalty >= 0):
             raise ConfigError(f"unsafe_penalty: must be >= 0 (got {unsafe_penalty!r})")
         self.gamma = float(gamma)
         self._r_max_arg = r_max
@@ -132,12 +132,12 @@ class SPTReward:
 
     def step(self, d_target: float, d_unsafe: float, reached: bool, unsafe: bool) -> float:
         """Eq. 9 on the new state."""
-        if reached:
-            return self.r_max
         r = -d_target
         if r > self.r_prev:
             self.r_prev = r
         self._obs[0] = self.r_prev
+        if reached:
+            return self.r_max
         return self.r_prev - self.unsafe_penalty if unsafe else self.r_prev
 
     def extra_obs(self) -> FloatArray:
@@ -166,7 +166,9 @@ class PhiReward:
     extra_obs_dim = 0
 
     def __init__(self, window: int | None = 10) -> None:
-        if window is not None and (isinstance(window, bool) or int(window) != window or window < 1):
+        if window is not None and (
+            isinstance(window, bool) or not isinstance(window, int) or window < 1
+        ):
             raise ConfigError(f"window: must be an integer >= 1 or None (got {window!r})")
         self.window = None if window is None else int(window)
         self._mon = WindowedReachAvoidMonitor(self.window or 1)
@@ -234,6 +236,10 @@ class DistanceReward:
     def to_dict(self) -> dict[str, Any]:
         """JSON description."""
         return {"name": self.name, "w_target": self.w_target, "w_unsafe": self.w_unsafe}
+
+
+def _is_real(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 _REWARDS: dict[str, type[SPTReward] | type[PhiReward] | type[DistanceReward]] = {

@@ -327,6 +327,7 @@ class Union(SetBase):
             cand = np.concatenate(
                 [self.members[i].sample(rng, int(np.sum(picks == i))) for i in range(len(weights))]
             )
+            cand = cand[rng.permutation(cand.shape[0])]
             count = np.sum([np.asarray(m.contains(cand)) for m in self.members], axis=0)
             keep = rng.random(cand.shape[0]) < 1.0 / np.maximum(count, 1)
             out = np.concatenate([out, cand[keep]])
@@ -366,10 +367,10 @@ def set_from_dict(spec: dict[str, Any]) -> StateSet:
             return Box(**fields)
         if kind == "union":
             return Union([set_from_dict(m) for m in fields["members"]])
-    except TypeError as exc:
-        raise ConfigError(f"set: bad fields for type {kind!r}: {exc}") from None
-    if kind == "pendulum_start":
-        from spt_dgpq.envs.benchmarks import PendulumStartSet
+        if kind == "pendulum_start":
+            from spt_dgpq.envs.benchmarks import PendulumStartSet
 
-        return PendulumStartSet(**fields)
+            return PendulumStartSet(**fields)
+    except (TypeError, KeyError) as exc:
+        raise ConfigError(f"set: bad fields for type {kind!r}: {exc}") from None
     raise ConfigError(f"set.type: unknown set type {kind!r}; use 'ball', 'box' or 'union'")

@@ -97,10 +97,12 @@ class ReachAvoidTask:
         else:
             d_max = _finite_float(self.d_max, "d_max")
         if not d_max > 0.0:
-            raise ConfigError(
-                f"d_max: must be > 0 (got {d_max}); the initial set lies inside the target, "
-                "so there is nothing to reach"
-            )
+            if self.d_max is None:
+                raise ConfigError(
+                    "initial_set: lies inside the target (derived d_max <= 0), so there is "
+                    "nothing to reach; move the initial set or shrink the target"
+                )
+            raise ConfigError(f"d_max: must be > 0 (got {d_max}); pass e.g. 10.0")
         object.__setattr__(self, "_d_max", float(d_max))
         starts = self._safe_starts(self.initial_set.sample(rng, _VALIDATION_SAMPLES))
         if starts.shape[0] == 0:
@@ -171,6 +173,8 @@ class ReachAvoidTask:
             ConfigError: When ``max_sample_tries`` rounds find too few admissible states.
         """
         want = 1 if n is None else int(n)
+        if want <= 0:
+            return np.empty((0, self.dim))
         batch = max(16, 2 * want)
         found: list[FloatArray] = []
         total = 0
@@ -200,6 +204,7 @@ class ReachAvoidTask:
             "safety_margin": self.safety_margin,
             "d_max": self.d_max,
             "state_bounds": None if self.state_bounds is None else self.state_bounds.to_dict(),
+            "max_sample_tries": self.max_sample_tries,
         }
 
     @classmethod
@@ -207,9 +212,13 @@ class ReachAvoidTask:
         """Rebuild a task from :meth:`to_dict` output."""
         known = {"initial_set", "target", "unsafe", "horizon", "safety_margin", "d_max"}
         known |= {"state_bounds"}
+        known |= {"max_sample_tries"}
         unknown = set(spec) - known
         if unknown:
             raise ConfigError(f"task: unknown keys {sorted(unknown)}; allowed: {sorted(known)}")
+        missing = {"initial_set", "target", "unsafe", "horizon"} - set(spec)
+        if missing:
+            raise ConfigError(f"task: missing keys {sorted(missing)}; pass a full task description")
         bounds = spec.get("state_bounds")
         return cls(
             initial_set=set_from_dict(spec["initial_set"]),
@@ -219,6 +228,7 @@ class ReachAvoidTask:
             safety_margin=spec.get("safety_margin", 0.0),
             d_max=spec.get("d_max"),
             state_bounds=None if bounds is None else set_from_dict(bounds),
+            max_sample_tries=spec.get("max_sample_tries", 1000),
         )
 
 

@@ -141,15 +141,16 @@ class PendulumStartSet(SetBase):
         return low, high
 
     def max_distance_over_box(self, low: FloatArray, high: FloatArray) -> float:
-        """Exact maximum over a box (the distance to this set is not convex, so no shortcut).
+        """An upper bound of the distance over a box.
 
-        Bounded by the farthest box corner from the set's points on a fine arc grid plus the
-        grid's chord error.
+        The distance to any one point of the set bounds the distance to the set, and the
+        distance from a point to a box is maximised at a corner, so the minimum over set points
+        of the corner maximum is an upper bound; we use a grid of 1442 set points.
         """
         lo, hi = self._check_box(low, high)
         corners = np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(3, -1).T
         pts = self._samples_for_bounds()
-        dmax = np.max(np.linalg.norm(corners[:, None, :] - pts[None], axis=2))
+        dmax = np.min(np.max(np.linalg.norm(corners[:, None, :] - pts[None], axis=2), axis=0))
         return float(dmax)
 
     def to_dict(self) -> dict[str, Any]:

@@ -65,7 +65,9 @@ def as_control(actions: ArrayLike, control_dim: int) -> FloatArray:
         raise ConfigError(f"actions: must be a list of control values (got {actions!r})") from None
     if arr.ndim == 1:
         arr = arr[:, None] if control_dim == 1 else arr[None, :]
-    if arr.ndim != 2 or arr.shape[0] == 0:
+    if arr.ndim != 2:
+        raise ConfigError(f"actions: expected shape (k,) or (k, m), got {arr.shape}")
+    if arr.shape[0] == 0:
         raise ConfigError("actions: the action set is empty; pass e.g. [-1.0, 1.0]")
     if arr.shape[1] != control_dim:
         raise ConfigError(
@@ -103,7 +105,7 @@ class LinearSystem:
             )
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
             raise ConfigError("A: A and B must be finite")
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise ConfigError(f"dt: must be > 0 seconds (got {dt!r}); pass e.g. 0.05")
         self.A = a
         self.B = b
