@@ -218,13 +218,6 @@ def test_collision_after_reach_counts_as_reached_but_not_stable() -> None:
     assert plain.success_rate == res.success_rate == 1.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG (evaluation.py): with stability=True an episode that reaches the target and "
-    "later leaves the task's state_bounds (or goes non-finite) is recorded as "
-    "'out_of_bounds' and loses its success, while a collision after the reach keeps it; "
-    "the success rate then depends on whether stability is measured",
-)
 def test_out_of_bounds_after_reach_keeps_success_with_stability() -> None:
     env = integrator_env(state_bounds=Box([-10.0], [4.0]))
     plain = evaluate(always(RIGHT), env, starts=starts(0.2), stability=False)
@@ -324,11 +317,6 @@ def test_bad_n_episodes(n: Any) -> None:
         evaluate(always(STAY), integrator_env(), n_episodes=n)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG (evaluation.py): n_episodes=None / nan raise TypeError / ValueError from "
-    "int(n_episodes) instead of a ConfigError naming n_episodes",
-)
 @pytest.mark.parametrize("n", [None, math.nan])
 def test_bad_n_episodes_none_or_nan(n: Any) -> None:
     with pytest.raises(ConfigError, match="n_episodes"):

@@ -111,7 +111,8 @@ def test_spt_r_max_rules(horizon, gamma):
     d_max = task.distance_bound
     lemma1 = SPTReward(gamma=gamma, r_max_rule="lemma1")
     lemma1.bind(task)
-    assert lemma1.r_max == r_max_monotonicity_bound(d_max, gamma, horizon)
+    # Lemma 1's bound is 0 for T = 1; the reward keeps r_max >= d_max > 0
+    assert lemma1.r_max == max(r_max_monotonicity_bound(d_max, gamma, horizon), d_max)
     eq8 = SPTReward(gamma=gamma, r_max_rule="eq8")
     eq8.bind(task)
     assert eq8.r_max == r_max_lower_bound(d_max, gamma, horizon)

@@ -30,6 +30,7 @@ import math
 import os
 import time
 import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -149,7 +150,10 @@ class DGPQConfig:
             vec = getattr(self, name)
             if vec is None:
                 continue
-            arr = np.asarray(vec, dtype=np.float64)
+            try:
+                arr = np.asarray(vec, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{name}: must be a list of numbers (got {vec!r})") from None
             if arr.ndim != 1 or not np.all(np.isfinite(arr)):
                 raise ConfigError(f"{name}: must be a finite 1-D vector (got {vec!r})")
             if name == "obs_scale" and (np.any(arr < 0) or not np.any(arr > 0)):
@@ -439,7 +443,7 @@ class SPTDGPQ:
             ``(actions, None)``: a 0-d array for one observation, ``(n,)`` for a batch.
         """
         obs = np.asarray(observation, dtype=np.float64)
-        if obs.shape[-1] != self.obs_dim or obs.ndim not in (1, 2):
+        if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
             raise ConfigError(
                 f"observation: expected shape ({self.obs_dim},) or (n, {self.obs_dim}), "
                 f"got {obs.shape}"
@@ -665,12 +669,22 @@ class SPTDGPQ:
             SaveFileError: Missing, corrupt, foreign or newer-format file.
         """
         meta, arrays = _read_save(Path(path))
+        required = ("config", "n_actions", "obs_dim", "obs_scale", "obs_offset")
+        missing = [k for k in (*required, "reward_scale", "v_max") if k not in meta]
+        if missing:
+            raise SaveFileError(f"{path}: metadata.json lacks {missing}; re-save the agent")
         if env is None:
             if not meta.get("env_id"):
                 raise SaveFileError(
                     "env: the saved agent has no registered env id; pass env= to load()"
                 )
-            env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+            try:
+                env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+            except gym.error.Error as exc:
+                raise SaveFileError(
+                    f"env: cannot re-make {meta['env_id']!r} ({exc}); import the package that "
+                    "registers it or pass env= to load()"
+                ) from None
         try:
             config = DGPQConfig.from_dict(meta["config"])
         except (ConfigError, TypeError) as exc:
@@ -772,7 +786,7 @@ def _read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         raise SaveFileError(f"{path}: not a zip file or truncated; re-save the agent") from None
     except (UnicodeDecodeError, json.JSONDecodeError):
         raise SaveFileError(f"{path}: metadata.json is corrupt; re-save the agent") from None
-    except (OSError, zipfile.LargeZipFile, EOFError) as exc:
+    except (OSError, zipfile.LargeZipFile, EOFError, zlib.error, RuntimeError) as exc:
         raise SaveFileError(f"{path}: unreadable ({exc}); re-save the agent") from None
     if not isinstance(meta, dict) or meta.get("format") != SAVE_FORMAT:
         raise SaveFileError(
@@ -781,7 +795,9 @@ def _read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             else f"{path}: not an spt-dgpq agent file"
         )
     version = meta.get("format_version")
-    if not isinstance(version, int) or version > SAVE_VERSION:
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise SaveFileError(f"{path}: invalid format_version {version!r}; re-save the agent")
+    if version > SAVE_VERSION:
         raise SaveFileError(
             f"{path}: format version {version!r} is newer than this library's {SAVE_VERSION}; "
             "upgrade spt-dgpq to load it"
@@ -789,7 +805,7 @@ def _read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     try:
         with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise SaveFileError(f"{path}: arrays.npz is corrupt ({exc}); re-save the agent") from None
     return meta, arrays
 

@@ -781,7 +781,10 @@ def envs(as_json: bool) -> None:
     for env_id in ids:
         try:
             env = make_env(env_id)
-        except ConfigError:
+        except ConfigError as exc:
+            if env_id in BENCHMARK_IDS:
+                raise
+            click.echo(f"note: skipping {env_id} ({_one_line(exc)})", err=True)
             continue
         table[env_id] = env_settings(env)
         env.close()

@@ -132,7 +132,11 @@ def evaluate(
         if starts.ndim != 2 or starts.shape[1] != inner.task.dim:
             raise ConfigError(f"starts: expected shape (n, {inner.task.dim}), got {starts.shape}")
         n_episodes = starts.shape[0]
-    if isinstance(n_episodes, bool) or int(n_episodes) != n_episodes or n_episodes < 1:
+    if (
+        isinstance(n_episodes, bool)
+        or not isinstance(n_episodes, (int, np.integer))
+        or n_episodes < 1
+    ):
         raise ConfigError(f"n_episodes: must be an integer >= 1 (got {n_episodes!r})")
     if stability is None:
         stability = type(inner).__name__ == "InvertedPendulumEnv"
@@ -160,19 +164,17 @@ def evaluate(
                     left_after_reach = True
                 reason = info["termination_reason"]
                 if terminated or truncated:
-                    if reason == "unsafe":
+                    if reach is not None:
+                        # reached first; a later ending (only possible when running past the
+                        # first reach for the stable rate) makes it unstable, not a failure
+                        outcome = "success"
+                        if reason in ("unsafe", "non_finite", "out_of_bounds"):
+                            left_after_reach = True
+                    elif reason == "unsafe":
                         outcome = "collision"
                     elif reason in ("non_finite", "out_of_bounds"):
                         outcome = reason
-                    elif reach is not None:
-                        outcome = "success"
                     break
-            if outcome == "collision" and reach is not None and not stability:
-                outcome = "success"  # cannot happen with terminate_on_target
-            if stability and outcome == "collision" and reach is not None:
-                # reached first, collided later: reach counts, not stable
-                outcome = "success"
-                left_after_reach = True
             stable = (reach is not None and not left_after_reach) if stability else None
             records.append(
                 EpisodeRecord(

@@ -123,7 +123,10 @@ class SPTReward:
         """Derive ``r_max`` from the task when not given."""
         if self._r_max_arg is None:
             rule = r_max_monotonicity_bound if self.r_max_rule == "lemma1" else r_max_lower_bound
-            self.r_max = rule(task.distance_bound, self.gamma, task.horizon)
+            # Lemma 1's bound is 0 for T = 1 (nothing to order); keep r_max positive
+            self.r_max = max(
+                rule(task.distance_bound, self.gamma, task.horizon), task.distance_bound
+            )
 
     def reset(self, d_target: float, d_unsafe: float) -> None:
         """``r_prev <- -d_target(s_0)``."""
