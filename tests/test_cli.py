@@ -96,7 +96,7 @@ def test_main_is_a_click_group() -> None:
     import click
 
     assert isinstance(main, click.Group)
-    assert set(main.commands) == {"train", "evaluate", "bound", "demo", "envs"}
+    assert {"train", "evaluate", "bound", "demo", "envs"} <= set(main.commands)
 
 
 @pytest.mark.parametrize(

@@ -48,11 +48,20 @@ from spt_dgpq.gp import RBFKernel, SparseOnlineGP
 from spt_dgpq.qtable import LipschitzQTable
 from spt_dgpq.rewards import SPTReward
 
-__all__ = ["BENCHMARK_DEFAULTS", "SPTDGPQ", "DGPQConfig", "TrainingStats"]
+__all__ = ["BENCHMARK_DEFAULTS", "CHECKPOINT_FILE", "SPTDGPQ", "DGPQConfig", "TrainingStats"]
 
 FloatArray = NDArray[np.float64]
 SAVE_FORMAT = "spt-dgpq-agent"
 SAVE_VERSION = 1
+#: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
+CHECKPOINT_FILE = "checkpoint.zip"
+_BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
+    "PCG64": np.random.PCG64,
+    "PCG64DXSM": np.random.PCG64DXSM,
+    "MT19937": np.random.MT19937,
+    "Philox": np.random.Philox,
+    "SFC64": np.random.SFC64,
+}
 
 Callback = Callable[["SPTDGPQ"], bool | None]
 
@@ -81,7 +90,14 @@ class DGPQConfig:
         obs_scale: Per-observation-component feature scale ``(obs_dim,)``, each ``>= 0`` (0
             drops a component, e.g. ``r_prev``); ``None`` derives ``1 / width`` of the task's
             characteristic box (see :func:`default_obs_scale`).
-        obs_offset: Feature offset ``(obs_dim,)``; ``None`` = zeros.
+        obs_offset: Feature offset ``(obs_dim,)``; ``None`` = the characteristic box's lower
+            corner (features are translation invariant, so this only affects readability).
+        state_scale: Scale of the *state* components only ``(d,)`` (used when ``obs_scale``
+            is ``None``); the reward's extra components (``r_prev``) get ``extra_scale``.
+        extra_scale: Scale of the extra components; ``None`` = ``1 / d_max``; ``0`` drops
+            them. Under the SPT reward ``r_prev`` changes the normalised value by at most
+            ``d_max sum_t gamma^t / r_max`` (``<= gamma^T`` with Eq. 8's ``r_max``), so
+            dropping it trades a bounded bias for one dimension less to explore.
         reward_scale: Divides rewards; ``None`` = ``r_max`` for the SPT reward, else ``d_max``.
         v_max: Optimistic value bound in normalised units; ``None`` = 1 for the SPT reward
             (``r_max`` is paid once and the episode ends; every other reward is ``<= 0``), else
@@ -102,6 +118,8 @@ class DGPQConfig:
     metric: Literal["l1", "l2", "linf"] = "l1"
     obs_scale: tuple[float, ...] | None = None
     obs_offset: tuple[float, ...] | None = None
+    state_scale: tuple[float, ...] | None = None
+    extra_scale: float | None = None
     reward_scale: float | None = None
     v_max: float | None = None
 
@@ -146,7 +164,9 @@ class DGPQConfig:
                 raise ConfigError(f"length_scale: must be > 0 and finite (got {ls!r})")
         if isinstance(ls, list):
             object.__setattr__(self, "length_scale", tuple(float(v) for v in ls))
-        for name in ("obs_scale", "obs_offset"):
+        if self.extra_scale is not None:
+            num("extra_scale", 0.0, strict=False)
+        for name in ("obs_scale", "obs_offset", "state_scale"):
             vec = getattr(self, name)
             if vec is None:
                 continue
@@ -156,10 +176,9 @@ class DGPQConfig:
                 raise ConfigError(f"{name}: must be a list of numbers (got {vec!r})") from None
             if arr.ndim != 1 or not np.all(np.isfinite(arr)):
                 raise ConfigError(f"{name}: must be a finite 1-D vector (got {vec!r})")
-            if name == "obs_scale" and (np.any(arr < 0) or not np.any(arr > 0)):
+            if name in ("obs_scale", "state_scale") and (np.any(arr < 0) or not np.any(arr > 0)):
                 raise ConfigError(
-                    f"obs_scale: components must be >= 0 (0 ignores one) and not all 0 "
-                    f"(got {vec!r})"
+                    f"{name}: components must be >= 0 (0 ignores one) and not all 0 (got {vec!r})"
                 )
             object.__setattr__(self, name, tuple(float(v) for v in arr))
         if self.reward_scale is not None:
@@ -186,15 +205,35 @@ class DGPQConfig:
 
 #: Per-benchmark defaults, tuned once (see ``docs/learner.md``); passed arguments override.
 BENCHMARK_DEFAULTS: dict[str, dict[str, Any]] = {
-    "spt_dgpq/DCMotor-v0": {},
-    "spt_dgpq/AircraftPitch-v0": {},
-    "spt_dgpq/InvertedPendulum-v0": {},
+    # features in rough "steps of control" units (theta, theta_dot, i), r_prev dropped
+    "spt_dgpq/DCMotor-v0": {
+        "state_scale": (20.0, 2.0, 1.0),
+        "extra_scale": 0.0,
+        "lipschitz": 0.05,
+        "length_scale": 1.0,
+    },
+    "spt_dgpq/AircraftPitch-v0": {
+        "state_scale": (0.5, 3.0, 1.0),
+        "extra_scale": 0.0,
+        "lipschitz": 4.0,
+    },
+    "spt_dgpq/InvertedPendulum-v0": {
+        "state_scale": (20.0, 20.0, 3.0),
+        "extra_scale": 0.0,
+        "lipschitz": 0.1,
+        "length_scale": 1.0,
+    },
 }
 
 
 @dataclass
 class TrainingStats:
-    """Counters of a training run (all cumulative)."""
+    """Counters of a training run (all cumulative).
+
+    ``non_finite`` and ``out_of_bounds`` count the episodes that the environment ended because
+    the dynamics produced NaN/inf or left the task's declared ``state_bounds``; training goes
+    on with a fresh episode after either.
+    """
 
     timesteps: int = 0
     episodes: int = 0
@@ -205,6 +244,7 @@ class TrainingStats:
     successful_updates: int = 0
     resets: int = 0
     non_finite: int = 0
+    out_of_bounds: int = 0
     wall_time: float = 0.0
     recent_reach_times: list[int] = field(default_factory=list)
 
@@ -307,7 +347,7 @@ class SPTDGPQ:
             raise ConfigError("env: SPT-DGPQ needs a 1-D Box observation space")
         self.env = env
         self.env_id, self.env_kwargs = _env_id(env)
-        base = dict(BENCHMARK_DEFAULTS.get(self.env_id or "", {}))
+        base = dict(_benchmark_defaults(env, self.env_id))
         cfg = asdict(config) if config is not None else {}
         if config is None:
             cfg.update(base)
@@ -343,6 +383,16 @@ class SPTDGPQ:
         offset = np.zeros(self.obs_dim)
         if self._ra_env is not None:
             scale, offset = default_obs_scale(self._ra_env)
+        n_state = self._ra_env.task.dim if self._ra_env is not None else self.obs_dim
+        if cfg.state_scale is not None:
+            if len(cfg.state_scale) != n_state:
+                raise ConfigError(
+                    f"state_scale: needs {n_state} components to match the state "
+                    f"(got {len(cfg.state_scale)})"
+                )
+            scale[:n_state] = cfg.state_scale
+        if cfg.extra_scale is not None:
+            scale[n_state:] = cfg.extra_scale
         if cfg.obs_scale is not None:
             scale = np.asarray(cfg.obs_scale, dtype=np.float64)
         if cfg.obs_offset is not None:
@@ -457,6 +507,11 @@ class SPTDGPQ:
         return np.array([self._greedy(row, rng) for row in q], dtype=np.int64), None
 
     # ------------------------------------------------------------------ learning
+    #: Step count at which the current (or checkpointed) :meth:`learn` call ends.
+    target_timesteps: int | None = None
+    #: Checkpoint interval of the current (or checkpointed) :meth:`learn` call.
+    checkpoint_every: int | None = None
+
     def learn(
         self,
         total_timesteps: int,
@@ -465,37 +520,92 @@ class SPTDGPQ:
         log_dir: str | os.PathLike[str] | None = None,
         log_interval: int = 1000,
         reset_num_timesteps: bool = True,
+        checkpoint_every: int | None = None,
+        checkpoint_path: str | os.PathLike[str] | None = None,
     ) -> SPTDGPQ:
         """Run DGPQ for ``total_timesteps`` environment steps.
+
+        Checkpoints are taken at episode boundaries: once ``checkpoint_every`` steps have
+        passed since the last one, the checkpoint is written (atomically) when the current
+        episode ends, before the next reset. It holds the full learner state (table, GPs,
+        tie-breaking generator, counters, statistics) and the environment's ``np_random``
+        state, so no mid-episode environment state is needed: :meth:`load_checkpoint`
+        followed by ``learn(agent.target_timesteps - agent.num_timesteps,
+        reset_num_timesteps=False)`` continues exactly as the uninterrupted run would have
+        (same actions, same final table and GPs). Wrappers that keep state across episodes
+        (other than Gymnasium's passive checkers) are not captured.
 
         Args:
             total_timesteps: Number of environment steps (``m`` of Algorithm 1).
             callback: Called as ``callback(agent)`` after every step; returning ``False``
                 stops training.
             progress_bar: Show a tqdm progress bar.
-            log_dir: Write ``progress.csv`` (one row per ``log_interval`` steps) here.
+            log_dir: Write ``progress.csv`` (one row whenever the step counter is a multiple
+                of ``log_interval``, plus a final row) here; with
+                ``reset_num_timesteps=False`` rows are appended to an existing file.
             log_interval: Steps between log rows.
             reset_num_timesteps: Start the step counter at 0 (``False`` continues).
+            checkpoint_every: Take a checkpoint at the first episode end after this many steps
+                (``None``: no checkpoints).
+            checkpoint_path: The checkpoint file (overwritten each time); default
+                ``log_dir/checkpoint.zip``.
 
         Returns:
             ``self``.
+
+        Raises:
+            ConfigError: Invalid arguments (named).
         """
         if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, (int, np.integer)):
             raise ConfigError(f"total_timesteps: must be an integer (got {total_timesteps!r})")
         if total_timesteps < 0:
             raise ConfigError(f"total_timesteps: must be >= 0 (got {total_timesteps})")
-        if log_interval < 1:
-            raise ConfigError(f"log_interval: must be >= 1 (got {log_interval})")
+        if (
+            isinstance(log_interval, bool)
+            or not isinstance(log_interval, (int, np.integer))
+            or log_interval < 1
+        ):
+            raise ConfigError(f"log_interval: must be an integer >= 1 (got {log_interval!r})")
+        ckpt_path: Path | None = None
+        if checkpoint_every is not None:
+            if (
+                isinstance(checkpoint_every, bool)
+                or not isinstance(checkpoint_every, (int, np.integer))
+                or checkpoint_every < 1
+            ):
+                raise ConfigError(
+                    f"checkpoint_every: must be an integer >= 1 steps (got {checkpoint_every!r})"
+                )
+            if checkpoint_path is None and log_dir is None:
+                raise ConfigError(
+                    "checkpoint_path: needed with checkpoint_every (or pass log_dir to use "
+                    "log_dir/checkpoint.zip)"
+                )
+            ckpt_path = Path(checkpoint_path or Path(log_dir or ".") / CHECKPOINT_FILE)
+        elif checkpoint_path is not None:
+            raise ConfigError("checkpoint_path: given without checkpoint_every; pass both")
         if reset_num_timesteps:
             self.num_timesteps = 0
-        logger = _Logger(log_dir, self.tensorboard_log, self.verbose)
+        self.target_timesteps = self.num_timesteps + int(total_timesteps)
+        self.checkpoint_every = None if checkpoint_every is None else int(checkpoint_every)
+        logger = _Logger(
+            log_dir, self.tensorboard_log, self.verbose, append=not reset_num_timesteps
+        )
         bar = None
         if progress_bar:
             from tqdm.auto import tqdm
 
             bar = tqdm(total=int(total_timesteps), unit="step", desc="SPT-DGPQ")
         try:
-            self._run(int(total_timesteps), callback, logger, bar, log_interval)
+            self._run(
+                int(total_timesteps),
+                callback,
+                logger,
+                bar,
+                int(log_interval),
+                ckpt_path,
+                None if checkpoint_every is None else int(checkpoint_every),
+            )
         finally:
             if bar is not None:
                 bar.close()
@@ -517,6 +627,8 @@ class SPTDGPQ:
         logger: _Logger,
         bar: Any,
         log_interval: int,
+        ckpt_path: Path | None = None,
+        ckpt_every: int | None = None,
     ) -> None:
         env = self._step_env
         table = self.table
@@ -531,6 +643,7 @@ class SPTDGPQ:
         stats = self.stats
         start = time.perf_counter()
         wall0 = stats.wall_time
+        next_ckpt = None if ckpt_every is None else self.num_timesteps + ckpt_every
         if self._needs_reset or self._obs is None:
             self._obs = self._reset_env()
             self._needs_reset = False
@@ -576,6 +689,8 @@ class SPTDGPQ:
                     stats.collisions += 1
                 elif reason == "non_finite":
                     stats.non_finite += 1
+                elif reason == "out_of_bounds":
+                    stats.out_of_bounds += 1
                 if info.get("is_success"):
                     stats.successes += 1
                     stats.recent_reach_times.append(int(info.get("reach_time") or 0))
@@ -583,6 +698,11 @@ class SPTDGPQ:
                     stats.recent_reach_times.append(-1)
                 if len(stats.recent_reach_times) > 1000:
                     del stats.recent_reach_times[:-100]
+                if next_ckpt is not None and ckpt_every is not None and ckpt_path is not None:
+                    if self.num_timesteps >= next_ckpt:
+                        stats.wall_time = wall0 + time.perf_counter() - start
+                        self.save_checkpoint(ckpt_path)
+                        next_ckpt = self.num_timesteps + ckpt_every
                 obs_next = self._reset_env()
                 f = (obs_next - offset) * scale
                 q = table.values(f)
@@ -593,7 +713,7 @@ class SPTDGPQ:
                 self._obs = np.asarray(obs2, dtype=np.float64)
             if bar is not None and done_steps % 500 == 0:
                 bar.update(500)
-            if done_steps % log_interval == 0 or done_steps == total:
+            if self.num_timesteps % log_interval == 0 or done_steps == total:
                 stats.wall_time = wall0 + time.perf_counter() - start
                 logger.write(stats.as_row(self))
             if callback is not None and callback(self) is False:
@@ -634,6 +754,33 @@ class SPTDGPQ:
         Returns:
             The written path.
         """
+        return self._write_zip(path, self._metadata())
+
+    def save_checkpoint(self, path: str | os.PathLike[str]) -> Path:
+        """Write a resumable checkpoint (a :meth:`save` file plus the resumption state).
+
+        Only valid at an episode boundary (as :meth:`learn` calls it): besides the learner
+        state it records the environment's ``np_random`` bit-generator state, the step target
+        of the current :meth:`learn` call and the checkpoint interval. The file is also a
+        valid model for :meth:`load`.
+
+        Args:
+            path: Target file; ``.zip`` is appended if missing.
+
+        Returns:
+            The written path.
+        """
+        meta = self._metadata()
+        meta["checkpoint"] = {
+            "resume_at": "episode_boundary",
+            "target_timesteps": self.target_timesteps,
+            "checkpoint_every": self.checkpoint_every,
+            "episode_started": self._episode_started,
+            "env_rng_state": _jsonable(self.env.unwrapped.np_random.bit_generator.state),
+        }
+        return self._write_zip(path, meta)
+
+    def _write_zip(self, path: str | os.PathLike[str], meta: dict[str, Any]) -> Path:
         p = Path(path)
         if p.suffix != ".zip":
             p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
@@ -644,7 +791,6 @@ class SPTDGPQ:
         for i, gp in enumerate(self.gps):
             for key, value in gp.state_dict().items():
                 _split(f"gp{i}/{key}", value, arrays, scalars)
-        meta = self._metadata()
         meta["scalars"] = scalars
         import io
 
@@ -669,6 +815,77 @@ class SPTDGPQ:
             SaveFileError: Missing, corrupt, foreign or newer-format file.
         """
         meta, arrays = _read_save(Path(path))
+        return cls._from_saved(meta, arrays, path, env)
+
+    @classmethod
+    def load_checkpoint(
+        cls, path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None
+    ) -> SPTDGPQ:
+        """Load a checkpoint written by :meth:`save_checkpoint` (e.g. by ``learn``).
+
+        Restores the learner and the environment's ``np_random`` state; the next
+        :meth:`learn` call starts a fresh episode. Continue the interrupted run with
+        ``agent.learn(agent.target_timesteps - agent.num_timesteps,
+        reset_num_timesteps=False, checkpoint_every=agent.checkpoint_every, ...)``.
+
+        Args:
+            path: The checkpoint file.
+            env: The env to attach (must be the one the checkpoint was taken on); ``None``
+                re-makes it from the saved env id and kwargs.
+
+        Raises:
+            SaveFileError: Missing, corrupt, foreign or newer-format file, a plain model file
+                (no checkpoint state), or an env that differs from the checkpoint's.
+        """
+        meta, arrays = _read_save(Path(path))
+        ck = meta.get("checkpoint")
+        if not isinstance(ck, dict):
+            raise SaveFileError(
+                f"{path}: a model file, not a checkpoint (no resumption state); pass a file "
+                "written with checkpoint_every / --checkpoint-every"
+            )
+        agent = cls._from_saved(meta, arrays, path, env)
+        if meta.get("env_id") and agent.env_id and meta["env_id"] != agent.env_id:
+            raise SaveFileError(
+                f"env: the checkpoint was taken on {meta['env_id']!r}, not {agent.env_id!r}; "
+                "pass the same env (or env=None)"
+            )
+        if agent.env_id and json.loads(json.dumps(_jsonable(agent.env_kwargs))) != meta.get(
+            "env_kwargs", {}
+        ):
+            raise SaveFileError(
+                "env: its kwargs differ from the checkpoint's; pass the same env (or env=None)"
+            )
+        try:
+            target = ck["target_timesteps"]
+            every = ck.get("checkpoint_every")
+            for name, value in (("target_timesteps", target), ("checkpoint_every", every)):
+                if value is not None and (
+                    isinstance(value, bool) or not isinstance(value, int) or value < 0
+                ):
+                    raise ValueError(f"{name} {value!r}")
+            state = ck["env_rng_state"]
+            bitgen = _BIT_GENERATORS[state["bit_generator"]]()
+            bitgen.state = state
+            episode_started = bool(ck.get("episode_started", True))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SaveFileError(f"{path}: corrupt checkpoint state ({exc})") from None
+        agent.env.unwrapped.np_random = np.random.Generator(bitgen)
+        agent.target_timesteps = target
+        agent.checkpoint_every = every
+        agent._episode_started = episode_started
+        agent._needs_reset = True
+        agent._obs = None
+        return agent
+
+    @classmethod
+    def _from_saved(
+        cls,
+        meta: dict[str, Any],
+        arrays: dict[str, np.ndarray],
+        path: str | os.PathLike[str],
+        env: gym.Env[Any, Any] | None,
+    ) -> SPTDGPQ:
         required = ("config", "n_actions", "obs_dim", "obs_scale", "obs_offset")
         missing = [k for k in (*required, "reward_scale", "v_max") if k not in meta]
         if missing:
@@ -724,6 +941,23 @@ class SPTDGPQ:
 
 
 # ---------------------------------------------------------------------- helpers
+_CLASS_IDS = {
+    "DCMotorEnv": "spt_dgpq/DCMotor-v0",
+    "AircraftPitchEnv": "spt_dgpq/AircraftPitch-v0",
+    "InvertedPendulumEnv": "spt_dgpq/InvertedPendulum-v0",
+}
+
+
+def _benchmark_defaults(env: gym.Env[Any, Any], env_id: str | None) -> dict[str, Any]:
+    """Registered defaults by env id, else by benchmark class (plain instances)."""
+    if env_id in BENCHMARK_DEFAULTS:
+        return BENCHMARK_DEFAULTS[env_id]
+    inner = env.unwrapped
+    if type(inner).__module__ == "spt_dgpq.envs.benchmarks":
+        return BENCHMARK_DEFAULTS.get(_CLASS_IDS.get(type(inner).__name__, ""), {})
+    return {}
+
+
 def _only_passive_wrappers(env: gym.Env[Any, Any]) -> bool:
     from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
 
@@ -818,16 +1052,20 @@ class _Logger:
         log_dir: str | os.PathLike[str] | None,
         tb_dir: str | os.PathLike[str] | None,
         verbose: int,
+        append: bool = False,
     ) -> None:
         self.verbose = verbose
         self._file: Any = None
         self._writer: Any = None
         self._tb: Any = None
+        self._header_done = False
         if log_dir is not None:
             d = Path(log_dir)
             d.mkdir(parents=True, exist_ok=True)
             self._path = d / "progress.csv"
-            self._file = open(self._path, "w", newline="")
+            has_rows = append and self._path.is_file() and self._path.stat().st_size > 0
+            self._file = open(self._path, "a" if has_rows else "w", newline="")
+            self._header_done = has_rows
         if tb_dir is not None:
             try:
                 from tensorboardX import SummaryWriter
@@ -841,7 +1079,8 @@ class _Logger:
         if self._file is not None:
             if self._writer is None:
                 self._writer = csv.DictWriter(self._file, fieldnames=list(row))
-                self._writer.writeheader()
+                if not self._header_done:
+                    self._writer.writeheader()
             self._writer.writerow(row)
             self._file.flush()
         if self._tb is not None:
