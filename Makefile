@@ -1,25 +1,32 @@
 # Two commands on a fresh machine with Python >= 3.10 and pip:
 #   make demo   set up .venv and run the main job on a small default
-#   make test   set up .venv and run lint, format check, mypy and the whole test suite
+#   make test   set up .venv (with the dev/test extras) and run lint, format check, mypy, tests
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+CORE := $(VENV)/.installed-core
+DEV := $(VENV)/.installed-dev
 
 .PHONY: demo test setup clean
 
-$(STAMP): pyproject.toml
+$(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,stl]"
-	touch $(STAMP)
 
-setup: $(STAMP)
+$(CORE): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(CORE)
 
-demo: $(STAMP)
-	$(BIN)/spt-dgpq demo
+$(DEV): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e ".[dev,stl,ray,peers]"
+	touch $(DEV) $(CORE)
 
-test: $(STAMP)
+setup: $(DEV)
+
+demo: $(CORE)
+	$(BIN)/spt-dgpq reproduce --quick --out runs/quick
+
+test: $(DEV)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy src

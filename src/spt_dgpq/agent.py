@@ -215,7 +215,8 @@ BENCHMARK_DEFAULTS: dict[str, dict[str, Any]] = {
     "spt_dgpq/AircraftPitch-v0": {
         "state_scale": (0.5, 3.0, 1.0),
         "extra_scale": 0.0,
-        "lipschitz": 4.0,
+        "lipschitz": 8.0,
+        "noise_var": 0.01,
     },
     "spt_dgpq/InvertedPendulum-v0": {
         "state_scale": (20.0, 20.0, 3.0),
@@ -886,6 +887,25 @@ class SPTDGPQ:
         path: str | os.PathLike[str],
         env: gym.Env[Any, Any] | None,
     ) -> SPTDGPQ:
+        try:
+            return cls._restore(meta, arrays, path, env)
+        except SaveFileError:
+            raise
+        except (ConfigError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+            text = " ".join(str(exc).split())
+            raise SaveFileError(
+                f"{path}: corrupt or foreign metadata ({type(exc).__name__}: {text}); "
+                "re-save the agent"
+            ) from None
+
+    @classmethod
+    def _restore(
+        cls,
+        meta: dict[str, Any],
+        arrays: dict[str, np.ndarray],
+        path: str | os.PathLike[str],
+        env: gym.Env[Any, Any] | None,
+    ) -> SPTDGPQ:
         required = ("config", "n_actions", "obs_dim", "obs_scale", "obs_offset")
         missing = [k for k in (*required, "reward_scale", "v_max") if k not in meta]
         if missing:
@@ -895,6 +915,10 @@ class SPTDGPQ:
                 raise SaveFileError(
                     "env: the saved agent has no registered env id; pass env= to load()"
                 )
+            if not isinstance(meta["env_id"], str) or not isinstance(
+                meta.get("env_kwargs", {}), dict
+            ):
+                raise SaveFileError(f"{path}: metadata.json has an invalid env_id / env_kwargs")
             try:
                 env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
             except gym.error.Error as exc:
@@ -916,6 +940,15 @@ class SPTDGPQ:
         agent.obs_offset = np.asarray(meta["obs_offset"], dtype=np.float64)
         agent.reward_scale = float(meta["reward_scale"])
         agent.v_max = float(meta["v_max"])
+        for name, vec in (("obs_scale", agent.obs_scale), ("obs_offset", agent.obs_offset)):
+            if vec.shape != (agent.obs_dim,) or not np.all(np.isfinite(vec)):
+                raise SaveFileError(
+                    f"{path}: metadata.json {name} is not a finite ({agent.obs_dim},) vector"
+                )
+        if not (math.isfinite(agent.reward_scale) and agent.reward_scale > 0):
+            raise SaveFileError(f"{path}: metadata.json reward_scale must be finite and > 0")
+        if not math.isfinite(agent.v_max):
+            raise SaveFileError(f"{path}: metadata.json v_max must be finite")
         scalars = meta.get("scalars", {})
         try:
             agent.table.load_state_dict(_join("table/", arrays, scalars))

@@ -11,7 +11,10 @@ Commands:
   Lemma 2's ``eps_rec`` (Eq. 12);
 * ``spt-dgpq demo``: the main job on a small default (random policy vs. a short SPT-DGPQ
   training on the three benchmarks, as a Markdown table);
-* ``spt-dgpq envs``: the registered benchmarks with their default settings.
+* ``spt-dgpq envs``: the registered benchmarks with their default settings;
+* ``spt-dgpq reproduce``: the paper's Table II (SPT-DGPQ, phi-reward, d-reward and a DQN
+  peer on the three benchmarks over several seeds) with figures, in parallel and resumable
+  (see :mod:`spt_dgpq.reproduce`).
 
 Every user error (:class:`~spt_dgpq.ConfigError`, :class:`~spt_dgpq.SaveFileError`, bad
 options) prints one line ``error: <message>`` to stderr and exits with code 2, without a
@@ -65,6 +68,7 @@ REWARDS = ("spt", "phi", "distance")
 
 _MODEL_FILE = "model.zip"
 _STATS_FILE = "train_stats.json"
+_CHECKPOINT_FILE = "checkpoint.zip"
 _EVAL_DIR = "eval"
 
 
@@ -437,6 +441,24 @@ def main() -> None:
     show_default=True,
     help="Steps between progress.csv rows.",
 )
+@click.option(
+    "--checkpoint-every",
+    type=click.IntRange(min=1),
+    default=None,
+    metavar="N",
+    help="Write RUN_DIR/checkpoint.zip (atomically) at the first episode end after every N "
+    "steps, so that --resume can continue the run.",
+)
+@click.option(
+    "--resume",
+    "resume_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    metavar="RUN_DIR",
+    help="Continue an interrupted run from RUN_DIR/checkpoint.zip to its total steps (the "
+    "settings come from RUN_DIR/config.json; --steps may raise the total). The result equals "
+    "the uninterrupted run's.",
+)
 def train(
     env_id: str,
     steps: int,
@@ -447,12 +469,17 @@ def train(
     env_kwargs: str | None,
     progress: bool | None,
     log_interval: int,
+    checkpoint_every: int | None = None,
+    resume_dir: Path | None = None,
 ) -> None:
     """Train SPT-DGPQ and write a run directory.
 
     The directory gets model.zip, config.json, versions.json, progress.csv and
-    train_stats.json.
+    train_stats.json (and checkpoint.zip with --checkpoint-every).
     """
+    if resume_dir is not None:
+        _resume_training(resume_dir, steps, checkpoint_every, progress)
+        return
     overrides = parse_overrides(settings)
     kwargs = parse_env_kwargs(env_kwargs)
     if reward == "spt" and "gamma" in overrides:
@@ -466,6 +493,9 @@ def train(
     run_dir = make_run_dir(out, env_id, "spt-dgpq", reward, seed)
     if (run_dir / _MODEL_FILE).exists():
         click.echo(f"note: overwriting the run in {run_dir}", err=True)
+    for stale in (_MODEL_FILE, _STATS_FILE, _CHECKPOINT_FILE):
+        # a fresh run: files of an earlier run here must not be mistaken for this one's
+        (run_dir / stale).unlink(missing_ok=True)
     settings_dict = env_settings(env)
     config: dict[str, Any] = {
         "command": "train",
@@ -476,6 +506,7 @@ def train(
         "seed": seed,
         "steps": steps,
         "log_interval": log_interval,
+        "checkpoint_every": checkpoint_every,
         "overrides": overrides,
         "learner": {
             "config": asdict(agent.config),
@@ -496,7 +527,27 @@ def train(
     }
     write_run_metadata(run_dir, config)
     show_bar = sys.stderr.isatty() if progress is None else progress
-    agent.learn(steps, progress_bar=show_bar, log_dir=run_dir, log_interval=log_interval)
+    agent.learn(
+        steps,
+        progress_bar=show_bar,
+        log_dir=run_dir,
+        log_interval=log_interval,
+        checkpoint_every=checkpoint_every,
+        checkpoint_path=None if checkpoint_every is None else run_dir / _CHECKPOINT_FILE,
+    )
+    _finish_training(agent, env, run_dir, env_id, reward, seed, steps)
+
+
+def _finish_training(
+    agent: Any,
+    env: gym.Env[Any, Any],
+    run_dir: Path,
+    env_id: str,
+    reward: str,
+    seed: int,
+    steps: int,
+) -> None:
+    """Save the model and the statistics of a finished training and print the summary."""
     model = agent.save(run_dir / _MODEL_FILE)
     stats = agent.get_stats()
     atomic_write_json(run_dir / _STATS_FILE, stats)
@@ -509,12 +560,111 @@ def train(
         f"  episodes    {stats['time/episodes']} ({stats['rollout/successes']} reached, "
         f"{stats['safety/collisions']} collisions)"
     )
+    faults = (int(agent.stats.non_finite), int(agent.stats.out_of_bounds))
+    if any(faults):
+        click.echo(
+            f"  dynamics    {faults[0]} episodes ended on NaN/inf states, {faults[1]} left the "
+            "state bounds (training continued)"
+        )
     click.echo(
         f"  table size  {stats['train/table_size']} points "
         f"({stats['train/successful_updates']} successful updates)"
     )
     click.echo(f"  model       {model}")
     click.echo(f"next: spt-dgpq evaluate {run_dir}")
+
+
+def _resume_training(
+    run_dir: Path, steps: int, checkpoint_every: int | None, progress: bool | None
+) -> None:
+    """``train --resume RUN_DIR``: continue from the checkpoint (or restart) to the total."""
+    from click.core import ParameterSource
+
+    from spt_dgpq.agent import SPTDGPQ
+    from spt_dgpq.experiment import trim_progress
+
+    ctx = click.get_current_context()
+    for name, flag in (
+        ("env_id", "--env"),
+        ("seed", "--seed"),
+        ("out", "--out"),
+        ("reward", "--reward"),
+        ("settings", "--set"),
+        ("env_kwargs", "--env-kwargs"),
+        ("log_interval", "--log-interval"),
+    ):
+        if ctx.get_parameter_source(name) not in (ParameterSource.DEFAULT, None):
+            raise ConfigError(
+                f"{flag}: cannot be combined with --resume (the run's config.json fixes it); "
+                "drop the option or start a new run"
+            )
+    cfg = read_run_config(run_dir)
+    env_id, reward = cfg.get("env_id"), cfg.get("reward", "spt")
+    kwargs, seed = cfg.get("env_kwargs") or {}, cfg.get("seed", 0)
+    overrides = cfg.get("overrides") or {}
+    log_interval = cfg.get("log_interval", 1000)
+    total = cfg.get("steps")
+    if (
+        not isinstance(env_id, str)
+        or not isinstance(reward, str)
+        or not isinstance(kwargs, dict)
+        or not isinstance(overrides, dict)
+        or any(
+            isinstance(v, bool) or not isinstance(v, int) or v < 0
+            for v in (seed, log_interval, total)
+        )
+    ):
+        raise ConfigError(
+            f"RUN_DIR: {run_dir}/config.json lacks valid env_id, reward, env_kwargs, seed, "
+            "steps or overrides; it was not written by `spt-dgpq train`"
+        )
+    assert isinstance(total, int) and isinstance(seed, int) and isinstance(log_interval, int)
+    every = cfg.get("checkpoint_every")
+    if ctx.get_parameter_source("steps") not in (ParameterSource.DEFAULT, None):
+        total = steps
+    if checkpoint_every is not None:
+        every = checkpoint_every
+    if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
+        raise ConfigError(f"RUN_DIR: {run_dir}/config.json has an invalid checkpoint_every")
+    env = make_env(env_id, reward, kwargs)
+    model_path = run_dir / _MODEL_FILE
+    if model_path.is_file():
+        done = SPTDGPQ.load(model_path, env=env)
+        if done.num_timesteps >= total:
+            env.close()
+            click.echo(
+                f"{run_dir} is complete ({done.num_timesteps} of {total} steps); nothing to do"
+            )
+            return
+    ckpt = run_dir / _CHECKPOINT_FILE
+    if ckpt.is_file():
+        agent = SPTDGPQ.load_checkpoint(ckpt, env=env)
+        if agent.num_timesteps > total:
+            raise ConfigError(
+                f"--steps: the checkpoint is at step {agent.num_timesteps}, beyond the requested "
+                f"total {total}; pass a larger --steps"
+            )
+        start = agent.num_timesteps
+        trim_progress(run_dir / "progress.csv", start)
+        click.echo(f"resuming {run_dir} from the checkpoint at step {start} of {total}")
+    else:
+        agent = _build_agent(env, seed, overrides)
+        start = 0
+        click.echo(f"no checkpoint in {run_dir}; training from the start ({total} steps)")
+    if cfg.get("steps") != total or cfg.get("checkpoint_every") != every:
+        cfg.update({"steps": total, "checkpoint_every": every})
+        write_run_metadata(run_dir, cfg)
+    show_bar = sys.stderr.isatty() if progress is None else progress
+    agent.learn(
+        total - start,
+        progress_bar=show_bar,
+        log_dir=run_dir,
+        log_interval=log_interval,
+        reset_num_timesteps=start == 0,
+        checkpoint_every=every,
+        checkpoint_path=None if every is None else ckpt,
+    )
+    _finish_training(agent, env, run_dir, env_id, reward, seed, total)
 
 
 @main.command()
@@ -767,6 +917,94 @@ def demo(steps: int, episodes: int, seed: int, out: Path) -> None:
     click.echo(f"wrote {out_dir / 'results.json'} ({elapsed:.1f} s)")
 
 
+def _sweep_echo(line: str) -> None:
+    click.echo(line, err=line.startswith("retry") or "FAILED" in line)
+
+
+@main.command(short_help="Run a sweep spec (grid/random x seeds) on a process pool or Ray.")
+@click.argument("spec", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--jobs",
+    "-j",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Concurrent runs [default: the CPU count (local), the Ray cluster's CPUs (ray)].",
+)
+@click.option(
+    "--backend",
+    type=click.Choice(["local", "ray"]),
+    default="local",
+    show_default=True,
+    help="local: a process pool; ray: Ray tasks (pip install 'spt-dgpq[ray]').",
+)
+@click.option(
+    "--address",
+    default=None,
+    metavar="ADDR",
+    help="Ray cluster address (--backend ray) [default: start a local Ray on loopback].",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Sweep directory [default: runs/sweep__<name>]; re-run the same command to resume.",
+)
+@click.option(
+    "--max-retries",
+    type=click.IntRange(min=0),
+    default=2,
+    show_default=True,
+    help="Retries of a run whose worker failed or died.",
+)
+def sweep(
+    spec: Path,
+    jobs: int | None,
+    backend: str,
+    address: str | None,
+    out: Path | None,
+    max_retries: int,
+) -> None:
+    """Run every point x seed of the sweep SPEC (.toml, .yaml or .json) and tabulate them.
+
+    Each run writes OUT/runs/<name>/ (config.json, model.zip, metrics.json, episodes.csv);
+    finished runs are never redone. At the end OUT gets results.csv, summary.csv and
+    summary.md (aggregated over seeds) and sweep_report.json. See spt_dgpq.sweep for the
+    spec format.
+    """
+    from spt_dgpq.sweep import load_spec, run_sweep
+
+    if address is not None and backend != "ray":
+        raise ConfigError("--address: only used with --backend ray")
+    parsed = load_spec(spec)
+    res = run_sweep(
+        parsed,
+        out,
+        backend=backend,
+        jobs=jobs,
+        address=address,
+        max_retries=max_retries,
+        echo=_sweep_echo,
+    )
+    click.echo("")
+    click.echo(res.files["summary.md"].read_text(encoding="utf-8").rstrip())
+    click.echo("")
+    click.echo(
+        f"{res.n_runs} runs ({res.n_skipped} already finished, {res.n_ran} run now) in "
+        f"{res.wall_time:.1f} s on {res.backend} with {res.jobs} jobs"
+    )
+    names = ", ".join(str(res.files[k]) for k in ("results.csv", "summary.csv", "summary.md"))
+    click.echo(f"wrote {names}")
+    if res.failed:
+        shown = ", ".join(f["run"] for f in res.failed[:3])
+        more = f" and {len(res.failed) - 3} more" if len(res.failed) > 3 else ""
+        _fail(
+            f"{len(res.failed)} of {res.n_runs} runs failed after {max_retries} retries "
+            f"({shown}{more}); see {res.files['sweep_report.json']}; re-run the same command "
+            "to retry them",
+            1,
+        )
+
+
 @main.command()
 @click.option("--json", "as_json", is_flag=True, help="Print the settings as JSON.")
 def envs(as_json: bool) -> None:
@@ -794,6 +1032,171 @@ def envs(as_json: bool) -> None:
     for env_id, s in table.items():
         for line in _settings_lines(env_id, s):
             click.echo(line)
+
+
+def _split_list(text: str | None) -> tuple[str, ...] | None:
+    if text is None:
+        return None
+    items = tuple(x.strip() for x in text.split(",") if x.strip())
+    return items
+
+
+@main.command(short_help="Reproduce the paper's Table II (+ a DQN peer) with figures.")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Output directory; re-running with it resumes [default: runs/reproduce, or "
+    "runs/reproduce-quick with --quick].",
+)
+@click.option(
+    "--seeds", type=click.IntRange(min=1), default=None, help="Training seeds [default: 5; 2]."
+)
+@click.option(
+    "--steps",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Training steps per run [default: 40000; 3000].",
+)
+@click.option(
+    "--episodes",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Held-out evaluation episodes per run [default: 1000; 100].",
+)
+@click.option(
+    "--jobs", type=click.IntRange(min=1), default=2, show_default=True, help="Worker processes."
+)
+@click.option(
+    "--quick",
+    is_flag=True,
+    help="Small smoke version (2 seeds, 3000 steps, 100 episodes; explicit options win).",
+)
+@click.option(
+    "--methods",
+    default=None,
+    metavar="LIST",
+    help="Comma-separated subset of spt-dgpq,phi-reward,d-reward,dqn [default: all; dqn only "
+    "if the [peers] extra is installed].",
+)
+@click.option(
+    "--benchmarks",
+    default=None,
+    metavar="LIST",
+    help="Comma-separated benchmark ids or short names (motor, pitch, pendulum) [default: all].",
+)
+@click.option(
+    "--seed", type=click.IntRange(min=0), default=0, show_default=True, help="First seed."
+)
+@click.option(
+    "--progress/--no-progress",
+    default=None,
+    help="Progress bar over finished runs [default: a bar on a terminal, otherwise one log "
+    "line per finished run].",
+)
+def reproduce(
+    out: Path | None,
+    seeds: int | None,
+    steps: int | None,
+    episodes: int | None,
+    jobs: int,
+    quick: bool,
+    methods: str | None,
+    benchmarks: str | None,
+    seed: int,
+    progress: bool | None,
+) -> None:
+    """Train and evaluate every method on every benchmark and print Table II.
+
+    Writes OUT/table2.md, table2.csv, results.json, config.json, figures/ and one run
+    directory per benchmark, method and seed; finished runs are skipped on a re-run.
+    """
+    from spt_dgpq.envs import BENCHMARK_IDS
+    from spt_dgpq.reproduce import ReproduceConfig, run_reproduction
+
+    bench = _split_list(benchmarks)
+    config = ReproduceConfig(
+        benchmarks=BENCHMARK_IDS if bench is None else bench,
+        methods=_split_list(methods),
+        seeds=seeds,
+        steps=steps,
+        eval_episodes=episodes,
+        seed=seed,
+        jobs=jobs,
+        quick=quick,
+    )
+    out_dir = (
+        out if out is not None else Path("runs/reproduce-quick" if quick else "runs/reproduce")
+    )
+    click.echo(
+        f"reproducing Table II into {out_dir}: {len(config.benchmarks)} benchmark(s), "
+        f"{config.seeds} seed(s) x {config.steps} steps, {config.eval_episodes} evaluation "
+        f"episodes per run, {jobs} job(s)",
+        err=True,
+    )
+    result = run_reproduction(
+        config, out_dir, progress=progress, echo=lambda line: click.echo(line, err=True)
+    )
+    click.echo(result["table_md"])
+    trained, skipped = len(result["trained"]), len(result["skipped"])
+    click.echo(
+        f"wrote {result['out_dir'] / 'table2.md'}, table2.csv, results.json, config.json and "
+        f"figures/ ({result['wall_time_s']:.1f} s; {trained} run(s) trained, {skipped} "
+        "finished run(s) reused)"
+    )
+
+
+@main.command("case-study", short_help="Learned vs exact optimal reach times (paper VI-F).")
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=Path("runs/case-study"),
+    show_default=True,
+    help="Output directory.",
+)
+@click.option(
+    "--settings",
+    default="case-study,dc-motor,aircraft-pitch",
+    show_default=True,
+    help="Comma-separated: case-study (DC motor, {-2,-1,1,2}, T=30), dc-motor, aircraft-pitch.",
+)
+@click.option("--steps", type=int, default=40_000, show_default=True)
+@click.option("--starts", type=int, default=500, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--epsilon", type=float, default=0.05, show_default=True)
+@click.option("--delta", type=float, default=0.05, show_default=True)
+@click.option(
+    "--r-max-rule", type=click.Choice(["lemma1", "eq8"]), default="lemma1", show_default=True
+)
+@click.option("--jobs", type=int, default=1, show_default=True, help="Oracle processes.")
+def case_study(
+    out: Path,
+    settings: str,
+    steps: int,
+    starts: int,
+    seed: int,
+    epsilon: float,
+    delta: float,
+    r_max_rule: str,
+    jobs: int,
+) -> None:
+    """Train SPT-DGPQ, compute exact optimal times for many starts and report the gaps."""
+    from spt_dgpq.casestudy import CaseStudyConfig, run_case_study, summary_markdown
+
+    names = tuple(x.strip() for x in settings.split(",") if x.strip())
+    cfg = CaseStudyConfig(
+        settings=names,
+        steps=steps,
+        starts=starts,
+        seed=seed,
+        epsilon=epsilon,
+        delta=delta,
+        r_max_rule=r_max_rule,
+        jobs=jobs,
+    )
+    res = run_case_study(cfg, out)
+    click.echo(summary_markdown(res["settings"]), nl=False)
+    click.echo(f"wrote {out}")
 
 
 if __name__ == "__main__":

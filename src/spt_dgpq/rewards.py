@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.bounds import r_max_lower_bound, r_max_monotonicity_bound
+from spt_dgpq.sets import Ball, StateSet
 from spt_dgpq.stl import WindowedReachAvoidMonitor
 from spt_dgpq.tasks import ReachAvoidTask
 
@@ -177,11 +178,27 @@ class PhiReward:
         self._mon = WindowedReachAvoidMonitor(self.window or 1)
         self._reach = -math.inf
         self._avoid = math.inf
+        self._upper: float | None = None
 
     def bind(self, task: ReachAvoidTask) -> None:
-        """Use the task's safety margin in the avoid predicate."""
+        """Use the task's safety margin in the avoid predicate; derive :meth:`upper_bound`."""
         self._mon = WindowedReachAvoidMonitor(self.window or 1, task.safety_margin)
         self._margin = task.safety_margin
+        self._upper = _target_inradius(task.target)
+
+    def upper_bound(self) -> float:
+        """Largest possible reward: the target's inradius.
+
+        The reward is ``min(reach, avoid) <= reach = max_{window} -d_target(s)`` and
+        ``-d_target(s)`` (the depth of ``s`` inside the target) is at most the inradius
+        (:func:`_target_inradius`; the radius for a :class:`~spt_dgpq.sets.Ball`).
+
+        Raises:
+            ConfigError: If the reward is not bound to a task yet.
+        """
+        if self._upper is None:
+            raise ConfigError("reward: call bind(task) before upper_bound() (phi reward)")
+        return self._upper
 
     def reset(self, d_target: float, d_unsafe: float) -> None:
         """Start the window at ``s_0``."""
@@ -221,9 +238,40 @@ class DistanceReward:
                 raise ConfigError(f"{n}: must be a finite number >= 0 (got {v!r})")
         self.w_target = float(w_target)
         self.w_unsafe = float(w_unsafe)
+        self._upper: float | None = None
 
     def bind(self, task: ReachAvoidTask) -> None:
-        """Nothing to derive."""
+        """Derive :meth:`upper_bound` from the task's sets."""
+        inradius = _target_inradius(task.target)
+        far = _max_unsafe_distance_over_target(task)
+        upper = self.w_target * inradius + self.w_unsafe * far
+        # the (w_unsafe - w_target) d_target term is unbounded above when w_unsafe > w_target
+        if self.w_unsafe > self.w_target:
+            upper += (self.w_unsafe - self.w_target) * task.distance_bound
+        self._upper = float(upper)
+
+    def upper_bound(self) -> float:
+        """An upper bound of the reward, ``w_target * inradius + w_unsafe * D``.
+
+        ``D = max_{p in target} d_unsafe(p)`` (:func:`_max_unsafe_distance_over_target`). Since
+        ``d_unsafe`` is 1-Lipschitz, ``d_unsafe(s) <= max(d_target(s), 0) + D`` for every
+        state ``s`` (go to the nearest target point), so the reward is at most
+        ``(w_unsafe - w_target) * d_target(s) + w_unsafe * D`` outside the target and at most
+        ``w_target * inradius + w_unsafe * D`` inside. With ``w_unsafe <= w_target`` (the
+        default 1:1) this is a true bound over the whole state space.
+
+        With ``w_unsafe > w_target`` no finite bound exists (moving away from both sets
+        raises the reward without limit); the value returned then adds
+        ``(w_unsafe - w_target) * d_max``, a bound over the states within ``d_max`` of the
+        target (which contain the initial set); the learner's optimism is only guaranteed
+        there.
+
+        Raises:
+            ConfigError: If the reward is not bound to a task yet.
+        """
+        if self._upper is None:
+            raise ConfigError("reward: call bind(task) before upper_bound() (distance reward)")
+        return self._upper
 
     def reset(self, d_target: float, d_unsafe: float) -> None:
         """Stateless."""
@@ -239,6 +287,35 @@ class DistanceReward:
     def to_dict(self) -> dict[str, Any]:
         """JSON description."""
         return {"name": self.name, "w_target": self.w_target, "w_unsafe": self.w_unsafe}
+
+
+def _target_inradius(target: StateSet) -> float:
+    """An upper bound of the depth ``-d(x)`` of any point inside ``target``.
+
+    Exact for a :class:`~spt_dgpq.sets.Ball` (its radius) and a
+    :class:`~spt_dgpq.sets.Box` (half its smallest width); for any other set half the smallest
+    width of its bounding box (a ball inside a set fits inside its bounding box), which
+    assumes the set's signed distance is exact inside (as for every set of
+    :mod:`spt_dgpq.sets`).
+    """
+    if isinstance(target, Ball):
+        return float(target.radius)
+    low, high = target.bounding_box()
+    return float(0.5 * np.min(np.asarray(high, dtype=np.float64) - low))
+
+
+def _max_unsafe_distance_over_target(task: ReachAvoidTask) -> float:
+    """An upper bound ``D`` of ``d_unsafe(p)`` over the target's points ``p``.
+
+    Exact for a ball target and a ball unsafe set (``|c_T - c_U| + r_T - r_U``); otherwise the
+    unsafe set's ``max_distance_over_box`` over the target's bounding box (an upper bound).
+    """
+    target, unsafe = task.target, task.unsafe
+    if isinstance(target, Ball) and isinstance(unsafe, Ball):
+        gap = float(np.linalg.norm(target.center - unsafe.center))
+        return gap + target.radius - unsafe.radius
+    low, high = target.bounding_box()
+    return float(unsafe.max_distance_over_box(low, high))
 
 
 def _is_real(v: object) -> bool:
