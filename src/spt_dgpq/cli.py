@@ -4,7 +4,9 @@ Commands:
 
 * ``spt-dgpq train``: learn an SPT-DGPQ agent on a registered reach-avoid env and write a
   run directory (``model.zip``, ``config.json``, ``versions.json``, ``progress.csv``,
-  ``train_stats.json``; see :mod:`spt_dgpq.runs`);
+  ``train_stats.json``; see :mod:`spt_dgpq.runs`); ``--checkpoint-every N`` adds an atomic
+  ``checkpoint.zip`` and ``train --resume RUN_DIR`` continues an interrupted run from it
+  (with the same result as an uninterrupted run);
 * ``spt-dgpq evaluate RUN_DIR``: re-make the env from ``config.json``, load the model and
   write ``eval/metrics.json`` and ``eval/episodes.csv``;
 * ``spt-dgpq bound``: the paper's Eq. 8 ``r_max`` bound, the Lemma 1 monotonicity bound and
@@ -14,7 +16,10 @@ Commands:
 * ``spt-dgpq envs``: the registered benchmarks with their default settings;
 * ``spt-dgpq reproduce``: the paper's Table II (SPT-DGPQ, phi-reward, d-reward and a DQN
   peer on the three benchmarks over several seeds) with figures, in parallel and resumable
-  (see :mod:`spt_dgpq.reproduce`).
+  (see :mod:`spt_dgpq.reproduce`);
+* ``spt-dgpq sweep SPEC``: a grid / random search over envs, rewards, learner settings and
+  seeds on a process pool or Ray, resumable, with tables aggregated over seeds (see
+  :mod:`spt_dgpq.sweep`).
 
 Every user error (:class:`~spt_dgpq.ConfigError`, :class:`~spt_dgpq.SaveFileError`, bad
 options) prints one line ``error: <message>`` to stderr and exits with code 2, without a

@@ -1,0 +1,640 @@
+"""Property-based bad-input tests (hypothesis): random malformed configs and states thrown at
+the public entry points must either work or raise the documented error type
+(:class:`~spt_dgpq.ConfigError`, or its subclass :class:`~spt_dgpq.SaveFileError` for files),
+never anything else.
+
+Entry points: ``Ball`` / ``Box`` (and their ``distance``), ``ReachAvoidTask``,
+``DGPQConfig`` (and ``from_dict``), ``SPTDGPQ`` construction and ``predict``,
+``ReachAvoidEnv.reset(options=...)``, ``SPTDGPQ.load`` / ``load_checkpoint`` on corrupted
+files, ``ExperimentConfig``, sweep spec parsing, and the CLI through click's ``CliRunner``.
+The number of inputs tried is printed at the end of the module (run with ``-s`` to see it,
+or set ``SPT_DGPQ_FUZZ_REPORT`` to a file; ``SPT_DGPQ_FUZZ_EXAMPLES`` sets the examples per
+test).
+
+Known bugs in modules this suite does not own are tolerated *only* for the input class that
+triggers them, and counted under ``KNOWN`` (see :data:`KNOWN_BUGS`): ``TypeError`` /
+``ValueError`` escape from ``Ball.distance`` / ``Box.contains`` (``sets.as_state_batch``),
+``SPTDGPQ.predict`` and ``ReachAvoidEnv.reset`` for non-numeric states or a non-mapping
+``options``, from ``DGPQConfig`` for a numpy array as ``metric`` or a huge ``sigma_tol``
+(``OverflowError`` in ``sigma_tol**2``), and from
+``ReachAvoidTask`` (construction or ``sample_initial``) for a ``state_bounds`` that is not a set
+or a non-integer ``max_sample_tries``. Remove an entry once it is
+fixed and the suite then guards the fix.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import zipfile
+from collections import Counter
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
+from spt_dgpq._errors import ConfigError
+from spt_dgpq.agent import SPTDGPQ, DGPQConfig
+from spt_dgpq.cli import main
+from spt_dgpq.experiment import ExperimentConfig
+from spt_dgpq.sets import Ball, Box, StateSet
+from spt_dgpq.sweep import parse_spec
+from spt_dgpq.tasks import ReachAvoidTask
+
+PITCH = "spt_dgpq/AircraftPitch-v0"
+
+TRIED: Counter[str] = Counter()
+REJECTED: Counter[str] = Counter()
+MULTILINE: Counter[str] = Counter()
+KNOWN: Counter[str] = Counter()
+KNOWN_EXAMPLES: dict[str, str] = {}
+#: entry point -> exception types tolerated for its known-bad input class (see the docstring)
+KNOWN_BUGS: dict[str, tuple[type[BaseException], ...]] = {
+    "Ball.distance": (TypeError, ValueError),
+    "Box.contains": (TypeError, ValueError),
+    "SPTDGPQ.predict": (TypeError, ValueError),
+    "ReachAvoidEnv.reset": (TypeError, ValueError),
+    "DGPQConfig": (ValueError, OverflowError),
+    "DGPQConfig.from_dict": (ValueError, OverflowError),
+    "SPTDGPQ()": (ValueError, OverflowError),
+    "ReachAvoidTask": (AttributeError, TypeError),
+    "ReachAvoidTask.sample_initial": (TypeError,),
+}
+
+FUZZ = settings(
+    max_examples=int(os.environ.get("SPT_DGPQ_FUZZ_EXAMPLES", "150")),
+    deadline=None,
+    derandomize=bool(os.environ.get("CI")),
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def report_counts() -> Iterator[None]:
+    yield
+    total, rejected = sum(TRIED.values()), sum(REJECTED.values())
+    lines = [f"fuzz: {total} inputs tried, {rejected} rejected with ConfigError/SaveFileError"]
+    lines += [
+        f"  {k}: {TRIED[k]} tried, {REJECTED[k]} rejected"
+        + (f", {MULTILINE[k]} multi-line messages" if MULTILINE[k] else "")
+        + (f", {KNOWN[k]} known-bug escapes ({KNOWN_EXAMPLES[k]})" if KNOWN[k] else "")
+        for k in sorted(TRIED)
+    ]
+    print("\n" + "\n".join(lines))
+    out = os.environ.get("SPT_DGPQ_FUZZ_REPORT")
+    if out:
+        with open(out, "a", encoding="utf-8") as fh:
+            record = {
+                "tried": dict(TRIED),
+                "rejected": dict(REJECTED),
+                "multi": dict(MULTILINE),
+                "known": dict(KNOWN),
+            }
+            fh.write(json.dumps(record) + "\n")
+
+
+def numeric(value: Any) -> bool:
+    """Whether ``value`` converts to a float array (the inputs the entry points must handle)."""
+    try:
+        np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        return False
+    return True
+
+
+def attempt(name: str, fn: Callable[[], Any], known_input: bool = False) -> Any:
+    """Call ``fn``; the documented errors are fine, anything else fails the test.
+
+    ``known_input`` marks an input of a known-bug class (:data:`KNOWN_BUGS`): the listed
+    exception types are then counted instead of failing.
+    """
+    TRIED[name] += 1
+    try:
+        return fn()
+    except KNOWN_BUGS.get(name, ()) as exc:
+        if not known_input or isinstance(exc, ConfigError):
+            if isinstance(exc, ConfigError):
+                REJECTED[name] += 1
+                return None
+            raise
+        KNOWN[name] += 1
+        KNOWN_EXAMPLES.setdefault(name, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+        return None
+    except ConfigError as exc:  # includes SaveFileError
+        REJECTED[name] += 1
+        msg = str(exc)
+        assert msg
+        if "\n" in msg:  # documented as one line; see MULTILINE in the report
+            MULTILINE[name] += 1
+        return None
+
+
+# --------------------------------------------------------------------------- strategies
+
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+weird_float = st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -0.0, 5e-324])
+scalar = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**6), 10**6),
+    finite,
+    weird_float,
+    st.text(max_size=4),
+    st.binary(max_size=3),
+    st.just(object()),
+)
+garbage = st.recursive(
+    scalar,
+    lambda c: (
+        st.lists(c, max_size=3)
+        | st.tuples(c, c)
+        | st.dictionaries(st.text(max_size=4), c, max_size=3)
+    ),
+    max_leaves=6,
+)
+arrays = hnp.arrays(
+    dtype=st.sampled_from([np.float64, np.float32, np.int64, np.bool_, np.complex128]),
+    shape=hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=4),
+    elements=None,
+)
+vector = st.one_of(st.lists(finite | weird_float, max_size=4), arrays, garbage)
+
+
+def mostly(valid: st.SearchStrategy[Any], bad: st.SearchStrategy[Any]) -> st.SearchStrategy[Any]:
+    """``valid`` three times in four, ``bad`` otherwise (so other fields get exercised too)."""
+    return st.tuples(st.integers(0, 3), valid, bad).map(lambda t: t[2] if t[0] == 0 else t[1])
+
+
+def _set(rng: np.random.Generator, dim: int) -> Ball | Box:
+    center = rng.uniform(-2, 2, dim)
+    if rng.integers(2):
+        return Ball(center, float(rng.uniform(0.05, 1.5)))
+    return Box(center, center + rng.uniform(0.0, 1.5, dim))
+
+
+@st.composite
+def sets(draw: st.DrawFn) -> Any:
+    if draw(st.integers(0, 4)) == 0:
+        return draw(garbage)
+    return _set(np.random.default_rng(draw(st.integers(0, 2**16))), draw(st.integers(1, 3)))
+
+
+# --------------------------------------------------------------------------- sets, tasks
+
+
+@FUZZ
+@given(center=vector, radius=scalar | finite, x=vector)
+def test_ball(center: Any, radius: Any, x: Any) -> None:
+    ball = attempt("Ball", lambda: Ball(center, radius))
+    if ball is not None:
+        attempt("Ball.distance", lambda: ball.distance(x), known_input=not numeric(x))
+
+
+@FUZZ
+@given(low=vector, high=vector, x=vector)
+def test_box(low: Any, high: Any, x: Any) -> None:
+    box = attempt("Box", lambda: Box(low, high))
+    if box is not None:
+        attempt("Box.contains", lambda: box.contains(x), known_input=not numeric(x))
+
+
+@FUZZ
+@given(
+    dim=st.integers(1, 3),
+    seeds=st.tuples(st.integers(0, 2**16), st.integers(0, 2**16), st.integers(0, 2**16)),
+    garbage_set=mostly(st.none(), garbage),
+    horizon=mostly(st.integers(1, 200), st.integers(-3, 0) | scalar),
+    margin=mostly(st.floats(0, 0.5), st.floats(-1, 2) | scalar),
+    d_max=mostly(st.none() | st.floats(0.1, 20), st.floats(-1, 0.1) | scalar),
+    bounds=mostly(st.none() | st.floats(0.5, 10.0).map(lambda w: ("box", w)), sets()),
+    tries=mostly(st.integers(1, 50), st.integers(-2, 0) | scalar),
+)
+def test_reach_avoid_task(
+    dim: int,
+    seeds: tuple[int, int, int],
+    garbage_set: Any,
+    horizon: Any,
+    margin: Any,
+    d_max: Any,
+    bounds: Any,
+    tries: Any,
+) -> None:
+    # mostly well-formed sets of one dimension (so that other fields get exercised), sometimes
+    # a garbage object or a set of another dimension in one of the slots
+    made = [_set(np.random.default_rng(s), dim) for s in seeds]
+    if garbage_set is not None:
+        made[seeds[0] % 3] = garbage_set if seeds[1] % 2 else _set(np.random.default_rng(1), 4)
+    initial, target, unsafe = made
+    if isinstance(bounds, tuple) and bounds[:1] == ("box",):  # a box of the task's dimension
+        bounds = Box(np.full(dim, -bounds[1]), np.full(dim, bounds[1]))
+    known = (bounds is not None and not isinstance(bounds, StateSet)) or (
+        isinstance(tries, bool) or not isinstance(tries, int)
+    )
+    task = attempt(
+        "ReachAvoidTask",
+        lambda: ReachAvoidTask(
+            initial_set=initial,
+            target=target,
+            unsafe=unsafe,
+            horizon=horizon,
+            safety_margin=margin,
+            d_max=d_max,
+            state_bounds=bounds,
+            max_sample_tries=tries,
+        ),
+        known_input=known,
+    )
+    if task is not None:
+        attempt(
+            "ReachAvoidTask.sample_initial",
+            lambda: task.sample_initial(np.random.default_rng(0)),
+            known_input=known,
+        )
+        attempt("ReachAvoidTask.to_dict", lambda: ReachAvoidTask.from_dict(task.to_dict()))
+
+
+@FUZZ
+@given(
+    spec=st.dictionaries(
+        st.sampled_from(["initial_set", "target", "unsafe", "horizon", "safety_margin", "x"]),
+        garbage,
+        max_size=5,
+    )
+)
+def test_reach_avoid_task_from_dict(spec: dict[str, Any]) -> None:
+    attempt("ReachAvoidTask.from_dict", lambda: ReachAvoidTask.from_dict(spec))
+
+
+# --------------------------------------------------------------------------- learner config
+
+_FIELDS = [
+    "gamma",
+    "epsilon",
+    "epsilon1",
+    "sigma_tol",
+    "lipschitz",
+    "length_scale",
+    "amplitude",
+    "noise_var",
+    "budget",
+    "novelty_tol",
+    "metric",
+    "obs_scale",
+    "obs_offset",
+    "reward_scale",
+    "v_max",
+]
+config_value = st.one_of(
+    st.floats(-2, 2), st.integers(-5, 300), weird_float, vector, st.sampled_from(["l1", "l9"])
+)
+
+
+def known_config_bug(spec: dict[str, Any]) -> bool:
+    """A numpy array as ``metric`` or a ``sigma_tol`` whose square overflows (KNOWN_BUGS)."""
+    sigma = spec.get("sigma_tol")
+    huge = isinstance(sigma, float) and math.isfinite(sigma) and abs(sigma) > 1e154
+    return isinstance(spec.get("metric"), np.ndarray) or huge
+
+
+config_dict = st.dictionaries(st.sampled_from([*_FIELDS, "not_a_field"]), config_value, max_size=6)
+
+
+@FUZZ
+@given(spec=config_dict)
+def test_dgpq_config(spec: dict[str, Any]) -> None:
+    bug = known_config_bug(spec) and "not_a_field" not in spec
+    attempt("DGPQConfig.from_dict", lambda: DGPQConfig.from_dict(spec), known_input=bug)
+    known = {k: v for k, v in spec.items() if k != "not_a_field"}
+    attempt("DGPQConfig", lambda: DGPQConfig(**known), known_input=known_config_bug(known))
+
+
+@FUZZ
+@given(spec=config_dict)
+def test_agent_construction(spec: dict[str, Any]) -> None:
+    bug = known_config_bug(spec) and "not_a_field" not in spec
+    attempt("SPTDGPQ()", lambda: SPTDGPQ(gym.make(PITCH), seed=0, **spec), known_input=bug)
+
+
+@pytest.fixture(scope="module")
+def agent() -> SPTDGPQ:
+    return SPTDGPQ(gym.make(PITCH), seed=0).learn(200)
+
+
+observation = st.one_of(
+    arrays,
+    hnp.arrays(np.float64, st.sampled_from([(4,), (3, 4), (0, 4), (1, 4)]), elements=finite),
+    garbage,
+)
+
+
+@FUZZ
+@given(obs=observation, deterministic=st.booleans())
+def test_predict(agent: SPTDGPQ, obs: Any, deterministic: bool) -> None:
+    out = attempt(
+        "SPTDGPQ.predict",
+        lambda: agent.predict(obs, deterministic=deterministic),
+        known_input=not numeric(obs),
+    )
+    if out is not None:
+        actions = np.asarray(out[0])
+        assert actions.dtype == np.int64
+        assert np.all((0 <= actions) & (actions < agent.n_actions))
+
+
+@FUZZ
+@given(
+    options=st.none()
+    | st.dictionaries(st.sampled_from(["initial_state", "x"]), vector, max_size=2)
+    | garbage,
+    seed=st.none() | st.integers(0, 2**32),
+)
+def test_env_reset_options(options: Any, seed: int | None) -> None:
+    env = gym.make(PITCH).unwrapped
+    bad_class = options is not None and (
+        not isinstance(options, dict) or not numeric(options.get("initial_state", 0.0))
+    )
+    out = attempt("ReachAvoidEnv.reset", lambda: env.reset(seed=seed, options=options), bad_class)
+    if out is not None:
+        obs, _info = out
+        assert obs.shape == env.observation_space.shape
+        # (a finite float64 start beyond the float32 range gives an inf observation: allowed
+        # by the Box(-inf, inf) space, and then rejected by SPTDGPQ.predict)
+        attempt("ReachAvoidEnv.step", lambda: env.step(0))
+
+
+# --------------------------------------------------------------------------- saved files
+
+
+@pytest.fixture(scope="module")
+def checkpoint_bytes(tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    d = tmp_path_factory.mktemp("ck")
+    SPTDGPQ(gym.make(PITCH), seed=0).learn(150, checkpoint_every=50, checkpoint_path=d / "c.zip")
+    return (d / "c.zip").read_bytes()
+
+
+def _mutate_zip(data: bytes, member: str, edit: Callable[[bytes], bytes]) -> bytes:
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(data)) as zin, zipfile.ZipFile(out, "w") as zout:
+        for name in zin.namelist():
+            raw = zin.read(name)
+            zout.writestr(name, edit(raw) if name == member else raw)
+    return out.getvalue()
+
+
+@FUZZ
+@given(
+    mode=st.sampled_from(["truncate", "flip", "meta", "arrays", "random"]),
+    pos=st.integers(0, 10**6),
+    key=st.sampled_from(
+        [
+            "format",
+            "format_version",
+            "config",
+            "rng_state",
+            "stats",
+            "checkpoint",
+            "scalars",
+            "n_actions",
+            "obs_scale",
+            "env_id",
+            "num_timesteps",
+        ]
+    ),
+    value=garbage,
+    noise=st.binary(min_size=1, max_size=64),
+)
+def test_load_corrupted_files(
+    tmp_path_factory: pytest.TempPathFactory,
+    checkpoint_bytes: bytes,
+    mode: str,
+    pos: int,
+    key: str,
+    value: Any,
+    noise: bytes,
+) -> None:
+    data = checkpoint_bytes
+    if mode == "truncate":
+        data = data[: pos % len(data)]
+    elif mode == "flip":
+        i = pos % len(data)
+        data = data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1 :]
+    elif mode == "meta":
+
+        def edit(raw: bytes) -> bytes:
+            meta = json.loads(raw)
+            meta[key] = value
+            return json.dumps(meta, default=repr).encode()
+
+        data = _mutate_zip(data, "metadata.json", edit)
+    elif mode == "arrays":
+        data = _mutate_zip(data, "arrays.npz", lambda raw: raw[: pos % max(len(raw), 1)] + noise)
+    else:
+        data = noise
+    path = tmp_path_factory.mktemp("bad") / "m.zip"
+    path.write_bytes(data)
+    attempt("SPTDGPQ.load", lambda: SPTDGPQ.load(path))
+    attempt("SPTDGPQ.load_checkpoint", lambda: SPTDGPQ.load_checkpoint(path))
+
+
+# --------------------------------------------------------------------------- experiments, sweeps
+
+experiment_dict = st.dictionaries(
+    st.sampled_from(
+        [
+            "env_id",
+            "reward",
+            "env_kwargs",
+            "learner",
+            "seed",
+            "steps",
+            "eval_episodes",
+            "eval_seed",
+            "checkpoint_every",
+            "log_interval",
+            "other",
+        ]
+    ),
+    garbage | st.integers(-3, 10) | st.sampled_from([PITCH, "spt", "phi"]) | config_dict,
+    max_size=5,
+)
+
+
+@FUZZ
+@given(spec=experiment_dict)
+def test_experiment_config(spec: dict[str, Any]) -> None:
+    cfg = attempt("ExperimentConfig.from_dict", lambda: ExperimentConfig.from_dict(spec))
+    if cfg is not None:
+        attempt("ExperimentConfig.validate", cfg.validate)
+
+
+section = st.dictionaries(
+    st.sampled_from(["env", "reward", "learner", "env_kwargs", "samples", "seed", "zzz"]),
+    garbage
+    | st.lists(st.sampled_from([PITCH, "spt", "phi", 0.5, 1]), max_size=3)
+    | st.dictionaries(
+        st.sampled_from(["gamma", "lipschitz", "budget", "horizon", "bogus"]),
+        garbage
+        | st.lists(st.floats(-1, 2) | st.integers(-1, 50), max_size=3)
+        | st.fixed_dictionaries(
+            {},
+            optional={
+                "low": st.floats(-1, 2) | garbage,
+                "high": st.floats(-1, 2) | garbage,
+                "log": st.booleans() | garbage,
+                "integer": st.booleans(),
+                "choice": st.lists(st.floats(0.1, 1), max_size=3) | garbage,
+            },
+        ),
+        max_size=3,
+    ),
+    max_size=4,
+)
+sweep_dict = st.dictionaries(
+    st.sampled_from(
+        [
+            "name",
+            "seeds",
+            "steps",
+            "eval_episodes",
+            "eval_seed",
+            "checkpoint_every",
+            "log_interval",
+            "grid",
+            "fixed",
+            "random",
+            "other",
+        ]
+    ),
+    garbage | st.integers(-3, 20) | st.lists(st.integers(-1, 5), max_size=3) | section,
+    max_size=6,
+)
+
+
+@FUZZ
+@given(spec=sweep_dict | garbage)
+def test_sweep_spec(spec: Any) -> None:
+    attempt("parse_spec", lambda: parse_spec(spec, validate=True))
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else "inf")
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    return json.dumps(str(v))
+
+
+# --------------------------------------------------------------------------- CLI
+
+_TRAIN_OPTS = st.lists(
+    st.one_of(
+        st.tuples(st.just("--env"), st.sampled_from([PITCH, "nope", "", "spt_dgpq/Nope-v0"])),
+        st.tuples(st.just("--seed"), st.sampled_from(["0", "-1", "x", "1.5"])),
+        st.tuples(st.just("--reward"), st.sampled_from(["spt", "phi", "bad"])),
+        st.tuples(
+            st.just("--set"),
+            st.sampled_from(
+                [
+                    "gamma=0.9",
+                    "gamma=2",
+                    "gamma=nan",
+                    "budget=0",
+                    "x=1",
+                    "metric=l9",
+                    "=",
+                    "a",
+                    "obs_scale=[1,2]",
+                    "length_scale=[0.1,-1]",
+                    "lipschitz=inf",
+                ]
+            ),
+        ),
+        st.tuples(
+            st.just("--env-kwargs"),
+            st.sampled_from(
+                [
+                    '{"horizon": 0}',
+                    "[1]",
+                    "{",
+                    '{"reward": 1}',
+                    '{"warp": 1}',
+                    '{"horizon": 5}',
+                    '{"actions": []}',
+                    '{"target_radius": -1}',
+                ]
+            ),
+        ),
+        st.tuples(st.just("--log-interval"), st.sampled_from(["0", "1", "x"])),
+        st.tuples(st.just("--checkpoint-every"), st.sampled_from(["0", "2", "x", "-3"])),
+    ),
+    max_size=4,
+)
+
+
+@FUZZ
+@given(
+    command=st.sampled_from(["train", "evaluate", "bound", "sweep", "resume"]),
+    opts=_TRAIN_OPTS,
+    numbers=st.lists(
+        st.sampled_from(["0", "-1", "0.95", "1", "nan", "inf", "x", "1e309"]),
+        min_size=4,
+        max_size=4,
+    ),
+    blob=garbage | sweep_dict,
+)
+def test_cli(
+    tmp_path_factory: pytest.TempPathFactory,
+    command: str,
+    opts: list[tuple[str, str]],
+    numbers: list[str],
+    blob: Any,
+) -> None:
+    d = tmp_path_factory.mktemp("cli")
+    flat = [x for pair in opts for x in pair]
+    if command == "train":
+        args = ["train", *flat, "--steps", "5", "--out", str(d / "run")]
+    elif command == "resume":
+        (d / "run").mkdir()
+        (d / "run" / "config.json").write_text(json.dumps(blob, default=repr))
+        args = ["train", "--resume", str(d / "run")]
+    elif command == "evaluate":
+        (d / "run").mkdir()
+        (d / "run" / "config.json").write_text(json.dumps(blob, default=repr))
+        (d / "run" / "model.zip").write_bytes(b"PK\x03\x04junk")
+        args = ["evaluate", str(d / "run"), "--episodes", numbers[0]]
+    elif command == "bound":
+        args = ["bound", "--eps", numbers[0], "--gamma", numbers[1], "-T", numbers[2]]
+        args += ["--d-max", numbers[3], "--r-max", numbers[0]]
+    else:
+        spec = d / "spec.toml"
+        body = dict(blob) if isinstance(blob, dict) else {"name": blob}
+        for key, small in (("steps", 5), ("eval_episodes", 1), ("seeds", [0])):
+            body.setdefault(key, small)  # keep the valid specs' runs tiny
+        lines = [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in body.items()]
+        spec.write_text("\n".join(lines) + "\n")
+        args = ["sweep", str(spec), "--out", str(d / "out"), "-j", "1", "--max-retries", "0"]
+    TRIED[f"cli {command}"] += 1
+    res = CliRunner().invoke(main, args)
+    if res.exception is not None and not isinstance(res.exception, SystemExit):
+        raise res.exception
+    assert res.exit_code in (0, 1, 2), (args, res.output)
+    assert "Traceback" not in res.output
+    if res.exit_code:
+        REJECTED[f"cli {command}"] += 1
+        assert "error:" in res.output or "Error:" in res.output, res.output
