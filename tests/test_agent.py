@@ -44,6 +44,7 @@ STATS_KEYS = {
     "train/resets",
     "safety/collisions",
     "safety/non_finite",
+    "safety/out_of_bounds",
     "rollout/successes",
 }
 

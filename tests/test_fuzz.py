@@ -58,17 +58,7 @@ MULTILINE: Counter[str] = Counter()
 KNOWN: Counter[str] = Counter()
 KNOWN_EXAMPLES: dict[str, str] = {}
 #: entry point -> exception types tolerated for its known-bad input class (see the docstring)
-KNOWN_BUGS: dict[str, tuple[type[BaseException], ...]] = {
-    "Ball.distance": (TypeError, ValueError),
-    "Box.contains": (TypeError, ValueError),
-    "SPTDGPQ.predict": (TypeError, ValueError),
-    "ReachAvoidEnv.reset": (TypeError, ValueError),
-    "DGPQConfig": (ValueError, OverflowError),
-    "DGPQConfig.from_dict": (ValueError, OverflowError),
-    "SPTDGPQ()": (ValueError, OverflowError),
-    "ReachAvoidTask": (AttributeError, TypeError),
-    "ReachAvoidTask.sample_initial": (TypeError,),
-}
+KNOWN_BUGS: dict[str, tuple[type[BaseException], ...]] = {}
 
 FUZZ = settings(
     max_examples=int(os.environ.get("SPT_DGPQ_FUZZ_EXAMPLES", "150")),

@@ -47,6 +47,7 @@ from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.gp import RBFKernel, SparseOnlineGP
 from spt_dgpq.qtable import LipschitzQTable
 from spt_dgpq.rewards import SPTReward
+from spt_dgpq.sets import as_real_array
 
 __all__ = ["BENCHMARK_DEFAULTS", "CHECKPOINT_FILE", "SPTDGPQ", "DGPQConfig", "TrainingStats"]
 
@@ -144,14 +145,14 @@ class DGPQConfig:
         num("amplitude", 0.0)
         num("noise_var", 0.0)
         num("novelty_tol", 0.0, strict=False)
-        if self.sigma_tol**2 >= self.amplitude:
+        if self.sigma_tol >= math.sqrt(self.amplitude):
             raise ConfigError(
-                f"sigma_tol: sigma_tol^2={self.sigma_tol**2} must be below the kernel amplitude "
-                f"{self.amplitude}, otherwise no GP update ever happens"
+                f"sigma_tol: sigma_tol={self.sigma_tol} must be below sqrt(amplitude)="
+                f"{math.sqrt(self.amplitude):.4g}, otherwise no GP update ever happens"
             )
         if isinstance(self.budget, bool) or not isinstance(self.budget, int) or self.budget < 1:
             raise ConfigError(f"budget: must be an integer >= 1 (got {self.budget!r})")
-        if self.metric not in ("l1", "l2", "linf"):
+        if not isinstance(self.metric, str) or self.metric not in ("l1", "l2", "linf"):
             raise ConfigError(f"metric: must be 'l1', 'l2' or 'linf' (got {self.metric!r})")
         ls = self.length_scale
         ls_t = tuple(ls) if isinstance(ls, (list, tuple)) else (ls,)
@@ -270,6 +271,7 @@ class TrainingStats:
             "train/resets": self.resets,
             "safety/collisions": self.collisions,
             "safety/non_finite": self.non_finite,
+            "safety/out_of_bounds": self.out_of_bounds,
             "rollout/successes": self.successes,
         }
 
@@ -493,7 +495,7 @@ class SPTDGPQ:
         Returns:
             ``(actions, None)``: a 0-d array for one observation, ``(n,)`` for a batch.
         """
-        obs = np.asarray(observation, dtype=np.float64)
+        obs = as_real_array(observation, "observation")
         if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
             raise ConfigError(
                 f"observation: expected shape ({self.obs_dim},) or (n, {self.obs_dim}), "

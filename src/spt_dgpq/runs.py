@@ -43,7 +43,7 @@ VERSIONS_FILE = "versions.json"
 #: Parent of automatically named run directories (relative to the working directory).
 DEFAULT_RUNS_ROOT = Path("runs")
 
-_DEPENDENCIES = ("numpy", "scipy", "gymnasium", "matplotlib", "click", "tqdm")
+_DEPENDENCIES = ("numpy", "scipy", "gymnasium", "matplotlib", "click", "tqdm", "ray")
 
 
 def _env_name(env_id: str) -> str:

@@ -28,6 +28,7 @@ __all__ = [
     "SetBase",
     "StateSet",
     "Union",
+    "as_real_array",
     "as_state_batch",
     "set_from_dict",
 ]
@@ -76,11 +77,26 @@ class StateSet(Protocol):
         ...
 
 
-def _finite_vector(value: ArrayLike, field: str) -> FloatArray:
+def as_real_array(value: Any, field: str) -> FloatArray:
+    """``np.asarray(value, float64)`` that rejects non-numeric, ragged and complex input.
+
+    Raises:
+        ConfigError: Naming ``field``.
+    """
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{field}: must be a list of numbers (got {value!r})") from None
+        raw = np.asarray(value)
+        if raw.dtype.kind == "c":
+            raise ConfigError(f"{field}: must be real-valued (got a complex array)")
+        arr = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(
+            f"{field}: must be an array of numbers (got {type(value).__name__})"
+        ) from None
+    return arr
+
+
+def _finite_vector(value: ArrayLike, field: str) -> FloatArray:
+    arr = as_real_array(value, field)
     if arr.ndim != 1 or arr.size == 0:
         raise ConfigError(
             f"{field}: must be a non-empty 1-D vector (got shape {arr.shape}); pass e.g. [0.0, 0.0]"
@@ -104,7 +120,14 @@ def as_state_batch(x: ArrayLike, dim: int, field: str = "x") -> tuple[FloatArray
     Raises:
         ConfigError: On a shape that does not match ``dim``.
     """
-    arr = np.asarray(x, dtype=np.float64)
+    if np.iscomplexobj(x):
+        raise ConfigError(f"{field}: must be real-valued (got a complex array)")
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"{field}: must be an array of numbers (got {type(x).__name__})"
+        ) from None
     if arr.ndim == 1:
         if arr.shape[0] != dim:
             raise ConfigError(

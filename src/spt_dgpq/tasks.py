@@ -64,6 +64,11 @@ class ReachAvoidTask:
                     f"{name}: expected a set (Ball, Box, Union or a StateSet implementation), "
                     f"got {type(getattr(self, name)).__name__}"
                 )
+        if self.state_bounds is not None and not isinstance(self.state_bounds, StateSet):
+            raise ConfigError(
+                f"state_bounds: expected a set (e.g. a Box) or None, "
+                f"got {type(self.state_bounds).__name__}"
+            )
         d = self.target.dim
         for name in ("initial_set", "unsafe", "state_bounds"):
             s = getattr(self, name)
@@ -81,7 +86,11 @@ class ReachAvoidTask:
         if margin < 0.0:
             raise ConfigError(f"safety_margin: must be >= 0 (got {margin}); pass e.g. 0.0")
         object.__setattr__(self, "safety_margin", margin)
-        if self.max_sample_tries < 1:
+        if (
+            isinstance(self.max_sample_tries, bool)
+            or not isinstance(self.max_sample_tries, (int, np.integer))
+            or self.max_sample_tries < 1
+        ):
             raise ConfigError(f"max_sample_tries: must be >= 1 (got {self.max_sample_tries})")
         # fixed generator: validation must not consume the caller's randomness
         rng = np.random.default_rng(0)

@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.dynamics import Dynamics, as_control
 from spt_dgpq.rewards import Reward, make_reward
+from spt_dgpq.sets import as_real_array
 from spt_dgpq.tasks import ReachAvoidTask
 
 __all__ = ["ReachAvoidEnv"]
@@ -141,6 +142,11 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         """Start an episode (see the class docstring for ``options``)."""
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ConfigError(
+                f"options: must be a dict such as {{'initial_state': x0}} "
+                f"(got {type(options).__name__})"
+            )
         opts = dict(options or {})
         x0 = opts.pop("initial_state", None)
         if opts:
@@ -148,13 +154,17 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         if x0 is None:
             state = self.task.sample_initial(self.np_random)
         else:
-            state = np.array(x0, dtype=np.float64)
+            state = as_real_array(x0, "initial_state").copy()
             if state.shape != (self.task.dim,):
                 raise ConfigError(
                     f"initial_state: expected shape ({self.task.dim},), got {state.shape}"
                 )
             if not np.all(np.isfinite(state)):
                 raise ConfigError("initial_state: contains NaN or inf; pass a finite state")
+            if np.any(np.abs(state) > np.finfo(np.float32).max):
+                raise ConfigError(
+                    "initial_state: exceeds the float32 range of observations; pass a smaller state"
+                )
         self._state = state
         self._t = 0
         self._done = False
