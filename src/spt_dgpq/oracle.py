@@ -10,68 +10,76 @@ returns a witness (the action sequence, replayed with the dynamics' own ``step``
 flag: for a feasible result ``proved=True`` means no shorter sequence exists, for an infeasible
 one that no sequence of length ``<= T`` exists.
 
-Algorithm (see :func:`min_reach_time`)
---------------------------------------
+Algorithm
+---------
 Tree search over action sequences, vectorised with numpy over chunks of nodes, with
 
-* an admissible *reach-time lower bound* ``h(x)`` (the smallest ``j`` for which a convex
-  over-approximation of the ``j``-step reachable set from ``x`` may meet the target); a node at
-  depth ``t`` is pruned when ``t + h(x)`` exceeds the current depth bound ``N``. The bound is
+* an admissible *reach-time lower bound* ``h(x)``: the smallest ``j`` for which a convex
+  over-approximation of the ``j``-step reachable set from ``x`` may meet the target. A node at
+  depth ``t`` is pruned when ``t + h(x)`` exceeds the current depth bound ``N``.
 
-  - for :class:`~spt_dgpq.envs.LinearSystem`: a zonotope. With ``conv(U)`` the box hull of the
-    action set (an interval ``[u_min, u_max]`` for one input), every state reachable in
-    exactly ``j`` steps lies in ``Z_j(x) = A^j x + o_j + {sum_{i<j} A^i B diag(r) l_i :
-    |l_i|_inf <= 1}`` with ``o_j = sum_{i<j} A^i B u_c`` (``u_c`` the box centre, ``r`` its
-    half-widths), because ``x_j = A^j x + sum_i A^{j-1-i} B u_i`` is affine in the inputs.
-    ``Z_j`` misses a convex target ``K`` if some unit direction ``d`` separates them:
-    ``d.(A^j x + o_j) - sum_{i<j} |d.A^i B diag(r)|_1 > h_K(d)`` (``h_K`` the support
-    function: ``d.c + r`` for a ball, ``sum_k max(d_k lo_k, d_k hi_k)`` for a box). The test
-    uses a fixed set of template directions (the axes and a Fibonacci sphere) and, for balls,
-    a few Frank-Wolfe iterations on ``min_{p in Z_j} |p - c|``, whose every iterate gives a
-    valid separating direction; any direction gives a *sound* test, so the choice only
-    affects the strength of pruning. Union targets are missed when every member is missed;
-    for other target types nothing is pruned;
-  - for :class:`~spt_dgpq.envs.PendulumDynamics`: interval arithmetic on ``(theta,
-    theta_dot)`` with ``u`` in ``[u_min, u_max]`` (exact ranges of ``sin`` over intervals, the
-    speed clip is monotone), and an exact box-versus-target test on the ``[cos, sin, w]``
-    image of the box (balls and boxes in observation space);
-  - for other dynamics: no bound (exhaustive search with exact de-duplication).
+  - :class:`~spt_dgpq.envs.LinearSystem` (zonotopes). With ``conv(U)`` replaced by its box
+    hull ``u_c + diag(r) [-1, 1]^m`` (the interval ``[u_min, u_max]`` for one input),
+    ``x_j = A^j x + sum_{i<j} A^i B u_{j-1-i}`` is affine in the inputs, so every state
+    reachable in exactly ``j`` steps lies in the zonotope
+    ``Z_j(x) = A^j x + o_j + {sum_{i<j} A^i B diag(r) l_i : |l_i|_inf <= 1}`` with
+    ``o_j = sum_{i<j} A^i B u_c``. ``Z_j`` misses a convex target ``K`` if a unit direction
+    ``w`` separates them, ``w.(A^j x + o_j) - sum_{i<j} |w.A^i B diag(r)|_1 > h_K(w)``, with
+    the support function ``h_K(w) = w.c + r`` (ball) or ``sum_k max(w_k lo_k, w_k hi_k)``
+    (box). *Any* ``w`` gives a sound test; the directions tried are 256 templates per ``j``
+    (axes and a Fibonacci sphere, mapped by the whitening transform of ``Z_j``'s generator
+    Gram matrix so that they are dense where its support function turns fast) and, for
+    balls, a few Frank-Wolfe iterations on ``min_{p in Z_j} |p - c|`` started at the best
+    template's vertex (every iterate ``p`` gives the direction ``(p - c)/|p - c|``, and
+    ``|p - c| <= r`` proves an intersection, which ends the test).
+  - :class:`~spt_dgpq.envs.PendulumDynamics` (affine arithmetic): the set reachable in
+    ``(theta, theta_dot)`` is enclosed in a 2-D zonotope propagated step by step, ``sin``
+    being replaced by an exact affine enclosure over the zonotope's angle range (secant slope
+    plus an error generator), ``u`` by its interval, and the speed clip (monotone) applied
+    to the speed's interval hull when the range reaches it. A ball target in observation
+    space, ``|[cos, sin, w] - c| <= r``, is contained in ellipses in ``(theta, w)`` that are
+    tested exactly against the zonotope (polygon distance); box targets use the interval
+    hull. See :class:`_PendulumBound`.
+  - Union targets are missed when every member is missed; other targets or dynamics get no
+    bound (exhaustive search with de-duplication).
 
-  Both bounds are *inclusion monotone*: the children of ``x`` lie in its one-step set, and the
-  ``j``-step set of a point of the one-step set lies in the ``(j+1)``-step set of ``x``, so
-  ``h(child) >= h(parent) - 1`` and the scan for a child's bound starts there.
+  Both bounds are *inclusion monotone*: a child lies in its parent's one-step set, and the
+  ``j``-step set of a point of the parent's one-step set lies in the parent's
+  ``(j+1)``-step set, so ``h(child) >= h(parent) - 1`` and a child's scan starts there.
   The unsafe set and the gaps between the discrete actions only *remove* trajectories, so
-  ignoring them keeps the bound a lower bound: no node that can reach the target within the
-  depth bound is ever pruned. Separation tests keep a margin of ``1e-9`` against round-off.
-* an upper bound from a beam search (the ``beam_width`` nodes of lowest ``(h, distance)`` per
-  depth), which is often equal to the root lower bound ``h(x0)``, in which case it is optimal
-  without further search; a caller's ``upper_bound`` caps the search depth;
-* iterative deepening on the depth bound ``N = h(x0), h(x0) + 1, ...`` (IDA*): each round is
-  a depth-first search over chunks of at most ``chunk_size`` nodes (children sorted by
-  ``h``); a round either finds a sequence of length ``N`` (optimal, since ``N - 1`` was refuted)
-  or refutes ``N``. Memory is bounded by ``depth * |U| * chunk_size`` nodes;
-* optional exact de-duplication of bitwise-identical states within a chunk (on by default for
-  nonlinear dynamics, where speed clipping merges states; for generic linear systems two
-  different sequences essentially never coincide). No state is ever merged with a merely
-  *close* state: that would not be exact.
+  ignoring them keeps ``h`` a lower bound: **no node that can reach the target within the
+  depth bound is ever pruned**. Separation tests keep a margin of ``1e-9`` against round-off.
+* iterative deepening (IDA*) on the depth bound ``N = h(x0), h(x0) + 1, ..., T``. Each round
+  first runs a beam search (the ``beam_width`` children of lowest ``(h, score)`` per depth,
+  ``score`` measuring how deep the relaxed reachable set reaches into the target), which
+  usually finds a length-``N`` sequence at once, and otherwise an exhaustive depth-first
+  search over chunks of at most ``chunk_size`` nodes, which finds one or refutes ``N``. Since
+  every ``N' < N`` was refuted before, a sequence found in round ``N`` is optimal. Memory is
+  bounded by about ``T * |U| * chunk_size`` nodes. ``upper_bound`` (e.g. a learned policy's
+  reach time) caps ``N``;
+* exact de-duplication of bitwise-identical states within a chunk, where sequences can
+  coincide: nonlinear dynamics (speed clipping merges states) and linear systems in which
+  swapping two actions gives the same state (``(A - I) B (u_a - u_b) = 0``, e.g.
+  integrators). States that are merely *close* are never merged: that would not be exact.
 
 Arithmetic: the search steps states in batches; target and unsafe decisions for states within
 ``1e-9`` of a set boundary are re-made on the state replayed with the dynamics' scalar ``step``
-(the environment's arithmetic), and the returned witness is always replayed that way. A
-node budget (``max_nodes``) turns an unfinished search into ``proved=False`` (stated in
-``method``), never into a silent approximation.
+(the environment's arithmetic), and the returned witness is always replayed and re-checked
+that way. A node budget (``max_nodes``) turns an unfinished search into ``proved=False`` (said
+in ``method``, with the best sequence found and the proven lower bound), never into a silent
+approximation.
 """
 
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
-import multiprocessing as mp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -186,9 +194,11 @@ class _NullBound:
 
     name = "none"
 
-    def lower_bound(self, xs: FloatArray, start: IntArray, limit: int) -> IntArray:
-        out: IntArray = np.where(start <= limit, start, _INF_H)
-        return out
+    def lower_bound(
+        self, xs: FloatArray, start: IntArray, limit: int
+    ) -> tuple[IntArray, FloatArray]:
+        h: IntArray = np.where(start <= limit, np.maximum(start, 1), _INF_H)
+        return h, np.zeros(xs.shape[0])
 
 
 def _sphere_directions(d: int, n: int) -> FloatArray:
@@ -227,8 +237,8 @@ class _ZonotopeBound:
         controls: FloatArray,
         members: list[Ball | Box],
         horizon: int,
-        n_dirs: int = 64,
-        fw_iters: int = 8,
+        n_dirs: int = 256,
+        fw_iters: int = 4,
     ) -> None:
         d = ad.shape[0]
         m = bd.shape[1]
@@ -246,111 +256,146 @@ class _ZonotopeBound:
         drift = apow[:hmax] @ (bd @ u_c)  # (hmax, d): A^i B u_c
         off = np.zeros((hmax + 1, d))
         off[1:] = np.cumsum(drift, axis=0)
-        dirs = _sphere_directions(d, n_dirs)
-        proj = np.abs(gens @ dirs.T).reshape(hmax, m, -1).sum(axis=1)  # (hmax, D)
-        supp = np.zeros((hmax + 1, dirs.shape[0]))
-        supp[1:] = np.cumsum(proj, axis=0)
-        hk_list = []
+        base = _sphere_directions(d, n_dirs)
+        sizes = [
+            mem.radius if isinstance(mem, Ball) else 0.5 * float(np.mean(mem.high - mem.low))
+            for mem in members
+        ]
+        ridge = max(float(np.mean(sizes)) ** 2 / 5.0, 1e-12)
+        n_dir = base.shape[0]
+        n_mem = len(members)
+        # template directions adapted to the shape of each j-step zonotope (a whitening map
+        # from its generator Gram matrix): dense where the support function turns fast.
+        # Any unit direction gives a sound test; this only makes it tighter.
+        inc = (gens[:, :, None] * gens[:, None, :]).reshape(hmax, m, d, d).sum(axis=1) / 3.0
+        gram = np.zeros((hmax + 1, d, d))
+        gram[1:] = np.cumsum(inc, axis=0)
+        finite = np.all(np.isfinite(gram), axis=(1, 2))
+        gram = np.where(finite[:, None, None], gram, np.eye(d))
+        evals, evecs = np.linalg.eigh(gram + ridge * np.eye(d))
+        tmap = (evecs * evals[:, None, :] ** -0.5) @ np.transpose(evecs, (0, 2, 1))
+        w_all = base[None, :, :] @ tmap
+        w_all /= np.linalg.norm(w_all, axis=2, keepdims=True)  # (hmax+1, D, d)
+        supp = np.zeros((hmax + 1, n_dir))
+        block = max(1, 2_000_000 // (n_dir * hmax * m))
+        for j0 in range(1, hmax + 1, block):
+            js = np.arange(j0, min(j0 + block, hmax + 1))
+            cum = np.cumsum(np.abs(w_all[js] @ gens.T), axis=2)
+            supp[js] = cum[np.arange(js.size), :, js * m - 1]
+        hks = []
         for mem in members:
             if isinstance(mem, Ball):
-                hk_list.append(dirs @ mem.center + mem.radius)
+                hks.append(w_all @ mem.center + mem.radius)
             else:
-                hk_list.append(np.maximum(dirs * mem.low, dirs * mem.high).sum(axis=1))
-        n_mem = len(members)
-        # threshold[j, member, dir]: the zonotope misses member at j if d.zc > threshold
-        self._thr = (supp[:, None, :] + np.stack(hk_list)[None, :, :] + _EPS).reshape(
-            hmax + 1, n_mem * dirs.shape[0]
-        )
-        self._dirs_t = np.ascontiguousarray(dirs.T)
+                hks.append(np.maximum(w_all * mem.low, w_all * mem.high).sum(axis=2))
+        # Z_j(x) misses a member if w.zc > thr for some template direction w
+        thr = (supp[:, None, :] + np.stack(hks, axis=1) + _EPS).reshape(hmax + 1, -1)
+        dirs_t = np.ascontiguousarray(np.transpose(w_all, (0, 2, 1)))
+        self._thr = thr
+        self._dirs_t = dirs_t
         self._apow = apow
         self._off = off
         self._gens = gens  # (hmax*m, d)
         self._m = m
         self._n_mem = n_mem
-        self._n_dir = dirs.shape[0]
+        self._n_dir = n_dir
         self._balls = [(i, mem) for i, mem in enumerate(members) if isinstance(mem, Ball)]
         self._fw_iters = fw_iters
         self.horizon = hmax
 
-    def _centres(self, xs: FloatArray, j: IntArray) -> FloatArray:
-        out: FloatArray = np.einsum("nij,nj->ni", self._apow[j], xs) + self._off[j]
-        return out
+    def _test(self, xs: FloatArray, j: int) -> tuple[NDArray[np.bool_], FloatArray]:
+        """Separation test of ``Z_j(x)`` for all rows at one ``j``.
 
-    def _miss(self, xs: FloatArray, j: IntArray) -> NDArray[np.bool_]:
-        """``True`` where ``Z_j(x)`` provably misses every target member."""
-        zc = self._centres(xs, j)
-        vals = zc @ self._dirs_t  # (n, D)
-        n = xs.shape[0]
-        thr = self._thr[j].reshape(n, self._n_mem, self._n_dir)
-        sep = np.any(vals[:, None, :] > thr, axis=2)  # (n, n_mem)
+        Returns ``(miss, score)``: ``miss`` where every target member is provably missed;
+        ``score`` the best template separation value (``> 0`` separates; smaller means the
+        relaxed ``j``-step set reaches deeper into the target, used to order nodes).
+        """
+        zc = xs @ self._apow[j].T + self._off[j]
+        proj = zc @ self._dirs_t[j]  # (n, D)
+        vals = proj[:, None, :] - self._thr[j].reshape(self._n_mem, self._n_dir)
+        arg = vals.argmax(axis=2)  # (n, n_mem)
+        best = np.take_along_axis(vals, arg[:, :, None], axis=2)[:, :, 0]
+        sep = best > 0.0
         if self._balls and self._fw_iters > 0:
-            undecided = ~sep
             for i, ball in self._balls:
-                rows = np.flatnonzero(undecided[:, i])
+                rows = np.flatnonzero(~sep[:, i])
                 if rows.size:
-                    sep[rows, i] = self._fw_miss(zc[rows], j[rows], ball)
+                    w0 = self._dirs_t[j][:, arg[rows, i]].T
+                    sep[rows, i] = self._fw_miss(zc[rows], w0, j, ball)
         miss: NDArray[np.bool_] = np.all(sep, axis=1)
-        return miss
+        score: FloatArray = best.min(axis=1)
+        return miss, score
 
-    def _fw_miss(self, zc: FloatArray, j: IntArray, ball: Ball) -> NDArray[np.bool_]:
+    def _fw_miss(self, zc: FloatArray, w0: FloatArray, j: int, ball: Ball) -> NDArray[np.bool_]:
         """Frank-Wolfe on ``min_{p in Z} |p - c|``; ``True`` where a separation is certified.
 
-        Iterates ``p`` stay in ``Z`` (upper bounds on the distance, used to stop early) and
-        every direction ``w = (p - c)/|p - c|`` certifies ``dist >= w.zc - h_G(w) - w.c``.
+        Iterates ``p`` stay in ``Z`` (so ``|p - c| <= r`` proves an intersection and stops),
+        and every direction ``w = (p - c) / |p - c|`` certifies
+        ``dist(c, Z) >= w.(zc - c) - sum_i |w.g_i|``.
         """
         n = zc.shape[0]
-        m = self._m
-        mask = (np.arange(self.horizon * m)[None, :] < (j * m)[:, None]).astype(np.float64)
-        g = self._gens
+        g = self._gens[: j * self._m]
         c = ball.center
         r = ball.radius + _EPS
-        p = zc.copy()
+        # start at the vertex of Z nearest to c in the best template direction
+        p = zc - np.sign(w0 @ g.T) @ g
         miss = np.zeros(n, dtype=bool)
         active = np.arange(n)
+        zca = zc
         for _ in range(self._fw_iters):
-            q = p[active] - c
+            q = p - c
             nq = np.sqrt(np.einsum("ij,ij->i", q, q))
-            close = nq <= r  # a point of Z inside the ball: may intersect
-            keep = ~close
-            active, q, nq = active[keep], q[keep], nq[keep]
+            keep = nq > r  # else a point of Z lies in the ball: may intersect
+            if not keep.all():
+                active, q, nq, p, zca = active[keep], q[keep], nq[keep], p[keep], zca[keep]
             if active.size == 0:
                 break
             w = q / nq[:, None]
-            proj = (w @ g.T) * mask[active]  # (n, G)
-            # support of the generator part in direction -w: sum |w.g|
-            lb = np.einsum("ij,ij->i", w, zc[active] - c) - np.abs(proj).sum(axis=1)
-            sep = lb > ball.radius + _EPS
-            miss[active[sep]] = True
-            keep = ~sep
-            active, proj = active[keep], proj[keep]
-            if active.size == 0:
-                break
-            # vertex of Z minimising w.p: zc - sum sign(w.g) g
-            v = zc[active] - np.sign(proj) @ g
-            pa = p[active]
-            dvec = v - pa
+            proj = w @ g.T  # (n, G)
+            lb = np.einsum("ij,ij->i", w, zca - c) - np.abs(proj).sum(axis=1)
+            sep = lb > r
+            if sep.any():
+                miss[active[sep]] = True
+                keep = ~sep
+                active, proj, p, zca = active[keep], proj[keep], p[keep], zca[keep]
+                if active.size == 0:
+                    break
+            # vertex of Z minimising w.p, then exact line search towards it
+            v = zca - np.sign(proj) @ g
+            dvec = v - p
             denom = np.einsum("ij,ij->i", dvec, dvec)
-            num = -np.einsum("ij,ij->i", pa - c, dvec)
-            gamma = np.clip(np.where(denom > 0, num / np.where(denom > 0, denom, 1.0), 0.0), 0, 1)
-            p[active] = pa + gamma[:, None] * dvec
+            num = -np.einsum("ij,ij->i", p - c, dvec)
+            gamma = np.clip(num / np.maximum(denom, 1e-300), 0.0, 1.0)
+            p = p + gamma[:, None] * dvec
         return miss
 
-    def lower_bound(self, xs: FloatArray, start: IntArray, limit: int) -> IntArray:
-        """Smallest ``j`` in ``[start, limit]`` not refuted, else ``_INF_H``."""
+    def lower_bound(
+        self, xs: FloatArray, start: IntArray, limit: int
+    ) -> tuple[IntArray, FloatArray]:
+        """Smallest ``j`` in ``[start, limit]`` not refuted (else ``_INF_H``), and a score."""
         n = xs.shape[0]
         h = np.full(n, _INF_H, dtype=np.int64)
+        score = np.zeros(n)
         j = np.maximum(start, 1).astype(np.int64)
         lim = min(limit, self.horizon)
         active = np.flatnonzero(j <= lim)
         while active.size:
             ja = j[active]
-            miss = self._miss(xs[active], ja)
+            lo, hi = int(ja.min()), int(ja.max())
+            miss = np.empty(active.size, dtype=bool)
+            if lo == hi:
+                miss[:], score[active] = self._test(xs[active], lo)
+            else:
+                for jj in np.unique(ja):
+                    sel = np.flatnonzero(ja == jj)
+                    rows = active[sel]
+                    miss[sel], score[rows] = self._test(xs[rows], int(jj))
             found = active[~miss]
             h[found] = j[found]
             nxt = active[miss]
             j[nxt] += 1
             active = nxt[j[nxt] <= lim]
-        return h
+        return h, score
 
 
 def _angle_contains(lo: FloatArray, hi: FloatArray, p: float) -> NDArray[np.bool_]:
@@ -370,88 +415,204 @@ def _sin_range(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
     return np.where(wide, -1.0, s_lo), np.where(wide, 1.0, s_hi)
 
 
-class _PendulumBound:
-    """Interval-arithmetic reach-time lower bound for :class:`PendulumDynamics`."""
+def _sin_enclosure(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Affine enclosure ``sin t in k t + [lo, hi]`` for ``t in [a, b]`` (secant slope).
 
-    name = "interval"
+    For any slope ``k`` the range of ``f(t) = sin t - k t`` over ``[a, b]`` is attained at the
+    end points or at the critical points ``cos t = k``; all are evaluated, so the enclosure is
+    exact up to round-off (padded). Intervals of width ``>= 2 pi`` get ``k = 0, [-1, 1]``.
+    """
+    two_pi = 2.0 * math.pi
+    width = b - a
+    k = np.where(width > 1e-9, (np.sin(b) - np.sin(a)) / np.maximum(width, 1e-9), np.cos(a))
+    wide = width >= two_pi
+    k = np.where(wide, 0.0, k)
+    t0 = np.arccos(np.clip(k, -1.0, 1.0))
+    f_lo = np.minimum(np.sin(a) - k * a, np.sin(b) - k * b)
+    f_hi = np.maximum(np.sin(a) - k * a, np.sin(b) - k * b)
+    for base in (t0, -t0):
+        t = base + two_pi * np.ceil((a - base) / two_pi)
+        ok = t <= b
+        ft = np.sin(t) - k * t
+        f_lo = np.where(ok, np.minimum(f_lo, ft), f_lo)
+        f_hi = np.where(ok, np.maximum(f_hi, ft), f_hi)
+    pad = 1e-12 * (1.0 + np.abs(k) * (np.abs(a) + np.abs(b)))
+    f_lo = np.where(wide, -1.0, f_lo - pad)
+    f_hi = np.where(wide, 1.0, f_hi + pad)
+    return k, f_lo, f_hi
+
+
+def _zonotope2d_distance(q: FloatArray, zc: FloatArray, g: FloatArray) -> FloatArray:
+    """Exact Euclidean distance from points ``q (n, 2)`` to zonotopes ``zc + g [-1, 1]^p``.
+
+    ``g`` is ``(n, p, 2)``. The boundary is traversed counter-clockwise (generators sorted by
+    angle in ``[0, pi)``); inside points get distance 0.
+    """
+    flip = (g[:, :, 1] < 0) | ((g[:, :, 1] == 0) & (g[:, :, 0] < 0))
+    g = np.where(flip[:, :, None], -g, g)
+    order = np.argsort(np.arctan2(g[:, :, 1], g[:, :, 0]), axis=1)
+    gs = np.take_along_axis(g, order[:, :, None], axis=1)
+    edges = 2.0 * np.concatenate([gs, -gs], axis=1)  # (n, 2p, 2)
+    v0 = zc - g.sum(axis=1)
+    verts = v0[:, None, :] + np.concatenate(
+        [np.zeros((g.shape[0], 1, 2)), np.cumsum(edges[:, :-1, :], axis=1)], axis=1
+    )
+    rel = q[:, None, :] - verts
+    cross = edges[:, :, 0] * rel[:, :, 1] - edges[:, :, 1] * rel[:, :, 0]
+    inside = np.all(cross >= 0.0, axis=1)
+    e2 = np.einsum("npk,npk->np", edges, edges)
+    lam = np.clip(np.einsum("npk,npk->np", rel, edges) / np.maximum(e2, 1e-300), 0.0, 1.0)
+    diff = rel - lam[:, :, None] * edges
+    dist = np.sqrt(np.min(np.einsum("npk,npk->np", diff, diff), axis=1))
+    out: FloatArray = np.where(inside, 0.0, dist)
+    return out
+
+
+class _PendulumBound:
+    """Reach-time lower bound for :class:`PendulumDynamics` from affine-arithmetic zonotopes.
+
+    The reachable set in ``(theta, w)`` is enclosed in a zonotope propagated step by step:
+    ``sin`` is replaced by an exact affine enclosure over the zonotope's angle range
+    (:func:`_sin_enclosure`, error term as a new generator), the input interval adds a
+    generator, and the speed clip (monotone) is applied to the speed's interval hull when
+    the range reaches ``+-max_speed`` (correlation with the speed is then dropped). A ball
+    target ``|[cos, sin, w] - c| <= r`` is, in ``(theta, w)``, contained in ellipses
+    ``kappa (theta - phi - 2 pi m)^2 + (w - c_2)^2 <= r'^2`` (``4 rho sin^2(a/2) >= kappa a^2``
+    on ``|a| <= a_max`` since ``sin x / x`` decreases), tested exactly against the 2-D
+    zonotope; box targets use the interval hull. All steps are inclusion monotone.
+    """
+
+    name = "zonotope (affine arithmetic)"
 
     def __init__(
         self, dyn: PendulumDynamics, controls: FloatArray, members: list[Ball | Box]
     ) -> None:
         u = np.clip(controls[:, 0], -dyn.max_torque, dyn.max_torque)
-        self._u_lo, self._u_hi = float(u.min()), float(u.max())
+        self._u_c = 0.5 * float(u.min() + u.max())
+        self._u_r = 0.5 * float(u.max() - u.min())
         self._ka = 3.0 * dyn.g / (2.0 * dyn.length)
         self._kb = 3.0 / (dyn.m * dyn.length**2)
         self._dt = dyn.dt
         self._vmax = dyn.max_speed
-        self._members = members
+        # ball members as (phi, c2, r', a_max, kappa); a_max = None: no angle constraint
+        self._ellipses: list[tuple[float, float, float, float | None, float]] = []
+        self._boxes = [mem for mem in members if isinstance(mem, Box)]
+        self._never = False
+        for mem in members:
+            if not isinstance(mem, Ball):
+                continue
+            c0, c1, c2 = (float(v) for v in mem.center)
+            rho = math.hypot(c0, c1)
+            r2 = (mem.radius + _EPS) ** 2 - (1.0 - rho) ** 2
+            if r2 < 0.0:
+                continue  # the ball misses the cylinder cos^2 + sin^2 = 1
+            rp = math.sqrt(r2)
+            half = rp / (2.0 * math.sqrt(rho)) if rho > 0.0 else math.inf
+            if half >= 1.0:
+                self._ellipses.append((math.atan2(c1, c0), c2, rp, None, 0.0))
+            else:
+                a_max = 2.0 * math.asin(half)
+                kappa = (rp / a_max) ** 2 * (1.0 - 1e-9)
+                self._ellipses.append((math.atan2(c1, c0), c2, rp, a_max, kappa))
 
     def _may_hit(
-        self, a: FloatArray, b: FloatArray, wl: FloatArray, wh: FloatArray
-    ) -> NDArray[np.bool_]:
-        """Whether the image of ``[a, b] x [wl, wh]`` in ``[cos, sin, w]`` may meet the target."""
-        hit = np.zeros(a.shape[0], dtype=bool)
-        for mem in self._members:
-            if isinstance(mem, Ball):
-                c0, c1, c2 = (float(v) for v in mem.center)
-                rho = math.hypot(c0, c1)
-                phi = math.atan2(c1, c0)
-                # |(cos th, sin th) - (c0, c1)|^2 = 1 + rho^2 - 2 rho cos(th - phi)
-                cmax = np.maximum(np.cos(a - phi), np.cos(b - phi))
-                cmax = np.where(_angle_contains(a, b, phi), 1.0, cmax)
-                arc = np.maximum(1.0 + rho * rho - 2.0 * rho * cmax, 0.0)
-                dw = np.maximum(np.maximum(wl - c2, c2 - wh), 0.0)
-                hit |= arc + dw * dw <= (mem.radius + _EPS) ** 2
-            else:
-                s_lo, s_hi = _sin_range(a, b)
-                c_lo, c_hi = _sin_range(a + 0.5 * math.pi, b + 0.5 * math.pi)
-                lo, hi = mem.low - _EPS, mem.high + _EPS
-                hit |= (
-                    (c_hi >= lo[0])
-                    & (c_lo <= hi[0])
-                    & (s_hi >= lo[1])
-                    & (s_lo <= hi[1])
-                    & (wh >= lo[2])
-                    & (wl <= hi[2])
-                )
-        return hit
+        self, ct: FloatArray, cw: FloatArray, g: FloatArray
+    ) -> tuple[NDArray[np.bool_], FloatArray]:
+        """Whether the zonotopes (centres ``ct, cw``, generators ``g (n, 2, p)``) may hit."""
+        n = ct.shape[0]
+        rt = np.abs(g[:, 0, :]).sum(axis=1)
+        rw = np.abs(g[:, 1, :]).sum(axis=1)
+        a, b, wl, wh = ct - rt, ct + rt, cw - rw, cw + rw
+        hit = np.zeros(n, dtype=bool)
+        score = np.full(n, np.inf)
+        two_pi = 2.0 * math.pi
+        for phi, c2, rp, a_max, kappa in self._ellipses:
+            w_ok = (wl <= c2 + rp) & (wh >= c2 - rp)
+            if a_max is None:
+                hit |= w_ok
+                score = np.where(w_ok, np.minimum(score, 0.0), score)
+                continue
+            m_lo = np.ceil((a - phi - a_max) / two_pi)
+            m_hi = np.floor((b - phi + a_max) / two_pi)
+            multi = w_ok & (m_hi > m_lo)  # several branches: keep (sound)
+            hit |= multi
+            score = np.where(multi, np.minimum(score, 0.0), score)
+            one = np.flatnonzero(w_ok & (m_hi == m_lo))
+            if one.size:
+                sk = math.sqrt(kappa)
+                q = np.stack([sk * (phi + two_pi * m_lo[one]), np.full(one.size, c2)], axis=1)
+                zc = np.stack([sk * ct[one], cw[one]], axis=1)
+                gg = np.stack([sk * g[one, 0, :], g[one, 1, :]], axis=2)
+                dist = _zonotope2d_distance(q, zc, gg) - rp
+                ok = dist <= _EPS
+                hit[one[ok]] = True
+                score[one] = np.minimum(score[one], dist)
+        for box in self._boxes:
+            s_lo, s_hi = _sin_range(a, b)
+            c_lo, c_hi = _sin_range(a + 0.5 * math.pi, b + 0.5 * math.pi)
+            lo, hi = box.low - _EPS, box.high + _EPS
+            ok = (
+                (c_hi >= lo[0])
+                & (c_lo <= hi[0])
+                & (s_hi >= lo[1])
+                & (s_lo <= hi[1])
+                & (wh >= lo[2])
+                & (wl <= hi[2])
+            )
+            hit |= ok
+            score = np.where(ok, np.minimum(score, 0.0), score)
+        return hit, score
 
-    def lower_bound(self, xs: FloatArray, start: IntArray, limit: int) -> IntArray:
-        """Smallest ``j`` in ``[start, limit]`` whose interval box may meet the target."""
+    def lower_bound(
+        self, xs: FloatArray, start: IntArray, limit: int
+    ) -> tuple[IntArray, FloatArray]:
+        """Smallest ``j`` in ``[start, limit]`` whose zonotope may meet the target."""
         n = xs.shape[0]
         h = np.full(n, _INF_H, dtype=np.int64)
+        score = np.zeros(n)
         start = np.maximum(start, 1)
-        th = np.arctan2(xs[:, 1], xs[:, 0])
-        a, b = th.copy(), th.copy()
-        wl, wh = xs[:, 2].copy(), xs[:, 2].copy()
         active = np.flatnonzero(start <= limit)
-        a, b, wl, wh = a[active], b[active], wl[active], wh[active]
+        if active.size == 0:
+            return h, score
+        ct = np.arctan2(xs[active, 1], xs[active, 0])
+        cw = xs[active, 2].copy()
         st = start[active]
+        g = np.zeros((active.size, 2, 3 * limit))
         dt, ka, kb, vmax = self._dt, self._ka, self._kb, self._vmax
-        pad = 1e-12
         for j in range(1, limit + 1):
-            if active.size == 0:
-                break
-            s_lo, s_hi = _sin_range(a, b)
-            wl = np.clip(wl + (ka * s_lo + kb * self._u_lo) * dt - pad, -vmax, vmax)
-            wh = np.clip(wh + (ka * s_hi + kb * self._u_hi) * dt + pad, -vmax, vmax)
-            a = a + wl * dt - pad
-            b = b + wh * dt + pad
-            if j < int(st.min()):
+            p = 3 * (j - 1)
+            gt, gw = g[:, 0, :p], g[:, 1, :p]
+            rt = np.abs(gt).sum(axis=1)
+            k, e_lo, e_hi = _sin_enclosure(ct - rt, ct + rt)
+            cw = cw + dt * (ka * (k * ct + 0.5 * (e_lo + e_hi)) + kb * self._u_c)
+            g[:, 1, :p] = gw + (dt * ka * k)[:, None] * gt
+            g[:, 1, p] = dt * kb * self._u_r
+            g[:, 1, p + 1] = dt * ka * 0.5 * (e_hi - e_lo)
+            rw = np.abs(g[:, 1, : p + 3]).sum(axis=1)
+            w_lo, w_hi = cw - rw, cw + rw
+            clipped = np.flatnonzero((w_hi > vmax) | (w_lo < -vmax))
+            if clipped.size:
+                lo_c = np.clip(w_lo[clipped], -vmax, vmax)
+                hi_c = np.clip(w_hi[clipped], -vmax, vmax)
+                g[clipped, 1, : p + 3] = 0.0
+                g[clipped, 1, p + 2] = 0.5 * (hi_c - lo_c) + 1e-12
+                cw[clipped] = 0.5 * (lo_c + hi_c)
+            g[:, 0, : p + 3] += dt * g[:, 1, : p + 3]
+            ct = ct + dt * cw
+            test = np.flatnonzero(st <= j)
+            if test.size == 0:
                 continue
-            hit = (st <= j) & self._may_hit(a, b, wl, wh)
+            hit, sc = self._may_hit(ct[test], cw[test], g[test, :, : p + 3])
             if hit.any():
-                h[active[hit]] = j
-                keep = ~hit
-                active, a, b, wl, wh, st = (
-                    active[keep],
-                    a[keep],
-                    b[keep],
-                    wl[keep],
-                    wh[keep],
-                    st[keep],
-                )
-        return h
+                rows = test[hit]
+                h[active[rows]] = j
+                score[active[rows]] = sc[hit]
+                keep = np.ones(active.size, dtype=bool)
+                keep[rows] = False
+                active, ct, cw, st, g = active[keep], ct[keep], cw[keep], st[keep], g[keep]
+                if active.size == 0:
+                    break
+        return h, score
 
 
 def _target_members(target: Any) -> list[Ball | Box] | None:
@@ -466,6 +627,35 @@ def _target_members(target: Any) -> list[Ball | Box] | None:
             out.extend(sub)
         return out
     return None
+
+
+_Bound = _NullBound | _ZonotopeBound | _PendulumBound
+_BOUND_CACHE: dict[tuple[Any, ...], tuple[ReachAvoidTask, Dynamics, _Bound]] = {}
+_BOUND_CACHE_SIZE = 8
+
+
+def _make_bound(task: ReachAvoidTask, dyn: Dynamics, ctrl: FloatArray, horizon: int) -> _Bound:
+    """The strongest available bound for the problem (cached: precomputation is O(T^2))."""
+    key: tuple[Any, ...] = (id(task), id(dyn), ctrl.tobytes(), ctrl.shape, horizon)
+    if isinstance(dyn, LinearSystem):
+        key += (dyn.Ad.tobytes(), dyn.Bd.tobytes())
+    hit = _BOUND_CACHE.get(key)
+    if hit is not None and hit[0] is task and hit[1] is dyn:
+        return hit[2]
+    members = _target_members(task.target)
+    bound: _Bound
+    if members is None or horizon == 0:
+        bound = _NullBound()
+    elif isinstance(dyn, LinearSystem):
+        bound = _ZonotopeBound(dyn.Ad, dyn.Bd, ctrl, members, horizon)
+    elif isinstance(dyn, PendulumDynamics) and task.dim == 3:
+        bound = _PendulumBound(dyn, ctrl, members)
+    else:
+        bound = _NullBound()
+    if len(_BOUND_CACHE) >= _BOUND_CACHE_SIZE:
+        _BOUND_CACHE.pop(next(iter(_BOUND_CACHE)))
+    _BOUND_CACHE[key] = (task, dyn, bound)
+    return bound
 
 
 # ============================================================================ search engine
@@ -522,6 +712,24 @@ class _Budget(Exception):
     pass
 
 
+def _auto_dedup(dyn: Dynamics, ctrl: FloatArray) -> bool:
+    """Whether different sequences can end in the same state (then de-duplication pays).
+
+    For ``x+ = A x + B u``, swapping two consecutive actions ``a, b`` gives the same state iff
+    ``(A - I) B (u_a - u_b) = 0``; if that never holds, coincidences are accidental. Nonlinear
+    dynamics (e.g. speed clipping) can merge states, so they always de-duplicate.
+    """
+    if not isinstance(dyn, LinearSystem):
+        return True
+    bu = ctrl @ dyn.Bd.T  # (k, d)
+    diffs = bu[:, None, :] - bu[None, :, :]
+    swapped = diffs @ (dyn.Ad - np.eye(dyn.state_dim)).T
+    scale = max(float(np.abs(bu).max()), 1e-300)
+    k = ctrl.shape[0]
+    off_diag = ~np.eye(k, dtype=bool)
+    return bool(np.any(np.abs(swapped[off_diag]).max(axis=-1) <= 1e-12 * scale))
+
+
 class _Solver:
     """Precomputed search machinery for one problem and horizon."""
 
@@ -544,20 +752,12 @@ class _Solver:
         self.chunk_size = chunk_size
         self.beam_width = beam_width
         self.max_nodes = max_nodes
+        self._max_nodes = max_nodes
         self.nodes = 0
         self._margin = task.safety_margin
         self._linear = isinstance(dyn, LinearSystem)
-        self.dedup = (not self._linear) if dedup is None else bool(dedup)
-        members = _target_members(task.target)
-        self.bound: _NullBound | _ZonotopeBound | _PendulumBound
-        if not prune or members is None or horizon == 0:
-            self.bound = _NullBound()
-        elif isinstance(dyn, LinearSystem):
-            self.bound = _ZonotopeBound(dyn.Ad, dyn.Bd, ctrl, members, horizon)
-        elif isinstance(dyn, PendulumDynamics) and task.dim == 3:
-            self.bound = _PendulumBound(dyn, ctrl, members)
-        else:
-            self.bound = _NullBound()
+        self.dedup = _auto_dedup(dyn, ctrl) if dedup is None else bool(dedup)
+        self.bound = _NullBound() if not prune else _make_bound(task, dyn, ctrl, horizon)
         if self._linear:
             assert isinstance(dyn, LinearSystem)
             self._adt = np.ascontiguousarray(dyn.Ad.T)
@@ -578,14 +778,17 @@ class _Solver:
         res: FloatArray = np.asarray(self.dyn.step_batch(rep, u), dtype=np.float64)
         return res
 
-    def classify_scalar(self, x: FloatArray) -> tuple[bool, bool]:
-        """``(hit, dead)`` with the env's scalar conventions."""
+    def classify_scalar(self, x: FloatArray, start: bool = False) -> tuple[bool, bool]:
+        """``(hit, dead)`` with the env's scalar conventions.
+
+        ``start``: the state bounds are only checked after a step (as in the env).
+        """
         task = self.task
         if not np.all(np.isfinite(x)):
             return False, True
         unsafe = float(task.unsafe_distance(x)) <= self._margin
         hit = (float(task.target_distance(x)) <= 0.0) and not unsafe
-        oob = task.state_bounds is not None and bool(task.out_of_bounds(x))
+        oob = (not start) and task.state_bounds is not None and bool(task.out_of_bounds(x))
         return hit, unsafe or (oob and not hit)
 
     def classify(
@@ -622,7 +825,7 @@ class _Solver:
         """The replayed witness is safe throughout and first enters the target at the end."""
         traj = self.replay(x0, actions)
         for t, x in enumerate(traj):
-            hit, dead = self.classify_scalar(x)
+            hit, dead = self.classify_scalar(x, start=t == 0)
             if dead or (hit and t < len(actions)):
                 return False
             if t == len(actions):
@@ -661,15 +864,16 @@ class _Solver:
         if keep.size == 0:
             return None, None, td
         if self.dedup:
-            _, first = np.unique(kids[keep], axis=0, return_index=True)
+            rows = np.ascontiguousarray(kids[keep]).view(np.dtype((np.void, 8 * kids.shape[1])))
+            _, first = np.unique(rows.ravel(), return_index=True)  # bitwise-identical states
             keep = keep[np.sort(first)]
         start = np.maximum(chunk.h[pidx[keep]] - 1, 1)
-        h = self.bound.lower_bound(kids[keep], start, remaining)
+        h, score = self.bound.lower_bound(kids[keep], start, remaining)
         ok = h <= remaining
-        keep, h = keep[ok], h[ok]
+        keep, h, score = keep[ok], h[ok], score[ok]
         if keep.size == 0:
             return None, None, td
-        order = np.lexsort((td[keep], h))
+        order = np.lexsort((td[keep], score, h))
         keep, h = keep[order], h[order]
         child = _Chunk(kids[keep], h, depth, chunk, pidx[keep], act[keep])
         return child, None, td
@@ -720,7 +924,7 @@ class _Solver:
         self.nodes = 0
         hz = self.horizon
         cap = hz if upper_bound is None else min(hz, upper_bound)
-        hit0, dead0 = self.classify_scalar(x0)
+        hit0, dead0 = self.classify_scalar(x0, start=True)
         trivial = np.array([x0])
         if dead0:
             return OracleResult(None, (), trivial, True, 0, "start is unsafe", cap + 1)
@@ -728,34 +932,38 @@ class _Solver:
             return OracleResult(0, (), trivial, True, 0, "start is in the target", 0)
         if cap == 0:
             return OracleResult(None, (), trivial, True, 0, "horizon 0", 1)
-        h0 = int(self.bound.lower_bound(x0[None, :], np.ones(1, dtype=np.int64), cap)[0])
+        h0 = int(self.bound.lower_bound(x0[None, :], np.ones(1, dtype=np.int64), cap)[0][0])
         name = f"IDA* with {self.bound.name} bound"
+        if cap < hz:
+            name += f" (depth capped at {cap} by upper_bound)"
         if h0 > cap:
-            return OracleResult(
-                None, (), trivial, True, 0, f"root {self.bound.name} bound > {cap}", cap + 1
-            )
-        best: list[int] | None = None
+            return OracleResult(None, (), trivial, True, 0, f"{name}: root bound > {cap}", cap + 1)
         lb = h0
         try:
-            if self.beam_width > 0:
-                best = self.beam(x0, h0, cap)
-            n_hi = cap if best is None else len(best) - 1
-            for n_bound in range(h0, n_hi + 1):
-                found = self.dfs(x0, h0, n_bound)
+            for n_bound in range(h0, cap + 1):
+                # cheap beam first (it usually finds the optimum), then the exhaustive
+                # depth-first round, which either finds a sequence or refutes n_bound
+                found = self.beam(x0, h0, n_bound) if self.beam_width > 0 else None
+                if found is None:
+                    found = self.dfs(x0, h0, n_bound)
                 if found is not None:
-                    best = found
-                    break
+                    return self._result(x0, found, True, name, len(found))
                 lb = n_bound + 1
-            else:
-                lb = n_hi + 1
         except _Budget:
             msg = f"{name}: node budget {self.max_nodes} exhausted; not proved (lower bound {lb})"
+            self.max_nodes = self.nodes + 100 * self.beam_width * self.k * (cap + 1)
+            try:
+                best = self.beam(x0, h0, cap) if self.beam_width > 0 else None
+            except _Budget:
+                best = None
+            finally:
+                self.max_nodes = self._max_nodes
             if best is None:
                 return OracleResult(None, (), trivial, False, self.nodes, msg, lb)
+            if len(best) == lb:  # the fallback sequence meets the proven lower bound
+                return self._result(x0, best, True, f"{name} (beam after node budget)", lb)
             return self._result(x0, best, False, msg, lb)
-        if best is None:
-            return OracleResult(None, (), trivial, True, self.nodes, name, cap + 1)
-        return self._result(x0, best, True, name, len(best))
+        return OracleResult(None, (), trivial, True, self.nodes, name, cap + 1)
 
     def _result(
         self, x0: FloatArray, actions: list[int], proved: bool, method: str, lb: int
@@ -803,7 +1011,7 @@ def min_reach_time(
     dedup: bool | None = None,
     chunk_size: int = 8192,
     beam_width: int = 64,
-    max_nodes: int = 200_000_000,
+    max_nodes: int = 20_000_000,
 ) -> OracleResult:
     """Exact minimum reach time from ``x0`` (see the module docstring for the algorithm).
 
@@ -851,7 +1059,7 @@ def min_reach_times(
     dedup: bool | None = None,
     chunk_size: int = 8192,
     beam_width: int = 64,
-    max_nodes: int = 200_000_000,
+    max_nodes: int = 20_000_000,
 ) -> list[OracleResult]:
     """:func:`min_reach_time` for each row of ``starts`` ``(n, d)``.
 
@@ -933,23 +1141,26 @@ def brute_force_min_reach_time(
         )
     margin = task.safety_margin
 
-    def status(xs: FloatArray) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    def status(xs: FloatArray, start: bool = False) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
         finite = np.all(np.isfinite(xs), axis=1)
         xsf = np.where(finite[:, None], xs, 0.0)
         unsafe = np.asarray(task.unsafe_distance(xsf)) <= margin
         hit = (np.asarray(task.target_distance(xsf)) <= 0.0) & ~unsafe & finite
         dead = unsafe | ~finite
-        if task.state_bounds is not None:
+        if task.state_bounds is not None and not start:
             dead |= np.asarray(task.out_of_bounds(xsf), dtype=bool) & ~hit
         return hit, dead
 
-    hit0, dead0 = status(x[None, :])
+    hit0, dead0 = status(x[None, :], start=True)
     if dead0[0]:
         return OracleResult(None, (), x[None, :], True, 0, "brute force: start unsafe", hz + 1)
     if hit0[0]:
         return OracleResult(0, (), x[None, :], True, 0, "brute force", 0)
     xs = x[None, :]
-    seqs = np.zeros((1, 0), dtype=np.int64)
+    # per depth: for every live node its parent's index at the previous depth and its action
+    parents: list[NDArray[np.int32]] = []
+    acts: list[NDArray[np.int8 | np.int32]] = []
+    act_type = np.int8 if k <= 127 else np.int32
     nodes = 0
     for t in range(1, hz + 1):
         n = xs.shape[0]
@@ -957,18 +1168,23 @@ def brute_force_min_reach_time(
         kids = np.asarray(
             dyn.step_batch(np.repeat(xs, k, axis=0), np.tile(ctrl, (n, 1))), dtype=np.float64
         )
-        kseq = np.concatenate(
-            [np.repeat(seqs, k, axis=0), np.tile(np.arange(k), n)[:, None]], axis=1
-        )
         hit, dead = status(kids)
         if hit.any():
             i = int(np.flatnonzero(hit)[0])
-            acts = tuple(int(a) for a in kseq[i])
+            seq = [i % k]
+            node = i // k
+            for level in range(t - 2, -1, -1):
+                seq.append(int(acts[level][node]))
+                node = int(parents[level][node])
+            seq.reverse()
             traj = [x]
-            for a in acts:
+            for a in seq:
                 traj.append(np.asarray(dyn.step(traj[-1], ctrl[a]), dtype=np.float64))
-            return OracleResult(t, acts, np.array(traj), True, nodes, "brute force", t)
-        xs, seqs = kids[~dead], kseq[~dead]
+            return OracleResult(t, tuple(seq), np.array(traj), True, nodes, "brute force", t)
+        alive = np.flatnonzero(~dead)
+        parents.append((alive // k).astype(np.int32))
+        acts.append((alive % k).astype(act_type))
+        xs = kids[alive]
         if xs.shape[0] == 0:
             break
     return OracleResult(None, (), x[None, :], True, nodes, "brute force", hz + 1)
