@@ -26,11 +26,12 @@ Tree search over action sequences, vectorised with numpy over chunks of nodes, w
     ``o_j = sum_{i<j} A^i B u_c``. ``Z_j`` misses a convex target ``K`` if a unit direction
     ``w`` separates them, ``w.(A^j x + o_j) - sum_{i<j} |w.A^i B diag(r)|_1 > h_K(w)``, with
     the support function ``h_K(w) = w.c + r`` (ball) or ``sum_k max(w_k lo_k, w_k hi_k)``
-    (box). *Any* ``w`` gives a sound test; the directions tried are 256 templates per ``j``
-    (axes and a Fibonacci sphere, mapped by the whitening transform of ``Z_j``'s generator
-    Gram matrix so that they are dense where its support function turns fast) and, for
-    balls, a few Frank-Wolfe iterations on ``min_{p in Z_j} |p - c|`` started at the best
-    template's vertex (every iterate ``p`` gives the direction ``(p - c)/|p - c|``, and
+    (box); the test keeps an absolute (``1e-9``) and a relative (``1e-10``) margin. *Any*
+    ``w`` gives a sound test; the directions tried are 256 templates per ``j`` (axes and a
+    Fibonacci sphere, mapped by the whitening transform of ``Z_j``'s generator Gram matrix
+    so that they are dense where its support function turns fast) and, for balls, a few
+    Frank-Wolfe iterations on ``min_{p in Z_j} |p - c|`` started at the best template's
+    vertex (every iterate ``p`` gives the direction ``(p - c)/|p - c|``, and
     ``|p - c| <= r`` proves an intersection, which ends the test).
   - :class:`~spt_dgpq.envs.PendulumDynamics` (affine arithmetic): the set reachable in
     ``(theta, theta_dot)`` is enclosed in a 2-D zonotope propagated step by step, ``sin``
@@ -40,23 +41,25 @@ Tree search over action sequences, vectorised with numpy over chunks of nodes, w
     space, ``|[cos, sin, w] - c| <= r``, is contained in ellipses in ``(theta, w)`` that are
     tested exactly against the zonotope (polygon distance); box targets use the interval
     hull. See :class:`_PendulumBound`.
-  - Union targets are missed when every member is missed; other targets or dynamics get no
-    bound (exhaustive search with de-duplication).
+  - Union targets are missed when every member is missed; other targets, other dynamics and
+    subclasses that override ``step`` get no bound (exhaustive search with
+    de-duplication).
 
   Both bounds are *inclusion monotone*: a child lies in its parent's one-step set, and the
   ``j``-step set of a point of the parent's one-step set lies in the parent's
   ``(j+1)``-step set, so ``h(child) >= h(parent) - 1`` and a child's scan starts there.
   The unsafe set and the gaps between the discrete actions only *remove* trajectories, so
   ignoring them keeps ``h`` a lower bound: **no node that can reach the target within the
-  depth bound is ever pruned**. Separation tests keep a margin of ``1e-9`` against round-off.
+  depth bound is ever pruned**.
 * iterative deepening (IDA*) on the depth bound ``N = h(x0), h(x0) + 1, ..., T``. Each round
   first runs a beam search (the ``beam_width`` children of lowest ``(h, score)`` per depth,
   ``score`` measuring how deep the relaxed reachable set reaches into the target), which
-  usually finds a length-``N`` sequence at once, and otherwise an exhaustive depth-first
-  search over chunks of at most ``chunk_size`` nodes, which finds one or refutes ``N``. Since
-  every ``N' < N`` was refuted before, a sequence found in round ``N`` is optimal. Memory is
-  bounded by about ``T * |U| * chunk_size`` nodes. ``upper_bound`` (e.g. a learned policy's
-  reach time) caps ``N``;
+  usually finds a length-``N`` sequence at once (and, if it never had to drop a node, is
+  itself exhaustive), and otherwise an exhaustive depth-first search over chunks of at most
+  ``chunk_size`` nodes, which finds one or refutes ``N``. Since every ``N' < N`` was refuted
+  before, a sequence found in round ``N`` is optimal. Memory is bounded by about
+  ``T * |U| * chunk_size`` nodes. ``upper_bound`` (e.g. a learned policy's reach time) caps
+  ``N``;
 * exact de-duplication of bitwise-identical states within a chunk, where sequences can
   coincide: nonlinear dynamics (speed clipping merges states) and linear systems in which
   swapping two actions gives the same state (``(A - I) B (u_a - u_b) = 0``, e.g.
@@ -100,6 +103,7 @@ IntArray = NDArray[np.int64]
 Problem = tuple[ReachAvoidTask, Dynamics, FloatArray]
 
 _EPS = 1e-9  # separation margin (prune only if the gap exceeds it) and boundary band
+_REL = 1e-10  # relative separation margin (round-off in long sums and matrix powers)
 _INF_H = np.iinfo(np.int64).max // 4
 
 
@@ -202,7 +206,7 @@ class _NullBound:
 
 
 def _sphere_directions(d: int, n: int) -> FloatArray:
-    """Deterministic unit directions: +-axes, +-pair diagonals (small d) and a spread set."""
+    """Deterministic unit directions: the +-axes and ``n`` spread ones (Fibonacci in 3-D)."""
     dirs: list[FloatArray] = []
     eye = np.eye(d)
     dirs.extend([eye, -eye])
@@ -289,7 +293,9 @@ class _ZonotopeBound:
             else:
                 hks.append(np.maximum(w_all * mem.low, w_all * mem.high).sum(axis=2))
         # Z_j(x) misses a member if w.zc > thr for some template direction w
-        thr = (supp[:, None, :] + np.stack(hks, axis=1) + _EPS).reshape(hmax + 1, -1)
+        hk = np.stack(hks, axis=1)  # (hmax+1, n_mem, D)
+        margin = _EPS + _REL * (supp[:, None, :] + np.abs(hk))
+        thr = (supp[:, None, :] + hk + margin).reshape(hmax + 1, -1)
         dirs_t = np.ascontiguousarray(np.transpose(w_all, (0, 2, 1)))
         self._thr = thr
         self._dirs_t = dirs_t
@@ -315,7 +321,8 @@ class _ZonotopeBound:
         vals = proj[:, None, :] - self._thr[j].reshape(self._n_mem, self._n_dir)
         arg = vals.argmax(axis=2)  # (n, n_mem)
         best = np.take_along_axis(vals, arg[:, :, None], axis=2)[:, :, 0]
-        sep = best > 0.0
+        # relative margin for the round-off in x_j and in A^j x (both ~ eps_mach |x_j|)
+        sep = best > _REL * np.abs(zc).sum(axis=1)[:, None]
         if self._balls and self._fw_iters > 0:
             for i, ball in self._balls:
                 rows = np.flatnonzero(~sep[:, i])
@@ -352,8 +359,9 @@ class _ZonotopeBound:
                 break
             w = q / nq[:, None]
             proj = w @ g.T  # (n, G)
-            lb = np.einsum("ij,ij->i", w, zca - c) - np.abs(proj).sum(axis=1)
-            sep = lb > r
+            supp = np.abs(proj).sum(axis=1)
+            lb = np.einsum("ij,ij->i", w, zca - c) - supp
+            sep = lb > r + _REL * (np.abs(zca).sum(axis=1) + supp)
             if sep.any():
                 miss[active[sep]] = True
                 keep = ~sep
@@ -629,6 +637,28 @@ def _target_members(target: Any) -> list[Ball | Box] | None:
     return None
 
 
+def _is_linear(dyn: Dynamics) -> bool:
+    """A :class:`LinearSystem` whose step is the plain ``Ad x + Bd u`` (not overridden)."""
+    cls = type(dyn)
+    return (
+        isinstance(dyn, LinearSystem)
+        and cls.step is LinearSystem.step
+        and cls.step_batch is LinearSystem.step_batch
+    )
+
+
+def _is_pendulum(dyn: Dynamics) -> bool:
+    """A :class:`PendulumDynamics` with the library's own update (not overridden)."""
+    if not isinstance(dyn, PendulumDynamics):
+        return False
+    cls = type(dyn)
+    return (
+        cls.step is PendulumDynamics.step
+        and cls.step_batch is PendulumDynamics.step_batch
+        and cls.step_angle is PendulumDynamics.step_angle
+    )
+
+
 _Bound = _NullBound | _ZonotopeBound | _PendulumBound
 _BOUND_CACHE: dict[tuple[Any, ...], tuple[ReachAvoidTask, Dynamics, _Bound]] = {}
 _BOUND_CACHE_SIZE = 8
@@ -637,7 +667,8 @@ _BOUND_CACHE_SIZE = 8
 def _make_bound(task: ReachAvoidTask, dyn: Dynamics, ctrl: FloatArray, horizon: int) -> _Bound:
     """The strongest available bound for the problem (cached: precomputation is O(T^2))."""
     key: tuple[Any, ...] = (id(task), id(dyn), ctrl.tobytes(), ctrl.shape, horizon)
-    if isinstance(dyn, LinearSystem):
+    if _is_linear(dyn):
+        assert isinstance(dyn, LinearSystem)
         key += (dyn.Ad.tobytes(), dyn.Bd.tobytes())
     hit = _BOUND_CACHE.get(key)
     if hit is not None and hit[0] is task and hit[1] is dyn:
@@ -646,9 +677,11 @@ def _make_bound(task: ReachAvoidTask, dyn: Dynamics, ctrl: FloatArray, horizon: 
     bound: _Bound
     if members is None or horizon == 0:
         bound = _NullBound()
-    elif isinstance(dyn, LinearSystem):
+    elif _is_linear(dyn):
+        assert isinstance(dyn, LinearSystem)
         bound = _ZonotopeBound(dyn.Ad, dyn.Bd, ctrl, members, horizon)
-    elif isinstance(dyn, PendulumDynamics) and task.dim == 3:
+    elif _is_pendulum(dyn) and task.dim == 3:
+        assert isinstance(dyn, PendulumDynamics)
         bound = _PendulumBound(dyn, ctrl, members)
     else:
         bound = _NullBound()
@@ -719,8 +752,9 @@ def _auto_dedup(dyn: Dynamics, ctrl: FloatArray) -> bool:
     ``(A - I) B (u_a - u_b) = 0``; if that never holds, coincidences are accidental. Nonlinear
     dynamics (e.g. speed clipping) can merge states, so they always de-duplicate.
     """
-    if not isinstance(dyn, LinearSystem):
+    if not _is_linear(dyn):
         return True
+    assert isinstance(dyn, LinearSystem)
     bu = ctrl @ dyn.Bd.T  # (k, d)
     diffs = bu[:, None, :] - bu[None, :, :]
     swapped = diffs @ (dyn.Ad - np.eye(dyn.state_dim)).T
@@ -755,7 +789,7 @@ class _Solver:
         self._max_nodes = max_nodes
         self.nodes = 0
         self._margin = task.safety_margin
-        self._linear = isinstance(dyn, LinearSystem)
+        self._linear = _is_linear(dyn)
         self.dedup = _auto_dedup(dyn, ctrl) if dedup is None else bool(dedup)
         self.bound = _NullBound() if not prune else _make_bound(task, dyn, ctrl, horizon)
         if self._linear:
@@ -892,17 +926,23 @@ class _Solver:
             np.zeros(1, dtype=np.int64),
         )
 
-    def beam(self, x0: FloatArray, h0: int, bound_n: int) -> list[int] | None:
-        """Greedy beam search: a feasible sequence of length ``<= bound_n`` or ``None``."""
+    def beam(self, x0: FloatArray, h0: int, bound_n: int) -> tuple[list[int] | None, bool]:
+        """Beam search for a sequence of length ``<= bound_n``.
+
+        Returns ``(sequence or None, exhaustive)``; ``exhaustive`` is ``True`` when no node
+        was ever cut from the beam, so that a failed beam search is a refutation.
+        """
         chunk: _Chunk | None = self.root(x0, h0)
+        exhaustive = True
         while chunk is not None:
             child, hit, _ = self.expand(chunk, bound_n, x0)
             if hit is not None:
-                return self._found_path(chunk, hit)
+                return self._found_path(chunk, hit), exhaustive
             if child is not None and len(child) > self.beam_width:
                 child = child.take(slice(0, self.beam_width))
+                exhaustive = False
             chunk = child
-        return None
+        return None, exhaustive
 
     def dfs(self, x0: FloatArray, h0: int, bound_n: int) -> list[int] | None:
         """Depth-first search over chunks: any sequence of length ``<= bound_n``."""
@@ -943,8 +983,10 @@ class _Solver:
             for n_bound in range(h0, cap + 1):
                 # cheap beam first (it usually finds the optimum), then the exhaustive
                 # depth-first round, which either finds a sequence or refutes n_bound
-                found = self.beam(x0, h0, n_bound) if self.beam_width > 0 else None
-                if found is None:
+                found, refuted = None, False
+                if self.beam_width > 0:
+                    found, refuted = self.beam(x0, h0, n_bound)
+                if found is None and not refuted:
                     found = self.dfs(x0, h0, n_bound)
                 if found is not None:
                     return self._result(x0, found, True, name, len(found))
@@ -953,7 +995,7 @@ class _Solver:
             msg = f"{name}: node budget {self.max_nodes} exhausted; not proved (lower bound {lb})"
             self.max_nodes = self.nodes + 100 * self.beam_width * self.k * (cap + 1)
             try:
-                best = self.beam(x0, h0, cap) if self.beam_width > 0 else None
+                best = self.beam(x0, h0, cap)[0] if self.beam_width > 0 else None
             except _Budget:
                 best = None
             finally:
@@ -1024,8 +1066,9 @@ def min_reach_time(
             policy's reach time); the answer is exact whenever the true minimum is
             ``<= upper_bound``, and "infeasible within ``min(horizon, upper_bound)``"
             otherwise.
-        dedup: Merge bitwise-identical states within a chunk (``None``: only for nonlinear
-            dynamics).
+        dedup: Merge bitwise-identical states within a chunk. ``None`` (default): for
+            nonlinear dynamics, and for linear ones where swapping two actions can give the
+            same state (``(A - I) B (u_a - u_b) = 0``, e.g. integrators).
         chunk_size: Nodes expanded per vectorised step (memory ~ ``T * k * chunk_size``).
         beam_width: Beam width of the upper-bound search (0 disables it).
         max_nodes: Node budget; when exhausted the result has ``proved=False``.
@@ -1067,7 +1110,10 @@ def min_reach_times(
         env: As ``env_or_problem`` of :func:`min_reach_time`.
         starts: Start states ``(n, d)``.
         horizon: As in :func:`min_reach_time`.
-        jobs: Worker processes (``1``: in-process; results are identical for any value).
+        jobs: Worker processes (``1``: in-process; at most the CPU count is used; results
+            are identical for any value). Workers are started with the ``spawn`` method, so
+            the problem must be picklable and a calling script needs the usual
+            ``if __name__ == "__main__":`` guard.
         dedup: As in :func:`min_reach_time`.
         chunk_size: As in :func:`min_reach_time`.
         beam_width: As in :func:`min_reach_time`.
