@@ -964,6 +964,18 @@ class SPTDGPQ:
             raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None
         return agent
 
+    def resolved_settings(self) -> dict[str, Any]:
+        """Values derived at construction (``eps1``, scales, ``v_max``, sizes), JSON-friendly."""
+        return {
+            "eps1": float(self.eps1),
+            "reward_scale": float(self.reward_scale),
+            "v_max": float(self.v_max),
+            "obs_scale": self.obs_scale.tolist(),
+            "obs_offset": self.obs_offset.tolist(),
+            "n_actions": int(self.n_actions),
+            "obs_dim": int(self.obs_dim),
+        }
+
     def get_stats(self) -> dict[str, float | int]:
         """Current training statistics (the same keys as ``progress.csv``)."""
         return self.stats.as_row(self)

@@ -515,15 +515,7 @@ def train(
         "overrides": overrides,
         "learner": {
             "config": asdict(agent.config),
-            "resolved": {
-                "eps1": float(agent.eps1),
-                "reward_scale": float(agent.reward_scale),
-                "v_max": float(agent.v_max),
-                "obs_scale": agent.obs_scale.tolist(),
-                "obs_offset": agent.obs_offset.tolist(),
-                "n_actions": int(agent.n_actions),
-                "obs_dim": int(agent.obs_dim),
-            },
+            "resolved": agent.resolved_settings(),
         },
         "env": settings_dict,
         "eval_seed_default": EVAL_SEED_OFFSET + seed,

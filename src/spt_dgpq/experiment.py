@@ -354,15 +354,7 @@ def _resolved_record(cfg: ExperimentConfig, agent: Any, env: Any, h: str) -> dic
         "eval_seed_default": cfg.resolved_eval_seed,
         "learner": {
             "config": asdict(agent.config),
-            "resolved": {
-                "eps1": float(agent.eps1),
-                "reward_scale": float(agent.reward_scale),
-                "v_max": float(agent.v_max),
-                "obs_scale": agent.obs_scale.tolist(),
-                "obs_offset": agent.obs_offset.tolist(),
-                "n_actions": int(agent.n_actions),
-                "obs_dim": int(agent.obs_dim),
-            },
+            "resolved": agent.resolved_settings(),
         },
         "env": env_settings(env),
         "spt_dgpq_version": __version__,

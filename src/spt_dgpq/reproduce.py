@@ -678,11 +678,7 @@ def _train_dgpq(
         "name": "SPTDGPQ",
         "config": asdict(agent.config),
         "resolved": {
-            "eps1": float(agent.eps1),
-            "reward_scale": float(agent.reward_scale),
-            "v_max": float(agent.v_max),
-            "obs_scale": agent.obs_scale.tolist(),
-            "obs_offset": agent.obs_offset.tolist(),
+            k: v for k, v in agent.resolved_settings().items() if k not in ("n_actions", "obs_dim")
         },
         "stats": agent.get_stats(),
     }
