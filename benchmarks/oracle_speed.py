@@ -77,7 +77,7 @@ class Row:
         mean = f"{self.mean_steps:.2f}" if np.isfinite(self.mean_steps) else "-"
         ratio = None if self.brute_s is None else self.brute_s / max(self.wall_s, 1e-9)
         speed = "-" if ratio is None else (f"{ratio:.0f}x" if ratio >= 10 else f"{ratio:.1f}x")
-        brute = "-" if self.brute_s is None else f"{self.brute_s:.2f}"
+        brute = "-" if self.brute_s is None else f"{self.brute_s:.3f}"
         return (
             f"| {self.setting} | {self.starts} | {100 * self.feasible:.1f} | {mean} | "
             f"{'yes' if self.proved else 'NO'} | {self.wall_s:.2f} | "

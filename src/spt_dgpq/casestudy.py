@@ -123,7 +123,9 @@ def _one_setting(name: str, cfg: CaseStudyConfig, out: Path) -> dict[str, Any]:
     rows = []
     for i, (rec, o) in enumerate(zip(ev.records, opt, strict=True)):
         learned = rec.reach_time if rec.outcome == "success" else None
-        if o.steps is None:
+        if o.steps is None and not o.proved:
+            status = "optimal_undecided"  # node budget hit: neither optimum nor infeasibility
+        elif o.steps is None:
             status = "optimal_infeasible"
         elif learned is None:
             status = "learner_failed"
@@ -162,6 +164,7 @@ def _one_setting(name: str, cfg: CaseStudyConfig, out: Path) -> dict[str, Any]:
         "eps_rec_reason": report.reason,
         "starts": cfg.starts,
         "optimal_infeasible": sum(r["status"] == "optimal_infeasible" for r in rows),
+        "optimal_undecided": sum(r["status"] == "optimal_undecided" for r in rows),
         "optimal_unproved": sum(not r["optimal_proved"] for r in rows),
         "learner_failed": sum(r["status"] == "learner_failed" for r in rows),
         "compared": n_cmp,

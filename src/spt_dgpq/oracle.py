@@ -432,18 +432,19 @@ def _sin_enclosure(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray
     """
     two_pi = 2.0 * math.pi
     width = b - a
-    k = np.where(width > 1e-9, (np.sin(b) - np.sin(a)) / np.maximum(width, 1e-9), np.cos(a))
+    sa, sb = np.sin(a), np.sin(b)
+    k = np.where(width > 1e-9, (sb - sa) / np.maximum(width, 1e-9), np.cos(a))
     wide = width >= two_pi
     k = np.where(wide, 0.0, k)
     t0 = np.arccos(np.clip(k, -1.0, 1.0))
-    f_lo = np.minimum(np.sin(a) - k * a, np.sin(b) - k * b)
-    f_hi = np.maximum(np.sin(a) - k * a, np.sin(b) - k * b)
-    for base in (t0, -t0):
-        t = base + two_pi * np.ceil((a - base) / two_pi)
-        ok = t <= b
-        ft = np.sin(t) - k * t
-        f_lo = np.where(ok, np.minimum(f_lo, ft), f_lo)
-        f_hi = np.where(ok, np.maximum(f_hi, ft), f_hi)
+    fa, fb = sa - k * a, sb - k * b
+    # first critical point >= a of each family t0 + 2 pi m and -t0 + 2 pi m
+    base = np.stack([t0, -t0])
+    t = base + two_pi * np.ceil((a - base) / two_pi)
+    t = np.where(t <= b, t, a)  # outside [a, b]: use the end point instead
+    ft = np.sin(t) - k * t
+    f_lo = np.minimum(np.minimum(fa, fb), ft.min(axis=0))
+    f_hi = np.maximum(np.maximum(fa, fb), ft.max(axis=0))
     pad = 1e-12 * (1.0 + np.abs(k) * (np.abs(a) + np.abs(b)))
     f_lo = np.where(wide, -1.0, f_lo - pad)
     f_hi = np.where(wide, 1.0, f_hi + pad)
