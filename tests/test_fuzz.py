@@ -47,7 +47,7 @@ from spt_dgpq.agent import SPTDGPQ, DGPQConfig
 from spt_dgpq.cli import main
 from spt_dgpq.experiment import ExperimentConfig
 from spt_dgpq.sets import Ball, Box, StateSet
-from spt_dgpq.sweep import parse_spec
+from spt_dgpq.sweep import _TOP_KEYS, parse_spec
 from spt_dgpq.tasks import ReachAvoidTask
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
@@ -490,21 +490,7 @@ section = st.dictionaries(
     max_size=4,
 )
 sweep_dict = st.dictionaries(
-    st.sampled_from(
-        [
-            "name",
-            "seeds",
-            "steps",
-            "eval_episodes",
-            "eval_seed",
-            "checkpoint_every",
-            "log_interval",
-            "grid",
-            "fixed",
-            "random",
-            "other",
-        ]
-    ),
+    st.sampled_from([*_TOP_KEYS, "other"]),
     garbage | st.integers(-3, 20) | st.lists(st.integers(-1, 5), max_size=3) | section,
     max_size=6,
 )

@@ -120,14 +120,7 @@ def as_state_batch(x: ArrayLike, dim: int, field: str = "x") -> tuple[FloatArray
     Raises:
         ConfigError: On a shape that does not match ``dim``.
     """
-    if np.iscomplexobj(x):
-        raise ConfigError(f"{field}: must be real-valued (got a complex array)")
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(
-            f"{field}: must be an array of numbers (got {type(x).__name__})"
-        ) from None
+    arr = as_real_array(x, field)
     if arr.ndim == 1:
         if arr.shape[0] != dim:
             raise ConfigError(
