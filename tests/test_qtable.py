@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from spt_dgpq import qtable as qtable_module
+from spt_dgpq import _kernels as kernels
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq.qtable import LipschitzQTable, Metric
 
@@ -99,9 +99,11 @@ def test_value_and_batch_equal_values_exactly(
     for k in (0, 7):
         for a in range(4):
             assert table.value(states[k], a) == singles[k, a]
-    # Several chunks.
-    monkeypatch.setattr(qtable_module, "_BATCH_ELEMENTS", 50)
+    # The pure-numpy kernels give the same bits as the compiled ones.
+    for name in ("values_one", "values_many"):
+        monkeypatch.setattr(kernels, name, getattr(kernels, f"_{name}_py"))
     np.testing.assert_array_equal(table.values_batch(states), singles)
+    np.testing.assert_array_equal(np.stack([table.values(s) for s in states]), singles)
     assert table.values_batch(np.empty((0, 3))).shape == (0, 4)
 
 
@@ -399,3 +401,65 @@ def test_call_validation() -> None:
     # Huge but finite states are accepted.
     big = np.array([1e308, -1e308, 0.0])
     assert table.value(big, 0) == 0.0
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+def _trajectory_ops(
+    rng: np.random.Generator, n: int, dim: int, n_actions: int
+) -> list[tuple[np.ndarray, int, float]]:
+    """Updates along random walks with decreasing values (the learner's pattern: many prunes,
+    compactions and block growth), plus random far points."""
+    ops = []
+    s = np.zeros(dim)
+    for k in range(n):
+        s = s + rng.normal(0.0, 0.05, size=dim) if k % 50 else rng.uniform(-1, 1, dim)
+        ops.append((s.copy(), int(rng.integers(n_actions)), float(rng.uniform(-1, 1) - k / n)))
+    return ops
+
+
+@pytest.mark.parametrize("metric", METRICS)
+@pytest.mark.parametrize("scale", [None, SCALE])
+def test_numpy_and_compiled_kernels_agree_bit_for_bit(
+    metric: Metric, scale: np.ndarray | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rng = np.random.default_rng(11)
+    ops = _trajectory_ops(rng, 1500, 3, 3)
+    queries = rng.uniform(-1.2, 1.2, size=(60, 3))
+
+    def run() -> tuple[list[bool], np.ndarray, list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
+        table = LipschitzQTable(3, 3, 0.7, 1.5, metric=metric, scale=scale)
+        inserted, vals = [], []
+        for k, (s, a, mu) in enumerate(ops):
+            inserted.append(table.update(s, a, mu))
+            if k % 97 == 0:
+                vals.append(table.values_batch(queries))
+        pts = [table.points(a) for a in range(3)]
+        return inserted, np.stack(vals), pts, table.values_batch(queries)
+
+    compiled = run()
+    fallback = {
+        "values_one": kernels._values_one_py,
+        "values_many": kernels._values_many_py,
+        "insert_point": kernels._insert_py,
+        "rebuild_buckets": kernels._rebuild_py,
+    }
+    for name, fn in fallback.items():
+        monkeypatch.setattr(kernels, name, fn)
+    plain = run()
+    assert compiled[0] == plain[0]
+    np.testing.assert_array_equal(compiled[1], plain[1])
+    for (p1, m1), (p2, m2) in zip(compiled[2], plain[2], strict=True):
+        np.testing.assert_array_equal(p1, p2)
+        np.testing.assert_array_equal(m1, m2)
+    np.testing.assert_array_equal(compiled[3], plain[3])
+    # and both equal the brute force over the surviving points
+    stored = [(p, a, m) for a in range(3) for p, m in zip(*compiled[2][a], strict=True)]
+    for q, row in zip(queries, compiled[3], strict=True):
+        np.testing.assert_allclose(
+            row,
+            brute_values(q, stored, 3, 0.7, 1.5, metric, np.ones(3) if scale is None else scale),
+            rtol=1e-12,
+            atol=1e-12,
+        )

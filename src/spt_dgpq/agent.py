@@ -123,6 +123,9 @@ class DGPQConfig:
     extra_scale: float | None = None
     reward_scale: float | None = None
     v_max: float | None = None
+    tie_break: Literal["step", "episode"] = "step"
+    tie_tol: float = 0.0
+    replay: int = 0
 
     def __post_init__(self) -> None:
         def num(
@@ -186,6 +189,11 @@ class DGPQConfig:
             num("reward_scale", 0.0)
         if self.v_max is not None:
             num("v_max")
+        if not isinstance(self.tie_break, str) or self.tie_break not in ("step", "episode"):
+            raise ConfigError(
+                f"tie_break: must be 'step' or 'episode' (got {self.tie_break!r})"
+            )
+        num("tie_tol", 0.0, strict=False)
 
     @property
     def eps1(self) -> float:
@@ -449,6 +457,7 @@ class SPTDGPQ:
         self._obs: FloatArray | None = None
         self._needs_reset = True
         self._episode_started = False
+        self._priority: FloatArray | None = None
         # fast path: skip the checker/order wrappers of gym.make (they only validate)
         self._step_env: gym.Env[Any, Any] = self.env
         if self._ra_env is not None and _only_passive_wrappers(self.env):
@@ -651,12 +660,31 @@ class SPTDGPQ:
             self._obs = self._reset_env()
             self._needs_reset = False
         f = (self._obs - offset) * scale
-        q = table.values(f)
+        values = table.values_unchecked
+        insert = table.update_unchecked
+        cone = table.cone
+        q = values(f)
         done_steps = 0
+        per_episode = self.config.tie_break == "episode"
+        tie_tol = self.config.tie_tol
+        if self._priority is None:
+            self._priority = (
+                rng.permutation(self.n_actions).astype(np.float64)
+                if per_episode
+                else np.zeros(self.n_actions)
+            )
+        prio = self._priority
+        replay = int(self.config.replay)
+        episode: list[tuple[FloatArray, int, float, FloatArray, bool]] = []
         while done_steps < total:
-            best = q.max()
+            best = q.max() - tie_tol
             ties = np.flatnonzero(q >= best)
-            a = int(ties[0]) if ties.shape[0] == 1 else int(ties[rng.integers(ties.shape[0])])
+            if ties.shape[0] == 1:
+                a = int(ties[0])
+            elif per_episode:
+                a = int(ties[np.argmax(prio[ties])])
+            else:
+                a = int(ties[rng.integers(ties.shape[0])])
             obs2, reward, terminated, truncated, info = env.step(a)
             f2 = (np.asarray(obs2, dtype=np.float64) - offset) * scale
             r = float(reward) * r_scale
@@ -664,8 +692,10 @@ class SPTDGPQ:
                 target = r
                 q2 = None
             else:
-                q2 = table.values(f2)
+                q2 = values(f2)
                 target = r + gamma * float(q2.max())
+            if replay:
+                episode.append((f, a, r, f2, terminated))
             gp = gps[a]
             var1 = gp.variance(f)
             if var1 > var_tol:
@@ -676,17 +706,32 @@ class SPTDGPQ:
                 if var2 <= var_tol:
                     stats.attempted_updates += 1
                     if -resid > two_eps1:
-                        table.update(f, a, qa + resid + eps1)
+                        mu_new = qa + resid + eps1
+                        if insert(f, f, a, mu_new) and q2 is not None:
+                            # only Q_a changed, by the new cone: no second table pass
+                            q2[a] = min(q2[a], cone(f, f2, mu_new))
                         for g in gps:
                             g.reset()
                         stats.successful_updates += 1
                         stats.resets += 1
-                        q2 = None  # table changed
             done_steps += 1
             self.num_timesteps += 1
             stats.timesteps += 1
             if terminated or truncated:
                 stats.episodes += 1
+                for _ in range(replay):
+                    for fk, ak, rk, fk2, tk in reversed(episode):
+                        tgt = rk if tk else rk + gamma * float(values(fk2).max())
+                        gp = gps[ak]
+                        if gp.variance(fk) > var_tol:
+                            qa = float(values(fk)[ak])
+                            gp.update(fk, tgt - qa)
+                            resid, var2 = gp.predict_point(fk)
+                            if var2 <= var_tol and -resid > two_eps1:
+                                insert(fk, fk, ak, qa + resid + eps1)
+                                for g in gps:
+                                    g.reset()
+                episode.clear()
                 reason = info.get("termination_reason")
                 if reason == "unsafe":
                     stats.collisions += 1
@@ -707,12 +752,14 @@ class SPTDGPQ:
                         self.save_checkpoint(ckpt_path)
                         next_ckpt = self.num_timesteps + ckpt_every
                 obs_next = self._reset_env()
+                if per_episode:
+                    self._priority = prio = rng.permutation(self.n_actions).astype(np.float64)
                 f = (obs_next - offset) * scale
-                q = table.values(f)
+                q = values(f)
                 self._obs = obs_next
             else:
                 f = f2
-                q = q2 if q2 is not None else table.values(f2)
+                q = q2 if q2 is not None else values(f2)
                 self._obs = np.asarray(obs2, dtype=np.float64)
             if bar is not None and done_steps % 500 == 0:
                 bar.update(500)

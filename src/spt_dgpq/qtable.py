@@ -23,13 +23,12 @@ point that is dominated by a stored point (``mu_j + L d(s_j, s) <= mu``) or by t
 (``mu >= V_max``) is not inserted, and :meth:`LipschitzQTable.update` returns ``False``.
 Equivalently, a point is inserted iff ``mu < Q_a(s)``.
 
-Layout (for speed): all actions' points live in one preallocated column-major array of shape
-``(d, capacity)`` (capacity doubles on demand), grouped in contiguous per-action blocks. Each
-block starts with a *sentinel* column (coordinates 0, value ``V_max``) so that a single
-``np.minimum.reduceat`` gives every action's minimum even for empty blocks: the sentinel's cone
-``V_max + L d >= V_max`` never changes ``min(V_max, .)``. :meth:`LipschitzQTable.values` thus
-costs a handful of numpy calls for all actions at once (it is the learner's hot path: the greedy
-action and the bootstrap target of Algorithm 1, lines 6 and 8).
+Layout (for speed): all actions' points live in one column-major array of shape
+``(d, capacity)``, one contiguous block of columns per action with spare room (a block doubles
+when full); unused columns hold the value ``+inf``, so they never win the minimum. Eq. 7 for
+every action at once (the learner's hot path: the greedy action and the bootstrap target of
+Algorithm 1, lines 6 and 8) and the insertion with pruning run in :mod:`spt_dgpq._kernels`
+(numba when installed, else numpy; both give the same bits).
 """
 
 from __future__ import annotations
@@ -41,6 +40,7 @@ from typing import Any, Literal, cast, get_args
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spt_dgpq import _kernels as _k
 from spt_dgpq._errors import ConfigError, SaveFileError
 
 __all__ = ["LipschitzQTable", "Metric", "StateValue"]
@@ -58,7 +58,8 @@ _METRIC_CODE = {"l1": 0, "l2": 1, "linf": 2}
 _FORMAT = "spt_dgpq.LipschitzQTable"
 _FORMAT_VERSION = 1
 _INITIAL_CAPACITY = 64
-_BATCH_ELEMENTS = 1 << 21  # float64 elements per (chunk, d, m) temporary in values_batch
+_REORDER_MIN = 256  # re-sort a block once it has grown past 2x its sorted part + this
+_TAIL_SORT = 512  # k-d sort the newest slots of a block in chunks of this many
 
 
 def _positive_int(value: object, field: str, minimum: int = 1) -> int:
@@ -159,62 +160,102 @@ class LipschitzQTable:
     # ------------------------------------------------------------------ storage
 
     def _reset_storage(self, capacity: int) -> None:
-        """Allocate empty storage: one sentinel column per action, no points."""
+        """Allocate empty storage: a block of ``capacity`` slots per action, no points."""
         n_act = self._n_actions
-        cap = max(capacity, 2 * n_act)
+        bucket = _k.BUCKET
+        cap = max(bucket, -(-int(capacity) // bucket) * bucket)
+        self._cap = np.full(n_act, cap, dtype=np.int64)
+        self._base = np.arange(n_act, dtype=np.int64) * cap
+        self._slots = np.zeros(n_act, dtype=np.int64)  # used slots, tombstones included
+        self._counts = np.zeros(n_act, dtype=np.int64)  # live points
+        self._sorted = np.zeros(n_act, dtype=np.int64)  # slots at the last k-d reorder
+        self._tail = np.zeros(n_act, dtype=np.int64)  # first slot of the unsorted tail
+        self._inserted = 0  # insertions so far (the next point's number)
+        self._allocate(n_act * cap)
+
+    def _allocate(self, total: int) -> None:
+        d, nb = self._dim, total // _k.BUCKET
         # Scaled coordinates used for distances, and raw coordinates returned to users.
-        self._pts = np.zeros((self._dim, cap), dtype=np.float64)
-        self._raw = np.zeros((self._dim, cap), dtype=np.float64) if self._scaled else self._pts
-        self._mu = np.empty(cap, dtype=np.float64)
-        self._starts = np.arange(n_act, dtype=np.intp)  # column of each action's sentinel
-        self._counts = np.zeros(n_act, dtype=np.int64)
-        self._mu[:n_act] = self._v_max
-        self._m = n_act  # used columns (sentinels + points)
-        self._refresh_views()
+        self._pts = np.zeros((d, total), dtype=np.float64)
+        self._raw = np.zeros((d, total), dtype=np.float64) if self._scaled else self._pts
+        self._mu = np.full(total, np.inf, dtype=np.float64)
+        self._seq = np.zeros(total, dtype=np.int64)  # insertion number of each slot
+        self._blo = np.full((d, nb), np.inf, dtype=np.float64)
+        self._bhi = np.full((d, nb), -np.inf, dtype=np.float64)
+        self._bmin = np.full(nb, np.inf, dtype=np.float64)
+        self._bmax = np.full(nb, -np.inf, dtype=np.float64)
 
-    def _refresh_views(self) -> None:
-        self._pts_used = self._pts[:, : self._m]
-        self._mu_used = self._mu[: self._m]
+    def _rebuild(self, a: int, lo: int | None = None, n: int | None = None) -> None:
+        """Recompute the bucket index over slots ``[lo, lo + n)`` (default: all of block a)."""
+        lo = int(self._base[a]) if lo is None else lo
+        n = int(self._cap[a]) if n is None else n
+        bucket = _k.BUCKET
+        _k.rebuild_buckets(
+            self._pts,
+            self._mu,
+            self._blo,
+            self._bhi,
+            self._bmin,
+            self._bmax,
+            lo,
+            -(-n // bucket) * bucket,
+        )
 
-    def _ensure_capacity(self, columns: int) -> None:
-        cap = self._mu.shape[0]
-        if columns <= cap:
+    def _sort_tail(self, a: int) -> None:
+        """k-d sort the slots appended since the last sort (bucket-aligned), so that their
+        buckets are spatially compact too (consecutive states of a fast trajectory are not)."""
+        lo = int(self._base[a]) + int(self._tail[a])
+        hi = int(self._base[a]) + int(self._slots[a])
+        perm = _k.kd_order(self._pts[:, lo:hi]) + lo
+        self._pts[:, lo:hi] = self._pts[:, perm]
+        if self._scaled:
+            self._raw[:, lo:hi] = self._raw[:, perm]
+        self._mu[lo:hi] = self._mu[perm]
+        self._seq[lo:hi] = self._seq[perm]
+        self._rebuild(a, lo, hi - lo)
+        self._tail[a] = int(self._slots[a]) // _k.BUCKET * _k.BUCKET
+
+    def _reorder(self, a: int) -> None:
+        """Drop the tombstones of block ``a`` and sort its points into k-d leaf order."""
+        lo, n = int(self._base[a]), int(self._slots[a])
+        live = np.flatnonzero(np.isfinite(self._mu[lo : lo + n])) + lo
+        perm = live[_k.kd_order(self._pts[:, live])]
+        k = perm.shape[0]
+        self._pts[:, lo : lo + k] = self._pts[:, perm]
+        if self._scaled:
+            self._raw[:, lo : lo + k] = self._raw[:, perm]
+        self._mu[lo : lo + k] = self._mu[perm]
+        self._seq[lo : lo + k] = self._seq[perm]
+        self._mu[lo + k : lo + n] = np.inf
+        self._slots[a] = k
+        self._sorted[a] = k
+        self._tail[a] = k // _k.BUCKET * _k.BUCKET
+        self._rebuild(a)
+
+    def _make_room(self, a: int) -> None:
+        """Block ``a`` is full: compact it if at least half are tombstones, else double it."""
+        lo, cap = int(self._base[a]), int(self._cap[a])
+        if 2 * int(self._counts[a]) <= cap:
+            n = int(self._slots[a])
+            live = np.isfinite(self._mu[lo : lo + n])
+            self._seq[lo : lo + int(live.sum())] = self._seq[lo : lo + n][live]
+            self._slots[a] = _k.compact_block(self._pts, self._raw, self._mu, lo, n, self._scaled)
+            self._tail[a] = min(int(self._tail[a]), int(self._slots[a]) // _k.BUCKET * _k.BUCKET)
+            self._rebuild(a)
             return
-        while cap < columns:
-            cap *= 2
-        m = self._m
-        pts = np.zeros((self._dim, cap), dtype=np.float64)
-        pts[:, :m] = self._pts[:, :m]
-        if self._scaled:
-            raw = np.zeros((self._dim, cap), dtype=np.float64)
-            raw[:, :m] = self._raw[:, :m]
-        else:
-            raw = pts
-        mu = np.empty(cap, dtype=np.float64)
-        mu[:m] = self._mu[:m]
-        self._pts, self._raw, self._mu = pts, raw, mu
-
-    def _replace_block(self, a: int, pts: FloatArray, raw: FloatArray, mu: FloatArray) -> None:
-        """Replace action ``a``'s points by ``pts`` / ``raw`` ``(d, k)`` and ``mu`` ``(k,)``."""
-        k_new = mu.shape[0]
-        lo = int(self._starts[a]) + 1
-        hi = lo + int(self._counts[a])
-        delta = k_new - (hi - lo)
-        m = self._m
-        self._ensure_capacity(m + delta)
-        if delta != 0 and hi < m:  # shift the later blocks (numpy handles the overlap)
-            self._pts[:, hi + delta : m + delta] = self._pts[:, hi:m]
+        old = (self._pts, self._raw, self._mu, self._seq, self._base.copy(), self._slots.copy())
+        self._cap[a] *= 2
+        self._base = np.concatenate([[0], np.cumsum(self._cap)[:-1]]).astype(np.int64)
+        self._allocate(int(self._cap.sum()))
+        pts, raw, mu, seq, base, slots = old
+        for b in range(self._n_actions):
+            src, n, dst = int(base[b]), int(slots[b]), int(self._base[b])
+            self._pts[:, dst : dst + n] = pts[:, src : src + n]
             if self._scaled:
-                self._raw[:, hi + delta : m + delta] = self._raw[:, hi:m]
-            self._mu[hi + delta : m + delta] = self._mu[hi:m]
-        self._pts[:, lo : lo + k_new] = pts
-        if self._scaled:
-            self._raw[:, lo : lo + k_new] = raw
-        self._mu[lo : lo + k_new] = mu
-        self._starts[a + 1 :] += delta
-        self._counts[a] = k_new
-        self._m = m + delta
-        self._refresh_views()
+                self._raw[:, dst : dst + n] = raw[:, src : src + n]
+            self._mu[dst : dst + n] = mu[src : src + n]
+            self._seq[dst : dst + n] = seq[src : src + n]
+            self._rebuild(b)
 
     # ------------------------------------------------------------------ validation
 
@@ -248,29 +289,6 @@ class LipschitzQTable:
             )
         return int(idx)
 
-    # ------------------------------------------------------------------ distances
-
-    def _dist(self, pts: FloatArray, x: FloatArray) -> FloatArray:
-        """Distances ``(k,)`` between scaled columns ``pts`` ``(d, k)`` and scaled ``x`` ``(d,)``.
-
-        Every path (values, values_batch, update) uses this same elementwise formula, so a
-        given pair always gets the same bits whatever the table size.
-        """
-        diff = pts - x.reshape(-1, 1)
-        code = self._metric_code
-        out: FloatArray
-        if code == 0:
-            np.abs(diff, out=diff)
-            out = np.add.reduce(diff, axis=0)
-        elif code == 1:
-            np.multiply(diff, diff, out=diff)
-            out = np.add.reduce(diff, axis=0)
-            np.sqrt(out, out=out)
-        else:
-            np.abs(diff, out=diff)
-            out = np.maximum.reduce(diff, axis=0)
-        return out
-
     # ------------------------------------------------------------------ queries
 
     def values(self, s: ArrayLike) -> FloatArray:
@@ -285,12 +303,29 @@ class LipschitzQTable:
         Raises:
             ConfigError: If ``s`` has the wrong shape or is not finite.
         """
-        x = self._state(s)
-        q = self._dist(self._pts_used, x)
-        q *= self._lipschitz
-        q += self._mu_used
-        out = np.minimum.reduceat(q, self._starts)
-        return np.minimum(out, self._v_max, out=out)
+        return self.values_unchecked(self._state(s))
+
+    def values_unchecked(self, x: FloatArray) -> FloatArray:
+        """:meth:`values` for an already validated, *scaled*, float64 state ``(d,)``.
+
+        The learner's hot path (it validates its features once); no checks are made.
+        """
+        out = np.empty(self._n_actions, dtype=np.float64)
+        _k.values_one(
+            self._pts,
+            self._mu,
+            self._base,
+            self._slots,
+            self._blo,
+            self._bhi,
+            self._bmin,
+            x,
+            self._lipschitz,
+            self._v_max,
+            self._metric_code,
+            out,
+        )
+        return out
 
     def value(self, s: ArrayLike, a: int) -> float:
         """One action's value ``Q_a(s)`` (Eq. 7).
@@ -307,14 +342,22 @@ class LipschitzQTable:
         """
         x = self._state(s)
         a = self._action(a)
-        lo = int(self._starts[a]) + 1
-        hi = lo + int(self._counts[a])
-        if hi == lo:
-            return self._v_max
-        q = self._dist(self._pts[:, lo:hi], x)
-        q *= self._lipschitz
-        q += self._mu[lo:hi]
-        return min(float(q.min()), self._v_max)
+        return float(self.values_unchecked(x)[a])
+
+    def cone(self, s: ArrayLike, x: ArrayLike, mu: float) -> float:
+        """The value ``mu + L d(s, x)`` of one cone (same formula and bits as Eq. 7's terms).
+
+        Args:
+            s: Apex of the cone, *scaled* coordinates ``(d,)``.
+            x: Query state, *scaled* coordinates ``(d,)``.
+            mu: Value at the apex.
+
+        Returns:
+            ``mu + L d(s, x)``.
+        """
+        pts = np.asarray(s, dtype=np.float64).reshape(-1, 1)
+        d = _k.dist_columns(pts, np.asarray(x, dtype=np.float64), self._metric_code)
+        return float(d[0] * self._lipschitz + mu)
 
     def values_batch(self, states: ArrayLike) -> FloatArray:
         """All actions' values at many states (vectorised Eq. 7).
@@ -341,30 +384,24 @@ class LipschitzQTable:
             )
         if not np.isfinite(x).all():
             raise ConfigError("S: must be finite; remove NaN/inf states")
-        if self._scaled:
-            x = x * self._scale
-        n, m = x.shape[0], self._m
-        out = np.empty((n, self._n_actions), dtype=np.float64)
-        chunk = max(1, _BATCH_ELEMENTS // (m * self._dim))
-        pts = self._pts_used[np.newaxis, :, :]
-        code = self._metric_code
-        for start in range(0, n, chunk):
-            xc = x[start : start + chunk, :, np.newaxis]  # (c, d, 1)
-            diff = pts - xc  # (c, d, m), same elementwise formula as _dist
-            if code == 0:
-                np.abs(diff, out=diff)
-                q = np.add.reduce(diff, axis=1)
-            elif code == 1:
-                np.multiply(diff, diff, out=diff)
-                q = np.add.reduce(diff, axis=1)
-                np.sqrt(q, out=q)
-            else:
-                np.abs(diff, out=diff)
-                q = np.maximum.reduce(diff, axis=1)
-            q *= self._lipschitz
-            q += self._mu_used
-            out[start : start + chunk] = np.minimum.reduceat(q, self._starts, axis=1)
-        return np.minimum(out, self._v_max, out=out)
+        x = np.ascontiguousarray(x * self._scale if self._scaled else x)
+        out = np.empty((x.shape[0], self._n_actions), dtype=np.float64)
+        if x.shape[0]:
+            _k.values_many(
+                self._pts,
+                self._mu,
+                self._base,
+                self._slots,
+                self._blo,
+                self._bhi,
+                self._bmin,
+                x,
+                self._lipschitz,
+                self._v_max,
+                self._metric_code,
+                out,
+            )
+        return out
 
     # ------------------------------------------------------------------ update
 
@@ -390,25 +427,42 @@ class LipschitzQTable:
             ConfigError: If ``s``, ``a`` or ``mu`` is invalid.
         """
         x = self._state(s)
-        x_raw = np.array(s, dtype=np.float64)  # a copy: stored below
-        a = self._action(a)
-        mu_new = _finite_float(mu, "mu")
-        if mu_new >= self._v_max:
+        x_raw = np.array(s, dtype=np.float64)
+        return self.update_unchecked(x, x_raw, self._action(a), _finite_float(mu, "mu"))
+
+    def update_unchecked(self, x: FloatArray, x_raw: FloatArray, a: int, mu: float) -> bool:
+        """:meth:`update` for a validated *scaled* state ``x`` (``x_raw`` unscaled), no checks."""
+        if mu >= self._v_max:
             return False
-        lo = int(self._starts[a]) + 1
-        hi = lo + int(self._counts[a])
-        pts, raw, mus = self._pts[:, lo:hi], self._raw[:, lo:hi], self._mu[lo:hi]
-        lip_d = self._dist(pts, x)
-        lip_d *= self._lipschitz
-        if hi > lo and bool(np.any(mus + lip_d <= mu_new)):
-            return False
-        keep = ~(mu_new + lip_d <= mus)
-        self._replace_block(
-            a,
-            np.concatenate([pts[:, keep], x.reshape(-1, 1)], axis=1),
-            np.concatenate([raw[:, keep], x_raw.reshape(-1, 1)], axis=1),
-            np.append(mus[keep], mu_new),
+        if self._slots[a] >= self._cap[a]:
+            self._make_room(a)
+        if self._slots[a] >= 2 * self._sorted[a] + _REORDER_MIN:
+            self._reorder(a)
+        elif self._slots[a] - self._tail[a] >= _TAIL_SORT:
+            self._sort_tail(a)
+        pruned = _k.insert_point(
+            self._pts,
+            self._raw,
+            self._mu,
+            self._blo,
+            self._bhi,
+            self._bmin,
+            self._bmax,
+            int(self._base[a]),
+            int(self._slots[a]),
+            x,
+            x_raw,
+            float(mu),
+            self._lipschitz,
+            self._metric_code,
+            self._scaled,
         )
+        if pruned < 0:
+            return False
+        self._seq[self._base[a] + self._slots[a]] = self._inserted
+        self._inserted += 1
+        self._slots[a] += 1
+        self._counts[a] += 1 - pruned
         return True
 
     # ------------------------------------------------------------------ introspection
@@ -446,7 +500,7 @@ class LipschitzQTable:
     @property
     def size(self) -> int:
         """Total number of stored points over all actions."""
-        return self._m - self._n_actions
+        return int(self._counts.sum())
 
     def sizes(self) -> IntArray:
         """Number of stored points per action, shape ``(n_actions,)``."""
@@ -466,9 +520,16 @@ class LipschitzQTable:
             ConfigError: If ``a`` is invalid.
         """
         a = self._action(a)
-        lo = int(self._starts[a]) + 1
-        hi = lo + int(self._counts[a])
-        return self._raw[:, lo:hi].T.copy(), self._mu[lo:hi].copy()
+        lo = int(self._base[a])
+        cols = self._live_columns(a)
+        return self._raw[:, cols].T.copy(), self._mu[cols].copy()
+
+    def _live_columns(self, a: int) -> NDArray[np.intp]:
+        """Columns of action ``a``'s live points in insertion order."""
+        lo = int(self._base[a])
+        hi = lo + int(self._slots[a])
+        cols = np.flatnonzero(np.isfinite(self._mu[lo:hi])) + lo
+        return cols[np.argsort(self._seq[cols], kind="stable")]
 
     def __len__(self) -> int:
         return self.size
@@ -491,8 +552,7 @@ class LipschitzQTable:
             ``mu`` ``(size,)`` and ``actions`` ``(size,)`` (int64). Arrays are copies.
         """
         actions = np.repeat(np.arange(self._n_actions, dtype=np.int64), self._counts)
-        keep = np.ones(self._m, dtype=bool)
-        keep[self._starts] = False
+        cols = np.concatenate([self._live_columns(a) for a in range(self._n_actions)])
         return {
             "format": _FORMAT,
             "version": _FORMAT_VERSION,
@@ -502,8 +562,8 @@ class LipschitzQTable:
             "v_max": self._v_max,
             "metric": self._metric,
             "scale": self._scale.copy(),
-            "points": self._raw[:, : self._m][:, keep].T.copy(),
-            "mu": self._mu[: self._m][keep].copy(),
+            "points": self._raw[:, cols].T.copy(),
+            "mu": self._mu[cols].copy(),
             "actions": actions,
         }
 
@@ -601,18 +661,17 @@ class LipschitzQTable:
         points, mu, actions = points[order], mu[order], actions[order]
         self.__dict__.update(fresh.__dict__)
         counts = np.bincount(actions, minlength=n_act).astype(np.int64)
-        self._reset_storage(max(_INITIAL_CAPACITY, int(2 * (k + n_act))))
+        self._reset_storage(max(_INITIAL_CAPACITY, 2 * int(counts.max(initial=0))))
+        for b in range(n_act):
+            sel = actions == b
+            lo, n = int(self._base[b]), int(counts[b])
+            self._raw[:, lo : lo + n] = points[sel].T
+            if self._scaled:
+                self._pts[:, lo : lo + n] = points[sel].T * self._scale[:, np.newaxis]
+            self._mu[lo : lo + n] = mu[sel]
+            self._seq[lo : lo + n] = np.flatnonzero(sel)
+            self._rebuild(b)
         self._counts = counts
-        self._starts = (np.arange(n_act) + np.concatenate([[0], np.cumsum(counts)[:-1]])).astype(
-            np.intp
-        )
-        self._m = n_act + k
-        is_point = np.ones(self._m, dtype=bool)
-        is_point[self._starts] = False
-        self._pts[:, : self._m] = 0.0
-        self._mu[self._starts] = self._v_max
-        self._mu[: self._m][is_point] = mu
-        self._raw[:, : self._m][:, is_point] = points.T
-        if self._scaled:
-            self._pts[:, : self._m][:, is_point] = points.T * self._scale[:, np.newaxis]
-        self._refresh_views()
+        self._slots = counts.copy()
+        self._tail = counts // _k.BUCKET * _k.BUCKET
+        self._inserted = k
