@@ -697,12 +697,12 @@ class SPTDGPQ:
             if replay:
                 episode.append((f, a, r, f2, terminated))
             gp = gps[a]
-            var1 = gp.variance(f)
+            var1 = gp._variance(f)
             if var1 > var_tol:
                 qa = float(q[a])
-                gp.update(f, target - qa)
+                gp._update(f, target - qa)
                 stats.gp_updates += 1
-                resid, var2 = gp.predict_point(f)
+                resid, var2 = gp._predict_point(f)
                 if var2 <= var_tol:
                     stats.attempted_updates += 1
                     if -resid > two_eps1:

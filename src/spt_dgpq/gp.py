@@ -528,7 +528,10 @@ class SparseOnlineGP:
         Returns:
             ``k(x, x) + k_B(x)^T C k_B(x)``, in squared target units, in [0, amplitude].
         """
-        xv = self._point(x)
+        return self._variance(self._point(x))
+
+    def _variance(self, xv: FloatArray) -> float:
+        """:meth:`variance` of a validated float64 point (the learner's hot path)."""
         if self._n == 0:
             return self._amp
         k = self._k_point(xv)
@@ -544,7 +547,10 @@ class SparseOnlineGP:
         Returns:
             ``(mean, variance)`` as floats.
         """
-        xv = self._point(x)
+        return self._predict_point(self._point(x))
+
+    def _predict_point(self, xv: FloatArray) -> tuple[float, float]:
+        """:meth:`predict_point` of a validated float64 point (the learner's hot path)."""
         mu = self._prior_point(xv)
         n = self._n
         if n == 0:
@@ -613,6 +619,10 @@ class SparseOnlineGP:
         yv = _real("y", y, "pass a finite float target")
         if not math.isfinite(yv):
             raise ConfigError(f"y: must be finite (got {yv!r}); remove NaN/inf targets")
+        return self._update(xv, yv)
+
+    def _update(self, xv: FloatArray, yv: float) -> bool:
+        """:meth:`update` with a validated float64 point and finite target (hot path)."""
         resid = yv - self._prior_point(xv)
         self._n_updates += 1
         amp = self._amp
@@ -818,6 +828,10 @@ class SparseOnlineGP:
         Args:
             prior_mean: New prior-mean callable (n, d) -> (n,), or None for a zero prior.
         """
+        if prior_mean is None and self._prior is None and self._n == 0:
+            self._n_updates = 0  # already empty (the learner resets every GP per update)
+            self._n_deletions = 0
+            return
         self._prior = self._check_prior(prior_mean)
         self._set_size(0)
         self._n_updates = 0

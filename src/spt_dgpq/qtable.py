@@ -355,9 +355,21 @@ class LipschitzQTable:
         Returns:
             ``mu + L d(s, x)``.
         """
-        pts = np.asarray(s, dtype=np.float64).reshape(-1, 1)
-        d = _k.dist_columns(pts, np.asarray(x, dtype=np.float64), self._metric_code)
-        return float(d[0] * self._lipschitz + mu)
+        code = self._metric_code
+        acc = 0.0
+        for k, (si, xi) in enumerate(
+            zip(np.asarray(s, float).tolist(), np.asarray(x, float).tolist(), strict=True)
+        ):
+            t = si - xi
+            if code == 0:
+                acc = abs(t) if k == 0 else acc + abs(t)
+            elif code == 1:
+                acc = t * t if k == 0 else acc + t * t
+            elif abs(t) > acc or k == 0:
+                acc = abs(t)
+        if code == 1:
+            acc = math.sqrt(acc)
+        return acc * self._lipschitz + mu
 
     def values_batch(self, states: ArrayLike) -> FloatArray:
         """All actions' values at many states (vectorised Eq. 7).

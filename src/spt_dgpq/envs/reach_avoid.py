@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -13,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.dynamics import Dynamics, as_control
 from spt_dgpq.rewards import Reward, make_reward
-from spt_dgpq.sets import as_real_array
+from spt_dgpq.sets import SetBase, as_real_array
 from spt_dgpq.tasks import ReachAvoidTask
 
 __all__ = ["ReachAvoidEnv"]
@@ -101,6 +102,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         )
         self._controls_rows = [np.ascontiguousarray(c) for c in self.controls]
         self._margin = task.safety_margin
+        self._d_target = _point_distance(task.target)
+        self._d_unsafe = _point_distance(task.unsafe)
         self._horizon = task.horizon
         self._state = np.zeros(d)
         self._t = 0
@@ -208,8 +211,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             reward = self.reward_fn.step(dt, du, False, False)
         else:
             self._state = nxt
-            dt = float(self.task.target_distance(nxt))
-            du = float(self.task.unsafe_distance(nxt))
+            dt = self._d_target(nxt)
+            du = self._d_unsafe(nxt)
             reached = dt <= 0.0
             unsafe = du <= self._margin
             if unsafe:
@@ -255,3 +258,15 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             "terminate_on_target": self.terminate_on_target,
             "dynamics": repr(self.dynamics),
         }
+
+
+def _point_distance(region: Any) -> Callable[[FloatArray], float]:
+    """Signed distance of one finite float64 state ``(d,)``, without re-validating it.
+
+    The library's sets compute it exactly as ``region.distance(x)`` does (same bits); other
+    :class:`~spt_dgpq.sets.StateSet` implementations go through their ``distance``.
+    """
+    if isinstance(region, SetBase) and type(region).distance is SetBase.distance:
+        signed = region._signed_distance
+        return lambda x: float(signed(x[None, :])[0])
+    return lambda x: float(region.distance(x))
