@@ -54,6 +54,7 @@ __all__ = ["BENCHMARK_DEFAULTS", "CHECKPOINT_FILE", "SPTDGPQ", "DGPQConfig", "Tr
 FloatArray = NDArray[np.float64]
 SAVE_FORMAT = "spt-dgpq-agent"
 SAVE_VERSION = 1
+_LOG_FLOOR = 1e-300  # smallest ``mu - v_min`` stored by the log cone
 #: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
 CHECKPOINT_FILE = "checkpoint.zip"
 _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
@@ -123,9 +124,9 @@ class DGPQConfig:
     extra_scale: float | None = None
     reward_scale: float | None = None
     v_max: float | None = None
-    tie_break: Literal["step", "episode"] = "step"
-    tie_tol: float = 0.0
-    replay: int = 0
+    cone: Literal["additive", "log"] = "additive"
+    bootstrap: Literal["max", "same"] = "max"
+    v_min: float | None = None
 
     def __post_init__(self) -> None:
         def num(
@@ -189,11 +190,10 @@ class DGPQConfig:
             num("reward_scale", 0.0)
         if self.v_max is not None:
             num("v_max")
-        if not isinstance(self.tie_break, str) or self.tie_break not in ("step", "episode"):
-            raise ConfigError(
-                f"tie_break: must be 'step' or 'episode' (got {self.tie_break!r})"
-            )
-        num("tie_tol", 0.0, strict=False)
+        if not isinstance(self.cone, str) or self.cone not in ("additive", "log"):
+            raise ConfigError(f"cone: must be 'additive' or 'log' (got {self.cone!r})")
+        if self.v_min is not None:
+            num("v_min")
 
     @property
     def eps1(self) -> float:
@@ -438,8 +438,25 @@ class SPTDGPQ:
         self.eps1 = cfg.eps1
         self.var_tol = cfg.sigma_tol**2
         self.kernel = RBFKernel(cfg.length_scale, cfg.amplitude)
+        self.v_lo = 0.0
+        table_cap = self.v_max
+        if cfg.cone == "log":
+            if cfg.v_min is not None:
+                self.v_lo = float(cfg.v_min)
+            elif is_spt and self._ra_env is not None:
+                # Eq. 9 rewards are >= -d_max, so every value is >= -d_max / (1 - gamma)
+                d_max = float(self._ra_env.task.distance_bound)
+                self.v_lo = -d_max / ((1.0 - cfg.gamma) * self.reward_scale)
+            else:
+                raise ConfigError(
+                    "v_min: cone='log' needs a lower bound on the (normalised) value; pass "
+                    "v_min=..."
+                )
+            if not self.v_lo < self.v_max:
+                raise ConfigError(f"v_min: must be < v_max={self.v_max} (got {self.v_lo})")
+            table_cap = math.log(self.v_max - self.v_lo)
         self.table = LipschitzQTable(
-            self.n_actions, self.obs_dim, cfg.lipschitz, self.v_max, metric=cfg.metric
+            self.n_actions, self.obs_dim, cfg.lipschitz, table_cap, metric=cfg.metric
         )
         self.gps = [
             SparseOnlineGP(
@@ -457,7 +474,6 @@ class SPTDGPQ:
         self._obs: FloatArray | None = None
         self._needs_reset = True
         self._episode_started = False
-        self._priority: FloatArray | None = None
         # fast path: skip the checker/order wrappers of gym.make (they only validate)
         self._step_env: gym.Env[Any, Any] = self.env
         if self._ra_env is not None and _only_passive_wrappers(self.env):
@@ -473,9 +489,21 @@ class SPTDGPQ:
     def q_values(self, obs: ArrayLike) -> FloatArray:
         """Table values ``(n_actions,)`` or ``(n, n_actions)`` in normalised units."""
         f = self.features(obs)
-        if f.ndim == 1:
-            return self.table.values(f)
-        return self.table.values_batch(f)
+        u = self.table.values(f) if f.ndim == 1 else self.table.values_batch(f)
+        return self._from_table(u)
+
+    def _from_table(self, u: FloatArray) -> FloatArray:
+        """Table entries to normalised values (identity for the additive cone)."""
+        if self.config.cone == "log":
+            out: FloatArray = self.v_lo + np.exp(u)
+            return out
+        return u
+
+    def _to_table(self, mu: float) -> float:
+        """A normalised value to its table entry (``log(mu - v_min)`` for the log cone)."""
+        if self.config.cone == "log":
+            return math.log(max(mu - self.v_lo, _LOG_FLOOR))
+        return mu
 
     # ------------------------------------------------------------------ acting
     def _greedy(self, q: FloatArray, rng: np.random.Generator | None) -> int:
@@ -660,31 +688,27 @@ class SPTDGPQ:
             self._obs = self._reset_env()
             self._needs_reset = False
         f = (self._obs - offset) * scale
-        values = table.values_unchecked
+        raw_values = table.values_unchecked
         insert = table.update_unchecked
         cone = table.cone
+        log_cone = self.config.cone == "log"
+        same_action = self.config.bootstrap == "same"
+        v_lo = self.v_lo
+        to_table = self._to_table
+
+        def values(x: FloatArray) -> FloatArray:
+            u = raw_values(x)
+            if log_cone:
+                np.exp(u, out=u)
+                u += v_lo
+            return u
+
         q = values(f)
         done_steps = 0
-        per_episode = self.config.tie_break == "episode"
-        tie_tol = self.config.tie_tol
-        if self._priority is None:
-            self._priority = (
-                rng.permutation(self.n_actions).astype(np.float64)
-                if per_episode
-                else np.zeros(self.n_actions)
-            )
-        prio = self._priority
-        replay = int(self.config.replay)
-        episode: list[tuple[FloatArray, int, float, FloatArray, bool]] = []
         while done_steps < total:
-            best = q.max() - tie_tol
+            best = q.max()
             ties = np.flatnonzero(q >= best)
-            if ties.shape[0] == 1:
-                a = int(ties[0])
-            elif per_episode:
-                a = int(ties[np.argmax(prio[ties])])
-            else:
-                a = int(ties[rng.integers(ties.shape[0])])
+            a = int(ties[0]) if ties.shape[0] == 1 else int(ties[rng.integers(ties.shape[0])])
             obs2, reward, terminated, truncated, info = env.step(a)
             f2 = (np.asarray(obs2, dtype=np.float64) - offset) * scale
             r = float(reward) * r_scale
@@ -693,9 +717,7 @@ class SPTDGPQ:
                 q2 = None
             else:
                 q2 = values(f2)
-                target = r + gamma * float(q2.max())
-            if replay:
-                episode.append((f, a, r, f2, terminated))
+                target = r + gamma * float(q2[a] if same_action else q2.max())
             gp = gps[a]
             var1 = gp._variance(f)
             if var1 > var_tol:
@@ -706,10 +728,11 @@ class SPTDGPQ:
                 if var2 <= var_tol:
                     stats.attempted_updates += 1
                     if -resid > two_eps1:
-                        mu_new = qa + resid + eps1
-                        if insert(f, f, a, mu_new) and q2 is not None:
+                        u_new = to_table(qa + resid + eps1)
+                        if insert(f, f, a, u_new) and q2 is not None:
                             # only Q_a changed, by the new cone: no second table pass
-                            q2[a] = min(q2[a], cone(f, f2, mu_new))
+                            c = cone(f, f2, u_new)
+                            q2[a] = min(q2[a], v_lo + math.exp(c) if log_cone else c)
                         for g in gps:
                             g.reset()
                         stats.successful_updates += 1
@@ -719,19 +742,6 @@ class SPTDGPQ:
             stats.timesteps += 1
             if terminated or truncated:
                 stats.episodes += 1
-                for _ in range(replay):
-                    for fk, ak, rk, fk2, tk in reversed(episode):
-                        tgt = rk if tk else rk + gamma * float(values(fk2).max())
-                        gp = gps[ak]
-                        if gp.variance(fk) > var_tol:
-                            qa = float(values(fk)[ak])
-                            gp.update(fk, tgt - qa)
-                            resid, var2 = gp.predict_point(fk)
-                            if var2 <= var_tol and -resid > two_eps1:
-                                insert(fk, fk, ak, qa + resid + eps1)
-                                for g in gps:
-                                    g.reset()
-                episode.clear()
                 reason = info.get("termination_reason")
                 if reason == "unsafe":
                     stats.collisions += 1
@@ -752,8 +762,6 @@ class SPTDGPQ:
                         self.save_checkpoint(ckpt_path)
                         next_ckpt = self.num_timesteps + ckpt_every
                 obs_next = self._reset_env()
-                if per_episode:
-                    self._priority = prio = rng.permutation(self.n_actions).astype(np.float64)
                 f = (obs_next - offset) * scale
                 q = values(f)
                 self._obs = obs_next
