@@ -812,3 +812,54 @@ def test_get_stats_keys() -> None:
     assert stats["rollout/successes"] <= stats["time/episodes"]
     assert 0.0 <= stats["rollout/success_rate_100"] <= 1.0
     json.dumps(stats)
+
+
+@pytest.mark.parametrize("bootstrap", ["max", "same"])
+def test_bootstrap_max_or_same_action(bootstrap: str) -> None:
+    """DGPQ bootstraps from max_a Q(s'); the paper's Algorithm 1 (line 14) from Q(s', a_t)."""
+    agent = SPTDGPQ(truncation_env(), seed=0, epsilon1=0.01, bootstrap=bootstrap, **GATE_CFG)
+    env = truncation_env()
+    obs0, _ = env.reset(seed=0)
+    obs1, reward, _, truncated, _ = env.step(0)
+    assert truncated
+    f0, f1 = agent.features(obs0), agent.features(obs1)
+    agent.table.update(f0, 1, 0.3)
+    agent.table.update(f1, 0, 0.3)
+    q0, q1 = agent.q_values(obs0), agent.q_values(obs1)
+    assert q0[0] > q0[1]  # action 0 is greedy at s0 ...
+    assert q1[1] > q1[0]  # ... but action 1 is better at s1
+    seen: list[float] = []
+    update = agent.gps[0]._update
+
+    def spy(x: np.ndarray, y: float) -> bool:
+        seen.append(y)
+        return update(x, y)
+
+    agent.gps[0]._update = spy  # type: ignore[method-assign]
+    agent.learn(1)
+    boot = q1.max() if bootstrap == "max" else q1[0]
+    expected = reward / R_MAX + GATE_CFG["gamma"] * boot - q0[0]  # residual vs the prior
+    assert seen == [pytest.approx(expected, rel=1e-12)]
+
+
+def test_bootstrap_config_checked() -> None:
+    with pytest.raises(ConfigError, match="bootstrap"):
+        DGPQConfig(bootstrap="mean")  # type: ignore[arg-type]
+
+
+def test_numpy_fallback_trains_identically(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled table kernels and the numpy ones give the same run, bit for bit."""
+    from spt_dgpq import _kernels as kernels
+
+    a = SPTDGPQ(gym.make(MOTOR), seed=3).learn(3000)
+    for name, fn in {
+        "values_one": kernels._values_one_py,
+        "values_many": kernels._values_many_py,
+        "insert_point": kernels._insert_py,
+        "rebuild_buckets": kernels._rebuild_py,
+    }.items():
+        monkeypatch.setattr(kernels, name, fn)
+    b = SPTDGPQ(gym.make(MOTOR), seed=3).learn(3000)
+    _assert_same_table(a, b)
+    obs = random_obs(a, 100, seed=2)
+    np.testing.assert_array_equal(a.q_values(obs), b.q_values(obs))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -636,3 +637,27 @@ def test_pendulum_start_set_in_task():
         # grid spacing: 2.5e-4 rad along the arc, 5e-3 in w -> |error| <= half the diagonal
         assert s.distance(x) == pytest.approx(brute, abs=3e-3)
         assert s.distance(x) <= brute + 1e-12
+
+
+@pytest.mark.parametrize("env_id", ["spt_dgpq/DCMotor-v0", "spt_dgpq/AircraftPitch-v0"])
+def test_optional_state_region_ends_episodes_out_of_bounds(env_id: str) -> None:
+    env = gym.make(env_id).unwrapped
+    assert env.task.state_bounds is None  # the paper's benchmarks: no state region
+    x0 = np.asarray(env.reset(seed=0)[0], dtype=np.float64)[: env.task.dim]
+    lo, hi = x0 - 1e-3, x0 + 1e-3
+    bounded = gym.make(env_id, state_bounds=(lo, hi)).unwrapped
+    bounded.reset(seed=0, options={"initial_state": x0})
+    reason = None
+    for _ in range(bounded.task.horizon):
+        _, _, terminated, truncated, info = bounded.step(0)
+        if terminated or truncated:
+            reason = info["termination_reason"]
+            break
+    assert reason == "out_of_bounds"
+    assert not info["is_success"] and info["cost"] == 0.0
+
+
+@pytest.mark.parametrize("bad", [(0.0, 1.0, 2.0), "box", ((0.0,), (1.0, 2.0, 3.0))])
+def test_state_region_spec_checked(bad: Any) -> None:
+    with pytest.raises(ConfigError):
+        gym.make("spt_dgpq/DCMotor-v0", state_bounds=bad)

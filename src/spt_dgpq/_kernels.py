@@ -32,7 +32,8 @@ layout and ignores the index; both paths use the same elementwise formula in the
 from __future__ import annotations
 
 import os
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -222,13 +223,17 @@ NUMBA_ENABLED = False
 
 # ---------------------------------------------------------------------- numba kernels
 
+_nb: Any = None
 if _numba_requested():  # pragma: no branch
     try:
         import numba as _nb
     except ImportError:  # pragma: no cover - depends on the install
         _nb = None
     if _nb is not None:
-        _jit = _nb.njit(cache=True, nogil=True)
+        _F = TypeVar("_F", bound=Callable[..., Any])
+
+        def _jit(fn: _F) -> _F:
+            return cast(_F, _nb.njit(cache=True, nogil=True)(fn))
 
         @_jit
         def _dist_nb(pts: FloatArray, j: int, x: FloatArray, code: int) -> float:
@@ -237,7 +242,7 @@ if _numba_requested():  # pragma: no branch
                 acc = abs(pts[0, j] - x[0])
                 for k in range(1, d):
                     acc += abs(pts[k, j] - x[k])
-                return acc
+                return float(acc)
             if code == 1:
                 t = pts[0, j] - x[0]
                 acc = t * t
@@ -250,7 +255,7 @@ if _numba_requested():  # pragma: no branch
                 t = abs(pts[k, j] - x[k])
                 if t > acc:
                     acc = t
-            return acc
+            return float(acc)
 
         @_jit
         def _box_dist_nb(
@@ -363,7 +368,9 @@ if _numba_requested():  # pragma: no branch
             out: FloatArray,
         ) -> None:
             for k in range(xs.shape[0]):
-                _values_one_nb(pts, mu, base, slots, blo, bhi, bmin, xs[k], lip, v_max, code, out[k])
+                _values_one_nb(
+                    pts, mu, base, slots, blo, bhi, bmin, xs[k], lip, v_max, code, out[k]
+                )
 
         @_jit
         def _insert_nb(

@@ -54,7 +54,6 @@ __all__ = ["BENCHMARK_DEFAULTS", "CHECKPOINT_FILE", "SPTDGPQ", "DGPQConfig", "Tr
 FloatArray = NDArray[np.float64]
 SAVE_FORMAT = "spt-dgpq-agent"
 SAVE_VERSION = 1
-_LOG_FLOOR = 1e-300  # smallest ``mu - v_min`` stored by the log cone
 #: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
 CHECKPOINT_FILE = "checkpoint.zip"
 _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
@@ -105,6 +104,9 @@ class DGPQConfig:
             (``r_max`` is paid once and the episode ends; every other reward is ``<= 0``), else
             ``reward_upper / (1 - gamma)`` with ``reward_upper`` from the reward if it has
             ``upper_bound()`` or 1.
+        bootstrap: ``"max"`` (DGPQ Algorithm 1 line 8, the default): targets
+            ``r + gamma max_a Q_hat(s', a)``; ``"same"``: ``r + gamma Q_hat(s', a_t)``, the
+            paper's Algorithm 1 line 14 as printed (see ``docs/deviations.md``).
     """
 
     gamma: float = 0.95
@@ -124,9 +126,7 @@ class DGPQConfig:
     extra_scale: float | None = None
     reward_scale: float | None = None
     v_max: float | None = None
-    cone: Literal["additive", "log"] = "additive"
     bootstrap: Literal["max", "same"] = "max"
-    v_min: float | None = None
 
     def __post_init__(self) -> None:
         def num(
@@ -190,10 +190,8 @@ class DGPQConfig:
             num("reward_scale", 0.0)
         if self.v_max is not None:
             num("v_max")
-        if not isinstance(self.cone, str) or self.cone not in ("additive", "log"):
-            raise ConfigError(f"cone: must be 'additive' or 'log' (got {self.cone!r})")
-        if self.v_min is not None:
-            num("v_min")
+        if not isinstance(self.bootstrap, str) or self.bootstrap not in ("max", "same"):
+            raise ConfigError(f"bootstrap: must be 'max' or 'same' (got {self.bootstrap!r})")
 
     @property
     def eps1(self) -> float:
@@ -438,25 +436,8 @@ class SPTDGPQ:
         self.eps1 = cfg.eps1
         self.var_tol = cfg.sigma_tol**2
         self.kernel = RBFKernel(cfg.length_scale, cfg.amplitude)
-        self.v_lo = 0.0
-        table_cap = self.v_max
-        if cfg.cone == "log":
-            if cfg.v_min is not None:
-                self.v_lo = float(cfg.v_min)
-            elif is_spt and self._ra_env is not None:
-                # Eq. 9 rewards are >= -d_max, so every value is >= -d_max / (1 - gamma)
-                d_max = float(self._ra_env.task.distance_bound)
-                self.v_lo = -d_max / ((1.0 - cfg.gamma) * self.reward_scale)
-            else:
-                raise ConfigError(
-                    "v_min: cone='log' needs a lower bound on the (normalised) value; pass "
-                    "v_min=..."
-                )
-            if not self.v_lo < self.v_max:
-                raise ConfigError(f"v_min: must be < v_max={self.v_max} (got {self.v_lo})")
-            table_cap = math.log(self.v_max - self.v_lo)
         self.table = LipschitzQTable(
-            self.n_actions, self.obs_dim, cfg.lipschitz, table_cap, metric=cfg.metric
+            self.n_actions, self.obs_dim, cfg.lipschitz, self.v_max, metric=cfg.metric
         )
         self.gps = [
             SparseOnlineGP(
@@ -489,21 +470,9 @@ class SPTDGPQ:
     def q_values(self, obs: ArrayLike) -> FloatArray:
         """Table values ``(n_actions,)`` or ``(n, n_actions)`` in normalised units."""
         f = self.features(obs)
-        u = self.table.values(f) if f.ndim == 1 else self.table.values_batch(f)
-        return self._from_table(u)
-
-    def _from_table(self, u: FloatArray) -> FloatArray:
-        """Table entries to normalised values (identity for the additive cone)."""
-        if self.config.cone == "log":
-            out: FloatArray = self.v_lo + np.exp(u)
-            return out
-        return u
-
-    def _to_table(self, mu: float) -> float:
-        """A normalised value to its table entry (``log(mu - v_min)`` for the log cone)."""
-        if self.config.cone == "log":
-            return math.log(max(mu - self.v_lo, _LOG_FLOOR))
-        return mu
+        if f.ndim == 1:
+            return self.table.values(f)
+        return self.table.values_batch(f)
 
     # ------------------------------------------------------------------ acting
     def _greedy(self, q: FloatArray, rng: np.random.Generator | None) -> int:
@@ -688,21 +657,10 @@ class SPTDGPQ:
             self._obs = self._reset_env()
             self._needs_reset = False
         f = (self._obs - offset) * scale
-        raw_values = table.values_unchecked
+        values = table.values_unchecked
         insert = table.update_unchecked
         cone = table.cone
-        log_cone = self.config.cone == "log"
         same_action = self.config.bootstrap == "same"
-        v_lo = self.v_lo
-        to_table = self._to_table
-
-        def values(x: FloatArray) -> FloatArray:
-            u = raw_values(x)
-            if log_cone:
-                np.exp(u, out=u)
-                u += v_lo
-            return u
-
         q = values(f)
         done_steps = 0
         while done_steps < total:
@@ -710,7 +668,8 @@ class SPTDGPQ:
             ties = np.flatnonzero(q >= best)
             a = int(ties[0]) if ties.shape[0] == 1 else int(ties[rng.integers(ties.shape[0])])
             obs2, reward, terminated, truncated, info = env.step(a)
-            f2 = (np.asarray(obs2, dtype=np.float64) - offset) * scale
+            o2 = np.asarray(obs2, dtype=np.float64)
+            f2 = (o2 - offset) * scale
             r = float(reward) * r_scale
             if terminated:
                 target = r
@@ -728,11 +687,10 @@ class SPTDGPQ:
                 if var2 <= var_tol:
                     stats.attempted_updates += 1
                     if -resid > two_eps1:
-                        u_new = to_table(qa + resid + eps1)
-                        if insert(f, f, a, u_new) and q2 is not None:
+                        mu_new = qa + resid + eps1
+                        if insert(f, f, a, mu_new) and q2 is not None:
                             # only Q_a changed, by the new cone: no second table pass
-                            c = cone(f, f2, u_new)
-                            q2[a] = min(q2[a], v_lo + math.exp(c) if log_cone else c)
+                            q2[a] = min(q2[a], cone(f, f2, mu_new))
                         for g in gps:
                             g.reset()
                         stats.successful_updates += 1
@@ -768,7 +726,7 @@ class SPTDGPQ:
             else:
                 f = f2
                 q = q2 if q2 is not None else values(f2)
-                self._obs = np.asarray(obs2, dtype=np.float64)
+                self._obs = o2
             if bar is not None and done_steps % 500 == 0:
                 bar.update(500)
             if self.num_timesteps % log_interval == 0 or done_steps == total:

@@ -532,7 +532,6 @@ class LipschitzQTable:
             ConfigError: If ``a`` is invalid.
         """
         a = self._action(a)
-        lo = int(self._base[a])
         cols = self._live_columns(a)
         return self._raw[:, cols].T.copy(), self._mu[cols].copy()
 

@@ -174,22 +174,12 @@ class PendulumStartSet(SetBase):
 BoundsArg = tuple[ArrayLike, ArrayLike] | None
 """``(low, high)`` corners of the state region ``S`` (leaving it ends the episode), or ``None``."""
 
-#: State region ``S`` of the DC motor: ``theta`` within 0.5 rad of the initial range (every
-#: optimal trajectory stays in ``[-0.02, 3.16]`` rad); speed and current far beyond their
-#: physical limits (about 1 rad/s and 10 A), so they never bind.
-DC_MOTOR_BOUNDS: BoundsArg = ((-0.5, -5.0, -15.0), (math.pi + 0.5, 5.0, 15.0))
-#: State region ``S`` of the aircraft pitch benchmark (optimal trajectories stay in
-#: ``|alpha| <= 1.24``, ``|q| <= 0.04``, ``|theta| <= 0.17``).
-AIRCRAFT_BOUNDS: BoundsArg = ((-2.0, -2.0, -2.0), (2.0, 2.0, 2.0))
-
 
 def _bounds(spec: BoundsArg) -> Box | None:
     if spec is None:
         return None
     if not isinstance(spec, (tuple, list)) or len(spec) != 2:
-        raise ConfigError(
-            f"state_bounds: expected (low, high) corners or None (got {spec!r})"
-        )
+        raise ConfigError(f"state_bounds: expected (low, high) corners or None (got {spec!r})")
     return Box(spec[0], spec[1])
 
 
@@ -217,7 +207,7 @@ class DCMotorEnv(ReachAvoidEnv):
         unsafe_center: ArrayLike = (math.pi / 4, 0.0, 0.0),
         unsafe_radius: float = 0.2,
         safety_margin: float = 0.0,
-        state_bounds: BoundsArg = DC_MOTOR_BOUNDS,
+        state_bounds: BoundsArg = None,
         motor: dict[str, float] | None = None,
         reward: RewardArg = "spt",
         reward_kwargs: dict[str, Any] | None = None,
@@ -268,7 +258,7 @@ class AircraftPitchEnv(ReachAvoidEnv):
         unsafe_center: ArrayLike = (0.7, 0.0, 0.0),
         unsafe_radius: float = 0.1,
         safety_margin: float = 0.0,
-        state_bounds: BoundsArg = AIRCRAFT_BOUNDS,
+        state_bounds: BoundsArg = None,
         reward: RewardArg = "spt",
         reward_kwargs: dict[str, Any] | None = None,
         terminate_on_target: bool = True,
