@@ -863,3 +863,9 @@ def test_numpy_fallback_trains_identically(monkeypatch: pytest.MonkeyPatch) -> N
     _assert_same_table(a, b)
     obs = random_obs(a, 100, seed=2)
     np.testing.assert_array_equal(a.q_values(obs), b.q_values(obs))
+
+
+@pytest.mark.parametrize("field", ["obs_scale", "obs_offset", "state_scale"])
+def test_config_complex_vectors_rejected(field: str) -> None:
+    with pytest.raises(ConfigError, match=field):
+        DGPQConfig(**{field: [1.0 + 2.0j, 1.0]})

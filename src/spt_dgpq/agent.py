@@ -175,10 +175,7 @@ class DGPQConfig:
             vec = getattr(self, name)
             if vec is None:
                 continue
-            try:
-                arr = np.asarray(vec, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{name}: must be a list of numbers (got {vec!r})") from None
+            arr = as_real_array(vec, name)
             if arr.ndim != 1 or not np.all(np.isfinite(arr)):
                 raise ConfigError(f"{name}: must be a finite 1-D vector (got {vec!r})")
             if name in ("obs_scale", "state_scale") and (np.any(arr < 0) or not np.any(arr > 0)):
