@@ -6,6 +6,9 @@ optimal value ``V*(s_0)``: the discounted, ``r_max``-normalised return of the or
 (a shortest admissible action sequence, replayed through the environment and its reward).
 DGPQ's table is meant to be an upper bound of ``Q*`` (optimism); the report counts
 
+The greedy policy here is the optimistic table's (``deploy="optimistic"``, the paper's output),
+not the library's default lower-envelope policy.
+
 * *optimistic* starts, ``Q_hat - V* > 0.1``: exploration has not yet lowered the optimistic
   values there (a greedy policy on them still explores);
 * *pessimistic* starts, ``Q_hat < V* - 0.01``: the Lipschitz cones of lower points were pulled
@@ -67,7 +70,8 @@ def greedy_reaches(env: ReachAvoidEnv, x0: np.ndarray, agent: SPTDGPQ) -> bool:
 
 def diagnose(env_id: str, steps: int, n_starts: int, seed: int) -> dict[str, float]:
     """Train once and compare the learned start values with the exact optimum."""
-    agent = SPTDGPQ(gym.make(env_id), seed=seed).learn(steps)
+    # the optimistic table's own greedy policy (the paper's output), not the lower envelope
+    agent = SPTDGPQ(gym.make(env_id), seed=seed, deploy="optimistic").learn(steps)
     env = gym.make(env_id).unwrapped
     assert isinstance(env, ReachAvoidEnv)
     starts = []
@@ -148,6 +152,7 @@ def main() -> None:
                 extra_scale=0.0,
                 lipschitz=0.05,
                 length_scale=1.0,
+                deploy="optimistic",
             ).learn(steps)
             ev = evaluate(agent, grid_world(bounded), n_episodes=200, seed=99)
             cells.append(f"{100 * ev.success_rate:.1f} %")

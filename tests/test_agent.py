@@ -12,6 +12,7 @@ import json
 import math
 import os
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,7 @@ STATS_KEYS = {
     "time/steps_per_s",
     "rollout/success_rate_100",
     "train/table_size",
+    "train/lower_table_size",
     "train/gp_basis_total",
     "train/gp_updates",
     "train/attempted_updates",
@@ -190,12 +192,15 @@ def test_agent_obs_scale_dimension_checked() -> None:
 # --------------------------------------------------------------------------- determinism
 
 
-def _table_arrays(agent: SPTDGPQ) -> dict[str, Any]:
-    return agent.table.state_dict()
+def _table_arrays(agent: SPTDGPQ, lower: bool = True) -> dict[str, Any]:
+    out = dict(agent.table.state_dict())
+    if lower:
+        out.update({f"lower/{k}": v for k, v in agent.lower.state_dict().items()})
+    return out
 
 
-def _assert_same_table(a: SPTDGPQ, b: SPTDGPQ) -> None:
-    sa, sb = _table_arrays(a), _table_arrays(b)
+def _assert_same_table(a: SPTDGPQ, b: SPTDGPQ, lower: bool = True) -> None:
+    sa, sb = _table_arrays(a, lower), _table_arrays(b, lower)
     assert sa.keys() == sb.keys()
     for key, va in sa.items():
         vb = sb[key]
@@ -479,9 +484,98 @@ def test_predict_shapes(trained: tuple[SPTDGPQ, Path]) -> None:
 def test_predict_picks_the_greedy_action(trained: tuple[SPTDGPQ, Path]) -> None:
     agent, _ = trained
     obs = random_obs(agent, 50)
-    q = agent.q_values(obs)
+    q = agent.policy_values(obs)
     acts, _ = agent.predict(obs)
     np.testing.assert_array_equal(acts, np.argmax(q, axis=1))  # ties -> lowest index
+    for k in (0, 7):
+        assert int(agent.predict(obs[k])[0]) == int(np.argmax(q[k]))
+
+
+def test_policy_values_lower_where_known_else_optimistic(trained: tuple[SPTDGPQ, Path]) -> None:
+    agent, _ = trained
+    obs = random_obs(agent, 200, seed=4)
+    lo, q, pol = agent.lower_values(obs), agent.q_values(obs), agent.policy_values(obs)
+    assert agent.lower_floor == -1.0  # the SPT reward's default
+    known = lo.max(axis=1) > agent.lower_floor
+    assert agent.lower.size > 0 and known.any()
+    np.testing.assert_array_equal(pol[known], lo[known])
+    np.testing.assert_array_equal(pol[~known], q[~known])
+
+
+def test_lower_floor_limits_the_envelope_to_demonstrated_neighbourhoods(
+    trained: tuple[SPTDGPQ, Path],
+) -> None:
+    agent, _ = trained
+    obs = random_obs(agent, 100, seed=6)
+    everywhere = SPTDGPQ(agent.env, config=replace(agent.config, lower_floor=-1e9))
+    nowhere = SPTDGPQ(agent.env, config=replace(agent.config, lower_floor=2.0))
+    for other in (everywhere, nowhere):
+        other.table.load_state_dict(agent.table.state_dict())
+        other.lower.load_state_dict(agent.lower.state_dict())
+    np.testing.assert_array_equal(everywhere.policy_values(obs), agent.lower_values(obs))
+    np.testing.assert_array_equal(nowhere.policy_values(obs), agent.q_values(obs))
+
+
+def test_deploy_optimistic_is_greedy_on_the_dgpq_table(trained: tuple[SPTDGPQ, Path]) -> None:
+    agent, _ = trained
+    opt = SPTDGPQ(agent.env, config=replace(agent.config, deploy="optimistic"))
+    opt.table.load_state_dict(agent.table.state_dict())
+    opt.lower.load_state_dict(agent.lower.state_dict())
+    obs = random_obs(agent, 50)
+    np.testing.assert_array_equal(opt.predict(obs)[0], np.argmax(agent.q_values(obs), axis=1))
+
+
+def test_lower_table_holds_the_realised_returns() -> None:
+    """Reach in one step: the lower table stores G = r (normalised) for the taken action."""
+    agent = SPTDGPQ(reach_env(), seed=0, epsilon1=0.01, **GATE_CFG).learn(1)
+    a = taken_action(agent)
+    obs0, reward, terminated, _ = first_transition(reach_env(), 0, a)
+    assert terminated
+    lo = agent.lower_values(obs0)
+    assert lo[a] == pytest.approx(reward / R_MAX, rel=1e-12)
+    assert np.isneginf(np.delete(lo, a)).all()
+    assert agent.get_stats()["train/lower_table_size"] == 1
+
+
+def test_truncated_episodes_add_no_lower_bound() -> None:
+    agent = SPTDGPQ(truncation_env(), seed=0, **GATE_CFG).learn(5)
+    assert agent.lower.size == 0
+
+
+def test_lower_returns_are_discounted_sums_along_the_episode() -> None:
+    """Two-step reach: the first step's stored return is r_0 + gamma r_1."""
+    env = integrator(0.25, 0.06, horizon=5, actions=(1.0,))  # target [0.19, 0.31]: 2 steps
+    agent = SPTDGPQ(env, seed=0, epsilon1=0.01, **GATE_CFG).learn(2)
+    e = integrator(0.25, 0.06, horizon=5, actions=(1.0,))
+    obs0, _ = e.reset(seed=0)
+    obs1, r0, t0, _, _ = e.step(0)
+    _, r1, t1, _, _ = e.step(0)
+    assert not t0 and t1
+    g = GATE_CFG["gamma"]
+    lo0 = agent.lower_values(obs0)[0]
+    assert lo0 == pytest.approx(r0 / R_MAX + g * r1 / R_MAX, rel=1e-12)
+    assert agent.lower_values(obs1)[0] == pytest.approx(r1 / R_MAX, rel=1e-12)
+
+
+def test_version_1_files_load_with_an_empty_lower_table(
+    trained: tuple[SPTDGPQ, Path], tmp_path: Path
+) -> None:
+    agent, path = trained
+    with zipfile.ZipFile(path) as zf:
+        meta = json.loads(zf.read("metadata.json"))
+        with np.load(io.BytesIO(zf.read("arrays.npz"))) as npz:
+            arrays = {k: npz[k] for k in npz.files if not k.startswith("lower/")}
+    meta["format_version"] = 1
+    meta["scalars"] = {k: v for k, v in meta["scalars"].items() if not k.startswith("lower/")}
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    old = tmp_path / "v1.zip"
+    with zipfile.ZipFile(old, "w") as zf:
+        zf.writestr("metadata.json", json.dumps(meta))
+        zf.writestr("arrays.npz", buf.getvalue())
+    loaded = SPTDGPQ.load(old)
+    assert loaded.lower.size == 0
+    _assert_same_table(loaded, agent, lower=False)
 
 
 @pytest.mark.parametrize(

@@ -377,6 +377,19 @@ def test_evaluate_writes_metrics_and_episodes(run_dir: Path) -> None:
     assert "stable rate" in out
 
 
+def test_evaluate_deploy_override(run_dir: Path) -> None:
+    ok(run("evaluate", str(run_dir), "--episodes", "5"))
+    default = json.loads((run_dir / "eval" / "metrics.json").read_text())
+    assert default["deploy"] == "lower"
+    for deploy in ("optimistic", "lower"):
+        ok(run("evaluate", str(run_dir), "--episodes", "5", "--deploy", deploy))
+        m = json.loads((run_dir / f"eval-{deploy}" / "metrics.json").read_text())
+        assert m["deploy"] == deploy and m["n_episodes"] == 5
+    lower = json.loads((run_dir / "eval-lower" / "metrics.json").read_text())
+    assert lower["success_rate"] == default["success_rate"]
+    assert_user_error(run("evaluate", str(run_dir), "--deploy", "mean"))
+
+
 def test_evaluate_seed_and_stability(run_dir: Path) -> None:
     ok(run("evaluate", str(run_dir), "--episodes", "4", "--seed", "7", "--stability"))
     m1 = json.loads((run_dir / "eval" / "metrics.json").read_text())

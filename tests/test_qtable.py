@@ -11,7 +11,7 @@ import pytest
 
 from spt_dgpq import _kernels as kernels
 from spt_dgpq._errors import ConfigError, SaveFileError
-from spt_dgpq.qtable import LipschitzQTable, Metric
+from spt_dgpq.qtable import LipschitzLowerTable, LipschitzQTable, Metric
 
 METRICS: tuple[Metric, ...] = ("l1", "l2", "linf")
 SCALE = np.array([1.0, 2.5, 0.3])
@@ -463,3 +463,42 @@ def test_numpy_and_compiled_kernels_agree_bit_for_bit(
             rtol=1e-12,
             atol=1e-12,
         )
+
+
+# --------------------------------------------------------------------------- lower table
+
+
+@pytest.mark.parametrize("metric", METRICS)
+def test_lower_table_is_the_max_of_lower_cones(metric: Metric) -> None:
+    rng = np.random.default_rng(3)
+    table = LipschitzLowerTable(3, 2, lipschitz=1.5, metric=metric)
+    assert np.isneginf(table.values([0.0, 0.0])).all()
+    offered: list[tuple[np.ndarray, int, float]] = []
+    for _ in range(300):
+        s, a, g = rng.uniform(-1, 1, 2), int(rng.integers(3)), float(rng.uniform(-1, 1))
+        below = g <= table.values(s)[a]
+        assert table.update(s, a, g) == (not below)  # stored iff above the envelope at s
+        offered.append((s, a, g))
+    norm = {"l1": 1, "l2": 2, "linf": np.inf}[metric]
+    for q in rng.uniform(-1.2, 1.2, size=(40, 2)):
+        want = np.full(3, -np.inf)
+        for s, a, g in offered:
+            want[a] = max(want[a], g - 1.5 * np.linalg.norm(q - s, ord=norm))
+        np.testing.assert_allclose(table.values(q), want, rtol=1e-12, atol=1e-12)
+    batch = rng.uniform(-1, 1, size=(9, 2))
+    np.testing.assert_array_equal(
+        table.values_batch(batch), np.stack([table.values(b) for b in batch])
+    )
+    copy = LipschitzLowerTable(3, 2, lipschitz=1.5, metric=metric)
+    copy.load_state_dict(table.state_dict())
+    for a in range(3):
+        np.testing.assert_array_equal(copy.points(a)[1], table.points(a)[1])
+    assert copy.size == table.size == int(table.sizes().sum())
+
+
+def test_lower_table_rejects_bad_values() -> None:
+    table = LipschitzLowerTable(2, 2, lipschitz=1.0)
+    with pytest.raises(ConfigError, match="value"):
+        table.update([0.0, 0.0], 0, float("nan"))
+    with pytest.raises(ConfigError):
+        table.update([0.0, 0.0], 5, 0.0)

@@ -45,7 +45,7 @@ from spt_dgpq._io import atomic_write_bytes
 from spt_dgpq._version import __version__
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.gp import RBFKernel, SparseOnlineGP
-from spt_dgpq.qtable import LipschitzQTable
+from spt_dgpq.qtable import LipschitzLowerTable, LipschitzQTable
 from spt_dgpq.rewards import SPTReward
 from spt_dgpq.sets import as_real_array
 
@@ -53,7 +53,7 @@ __all__ = ["BENCHMARK_DEFAULTS", "CHECKPOINT_FILE", "SPTDGPQ", "DGPQConfig", "Tr
 
 FloatArray = NDArray[np.float64]
 SAVE_FORMAT = "spt-dgpq-agent"
-SAVE_VERSION = 1
+SAVE_VERSION = 2  # 2: adds the lower table (version-1 files load with an empty one)
 #: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
 CHECKPOINT_FILE = "checkpoint.zip"
 _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
@@ -104,6 +104,18 @@ class DGPQConfig:
             (``r_max`` is paid once and the episode ends; every other reward is ``<= 0``), else
             ``reward_upper / (1 - gamma)`` with ``reward_upper`` from the reward if it has
             ``upper_bound()`` or 1.
+        deploy: The policy :meth:`SPTDGPQ.predict` returns. ``"lower"`` (default): greedy on
+            the Lipschitz lower envelope of the returns realised in terminated training
+            episodes (:class:`~spt_dgpq.qtable.LipschitzLowerTable`), falling back to the
+            optimistic table where no action has data; ``"optimistic"``: greedy on the DGPQ
+            table, the paper's output (Algorithm 1 returns ``q_hat``). Training always explores
+            with the optimistic table. See ``docs/learner.md``.
+        lipschitz_lower: ``L`` of the lower envelope (normalised value per feature unit);
+            ``None`` = ``10 * lipschitz``.
+        lower_floor: The lower envelope decides only where its best value exceeds this
+            (normalised) floor, i.e. within ``(G_i - floor) / lipschitz_lower`` of a stored
+            return ``G_i``; elsewhere the optimistic table does. ``None``: -1 for the SPT
+            reward (reaching returns lie in ``(0, 1]``), ``-inf`` otherwise.
         bootstrap: ``"max"`` (DGPQ Algorithm 1 line 8, the default): targets
             ``r + gamma max_a Q_hat(s', a)``; ``"same"``: ``r + gamma Q_hat(s', a_t)``, the
             paper's Algorithm 1 line 14 as printed (see ``docs/deviations.md``).
@@ -127,6 +139,9 @@ class DGPQConfig:
     reward_scale: float | None = None
     v_max: float | None = None
     bootstrap: Literal["max", "same"] = "max"
+    deploy: Literal["lower", "optimistic"] = "lower"
+    lipschitz_lower: float | None = None
+    lower_floor: float | None = None
 
     def __post_init__(self) -> None:
         def num(
@@ -189,6 +204,19 @@ class DGPQConfig:
             num("v_max")
         if not isinstance(self.bootstrap, str) or self.bootstrap not in ("max", "same"):
             raise ConfigError(f"bootstrap: must be 'max' or 'same' (got {self.bootstrap!r})")
+        if not isinstance(self.deploy, str) or self.deploy not in ("lower", "optimistic"):
+            raise ConfigError(f"deploy: must be 'lower' or 'optimistic' (got {self.deploy!r})")
+        if self.lipschitz_lower is not None:
+            num("lipschitz_lower", 0.0)
+        if self.lower_floor is not None:
+            num("lower_floor")
+
+    @property
+    def lipschitz_lower_resolved(self) -> float:
+        """The resolved ``L`` of the lower envelope."""
+        if self.lipschitz_lower is not None:
+            return float(self.lipschitz_lower)
+        return 10.0 * self.lipschitz
 
     @property
     def eps1(self) -> float:
@@ -214,18 +242,21 @@ BENCHMARK_DEFAULTS: dict[str, dict[str, Any]] = {
         "state_scale": (20.0, 2.0, 1.0),
         "extra_scale": 0.0,
         "lipschitz": 0.05,
+        "lipschitz_lower": 0.5,
         "length_scale": 1.0,
     },
     "spt_dgpq/AircraftPitch-v0": {
         "state_scale": (0.5, 3.0, 1.0),
         "extra_scale": 0.0,
         "lipschitz": 8.0,
+        "lipschitz_lower": 8.0,
         "noise_var": 0.01,
     },
     "spt_dgpq/InvertedPendulum-v0": {
         "state_scale": (20.0, 20.0, 3.0),
         "extra_scale": 0.0,
         "lipschitz": 0.1,
+        "lipschitz_lower": 1.0,
         "length_scale": 1.0,
     },
 }
@@ -267,6 +298,7 @@ class TrainingStats:
                 round(float(np.mean([t >= 0 for t in window])), 4) if window else 0.0
             ),
             "train/table_size": agent.table.size,
+            "train/lower_table_size": agent.lower.size,
             "train/gp_basis_total": sum(g.n_basis for g in agent.gps),
             "train/gp_updates": self.gp_updates,
             "train/attempted_updates": self.attempted_updates,
@@ -436,6 +468,14 @@ class SPTDGPQ:
         self.table = LipschitzQTable(
             self.n_actions, self.obs_dim, cfg.lipschitz, self.v_max, metric=cfg.metric
         )
+        self.lower = LipschitzLowerTable(
+            self.n_actions, self.obs_dim, cfg.lipschitz_lower_resolved, metric=cfg.metric
+        )
+        self._episode: list[tuple[FloatArray, int, float]] = []
+        if cfg.lower_floor is not None:
+            self.lower_floor = float(cfg.lower_floor)
+        else:
+            self.lower_floor = -1.0 if is_spt else -math.inf
         self.gps = [
             SparseOnlineGP(
                 self.obs_dim,
@@ -465,11 +505,33 @@ class SPTDGPQ:
         return out
 
     def q_values(self, obs: ArrayLike) -> FloatArray:
-        """Table values ``(n_actions,)`` or ``(n, n_actions)`` in normalised units."""
+        """Optimistic table values ``(n_actions,)`` or ``(n, n_actions)``, normalised units."""
         f = self.features(obs)
         if f.ndim == 1:
             return self.table.values(f)
         return self.table.values_batch(f)
+
+    def lower_values(self, obs: ArrayLike) -> FloatArray:
+        """Lower-envelope values ``(n_actions,)`` or ``(n, n_actions)`` (``-inf``: no data)."""
+        f = self.features(obs)
+        if f.ndim == 1:
+            return self.lower.values(f)
+        return self.lower.values_batch(f)
+
+    def policy_values(self, obs: ArrayLike) -> FloatArray:
+        """The values :meth:`predict` is greedy on, ``(n_actions,)`` or ``(n, n_actions)``.
+
+        With ``deploy="lower"``: the lower envelope where its best value exceeds
+        ``lower_floor`` (a demonstrated reach nearby), else the optimistic table (per
+        observation); with ``deploy="optimistic"``: :meth:`q_values`.
+        """
+        q = self.q_values(obs)
+        if self.config.deploy != "lower":
+            return q
+        lo = self.lower_values(obs)
+        known = lo.max(axis=-1, keepdims=True) > self.lower_floor
+        out: FloatArray = np.where(known, lo, q)
+        return out
 
     # ------------------------------------------------------------------ acting
     def _greedy(self, q: FloatArray, rng: np.random.Generator | None) -> int:
@@ -486,7 +548,8 @@ class SPTDGPQ:
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[np.int64], None]:
-        """Greedy action(s) on the table (SB3 signature; works with ``evaluate_policy``).
+        """Greedy action(s) on :meth:`policy_values` (SB3 signature; works with SB3's
+        ``evaluate_policy``).
 
         Args:
             observation: ``(obs_dim,)`` or a batch ``(n, obs_dim)``.
@@ -508,8 +571,8 @@ class SPTDGPQ:
             raise ConfigError("observation: contains NaN or inf")
         rng = None if deterministic else self.rng
         if obs.ndim == 1:
-            return np.array(self._greedy(self.q_values(obs), rng), dtype=np.int64), None
-        q = self.q_values(obs)
+            return np.array(self._greedy(self.policy_values(obs), rng), dtype=np.int64), None
+        q = self.policy_values(obs)
         return np.array([self._greedy(row, rng) for row in q], dtype=np.int64), None
 
     # ------------------------------------------------------------------ learning
@@ -653,11 +716,14 @@ class SPTDGPQ:
         if self._needs_reset or self._obs is None:
             self._obs = self._reset_env()
             self._needs_reset = False
+            self._episode.clear()
         f = (self._obs - offset) * scale
         values = table.values_unchecked
         insert = table.update_unchecked
         cone = table.cone
         same_action = self.config.bootstrap == "same"
+        lower_insert = self.lower.update_unchecked
+        episode = self._episode
         q = values(f)
         done_steps = 0
         while done_steps < total:
@@ -668,6 +734,7 @@ class SPTDGPQ:
             o2 = np.asarray(obs2, dtype=np.float64)
             f2 = (o2 - offset) * scale
             r = float(reward) * r_scale
+            episode.append((f, a, r))
             if terminated:
                 target = r
                 q2 = None
@@ -697,6 +764,12 @@ class SPTDGPQ:
             stats.timesteps += 1
             if terminated or truncated:
                 stats.episodes += 1
+                if terminated and info.get("is_success"):  # a demonstrated reach: exact returns
+                    ret = 0.0
+                    for fk, ak, rk in reversed(episode):
+                        ret = rk + gamma * ret
+                        lower_insert(fk, ak, ret)
+                episode.clear()
                 reason = info.get("termination_reason")
                 if reason == "unsafe":
                     stats.collisions += 1
@@ -801,6 +874,8 @@ class SPTDGPQ:
         scalars: dict[str, Any] = {}
         for key, tvalue in self.table.state_dict().items():
             _split(f"table/{key}", tvalue, arrays, scalars)
+        for key, tvalue in self.lower.state_dict().items():
+            _split(f"lower/{key}", tvalue, arrays, scalars)
         for i, gp in enumerate(self.gps):
             for key, value in gp.state_dict().items():
                 _split(f"gp{i}/{key}", value, arrays, scalars)
@@ -964,6 +1039,8 @@ class SPTDGPQ:
         scalars = meta.get("scalars", {})
         try:
             agent.table.load_state_dict(_join("table/", arrays, scalars))
+            if int(meta.get("format_version", 1)) >= 2:
+                agent.lower.load_state_dict(_join("lower/", arrays, scalars))
             for i, gp in enumerate(agent.gps):
                 gp.load_state_dict(_join(f"gp{i}/", arrays, scalars))
             agent.rng.bit_generator.state = meta["rng_state"]
@@ -978,6 +1055,8 @@ class SPTDGPQ:
         """Values derived at construction (``eps1``, scales, ``v_max``, sizes), JSON-friendly."""
         return {
             "eps1": float(self.eps1),
+            "lipschitz_lower": float(self.config.lipschitz_lower_resolved),
+            "lower_floor": float(self.lower_floor),
             "reward_scale": float(self.reward_scale),
             "v_max": float(self.v_max),
             "obs_scale": self.obs_scale.tolist(),

@@ -34,7 +34,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -679,10 +679,20 @@ def _resume_training(
     default=None,
     help="Also measure the stable rate [default: only for the inverted pendulum].",
 )
-def evaluate(run_dir: Path, episodes: int, seed: int | None, stability: bool | None) -> None:
+@click.option(
+    "--deploy",
+    type=click.Choice(["lower", "optimistic"]),
+    default=None,
+    help="Policy to evaluate: the lower envelope of demonstrated returns or the optimistic "
+    "DGPQ table (the paper's output) [default: the model's setting].",
+)
+def evaluate(
+    run_dir: Path, episodes: int, seed: int | None, stability: bool | None, deploy: str | None
+) -> None:
     """Evaluate the model of RUN_DIR (written by `spt-dgpq train`).
 
-    Writes RUN_DIR/eval/metrics.json and RUN_DIR/eval/episodes.csv.
+    Writes RUN_DIR/eval/metrics.json and RUN_DIR/eval/episodes.csv (with --deploy,
+    RUN_DIR/eval-<deploy>/).
     """
     from spt_dgpq.agent import SPTDGPQ
     from spt_dgpq.evaluation import evaluate as run_evaluation
@@ -705,10 +715,15 @@ def evaluate(run_dir: Path, episodes: int, seed: int | None, stability: bool | N
         )
     env = make_env(env_id, reward, kwargs)
     agent = SPTDGPQ.load(model_path, env=env)
-    res = run_evaluation(agent, env, n_episodes=episodes, seed=seed, stability=stability)
     out_dir = run_dir / _EVAL_DIR
+    if deploy is not None:
+        agent.config = replace(agent.config, deploy=deploy)  # type: ignore[arg-type]
+        out_dir = run_dir / f"{_EVAL_DIR}-{deploy}"
+    res = run_evaluation(agent, env, n_episodes=episodes, seed=seed, stability=stability)
     metrics = res.summary()
-    metrics.update({"env_id": env_id, "seed": seed, "model": str(model_path)})
+    metrics.update(
+        {"env_id": env_id, "seed": seed, "model": str(model_path), "deploy": agent.config.deploy}
+    )
     atomic_write_json(out_dir / "metrics.json", metrics)
     res.save_records(out_dir / "episodes.csv")
     env.close()
