@@ -963,3 +963,22 @@ def test_numpy_fallback_trains_identically(monkeypatch: pytest.MonkeyPatch) -> N
 def test_config_complex_vectors_rejected(field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         DGPQConfig(**{field: [1.0 + 2.0j, 1.0]})
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("deploy", "best"),
+        ("lipschitz_lower", 0.0),
+        ("lipschitz_lower", -1.0),
+        ("lower_floor", math.nan),
+    ],
+)
+def test_config_deploy_fields_checked(field: str, value: Any) -> None:
+    with pytest.raises(ConfigError, match=field):
+        DGPQConfig(**{field: value})
+
+
+def test_lipschitz_lower_defaults_to_ten_times_lipschitz() -> None:
+    assert DGPQConfig(lipschitz=0.3).lipschitz_lower_resolved == pytest.approx(3.0)
+    assert DGPQConfig(lipschitz=0.3, lipschitz_lower=2.0).lipschitz_lower_resolved == 2.0

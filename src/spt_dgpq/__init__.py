@@ -22,7 +22,7 @@ from spt_dgpq.envs import (
 )
 from spt_dgpq.evaluation import EvaluationResult, evaluate
 from spt_dgpq.gp import RBFKernel, SparseOnlineGP
-from spt_dgpq.qtable import LipschitzQTable
+from spt_dgpq.qtable import LipschitzLowerTable, LipschitzQTable
 from spt_dgpq.rewards import DistanceReward, PhiReward, Reward, SPTReward
 from spt_dgpq.sets import Ball, Box, StateSet, Union
 from spt_dgpq.tasks import ReachAvoidTask
@@ -41,6 +41,7 @@ __all__ = [
     "EvaluationResult",
     "InvertedPendulumEnv",
     "LinearSystem",
+    "LipschitzLowerTable",
     "LipschitzQTable",
     "PendulumDynamics",
     "PhiReward",

@@ -11,6 +11,12 @@ Algorithm 1 of the paper on top of DGPQ's Algorithm 1, per environment step:
    insert ``mean + eps1`` into the table and reset **every** action's GP with the new table as
    prior mean.
 
+When an episode reaches the target, the discounted return of each of its steps is added to a
+Lipschitz *lower* envelope (:class:`~spt_dgpq.qtable.LipschitzLowerTable`); with
+``deploy="lower"`` (default) :meth:`SPTDGPQ.predict` is greedy on that envelope near
+demonstrations and on ``Q_hat`` elsewhere; ``deploy="optimistic"`` is greedy on ``Q_hat`` (the
+paper's output). Training is the same either way.
+
 The GPs regress residuals ``q_t - Q_hat_a(s_t)`` with a zero prior and the table value is
 added back (the paper's "in practice" implementation of ``GP.init(mu = Q_hat_a)``); since the
 table only changes at a reset, residuals never need recomputing.
