@@ -30,17 +30,15 @@ GP and the table see them (``lipschitz`` and ``length_scale`` are in feature uni
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
 import time
 import zipfile
-import zlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -48,7 +46,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._io import atomic_write_bytes
+from spt_dgpq._persist import (
+    SAVE_FORMAT,
+    SAVE_VERSION,
+    Logger,
+    join_state,
+    jsonable,
+    read_save,
+    split_state,
+)
 from spt_dgpq._version import __version__
+from spt_dgpq.config import BENCHMARK_DEFAULTS, DGPQConfig, benchmark_defaults
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.gp import RBFKernel, SparseOnlineGP
 from spt_dgpq.qtable import LipschitzLowerTable, LipschitzQTable
@@ -58,8 +66,6 @@ from spt_dgpq.sets import as_real_array
 __all__ = ["BENCHMARK_DEFAULTS", "CHECKPOINT_FILE", "SPTDGPQ", "DGPQConfig", "TrainingStats"]
 
 FloatArray = NDArray[np.float64]
-SAVE_FORMAT = "spt-dgpq-agent"
-SAVE_VERSION = 2  # 2: adds the lower table (version-1 files load with an empty one)
 #: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
 CHECKPOINT_FILE = "checkpoint.zip"
 _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
@@ -71,201 +77,6 @@ _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
 }
 
 Callback = Callable[["SPTDGPQ"], bool | None]
-
-
-@dataclass(frozen=True)
-class DGPQConfig:
-    """Hyperparameters of the learner (validated at construction; ``None`` = derive).
-
-    Attributes:
-        gamma: Discount factor in (0, 1).
-        epsilon: PAC accuracy ``eps`` of the value, in normalised value units (fraction of
-            ``reward_scale``). The paper's 0.05.
-        epsilon1: DGPQ's ``eps1`` (update margin ``2 eps1`` and optimism bonus ``+eps1``);
-            ``None`` uses DGPQ's Theorem 2 value ``eps (1 - gamma) / 3``. Note that with
-            ``gamma = 0.95`` any ``eps1 >= (1 - gamma) / 2`` blocks every update away from the
-            target, so the paper's 0.05 cannot be ``eps1`` itself.
-        sigma_tol: GP standard-deviation tolerance; the variance gate is ``sigma^2 >
-            sigma_tol^2``. The paper's "delta tolerance" 0.5.
-        lipschitz: ``L_Q`` of the table (normalised value per feature unit).
-        length_scale: RBF length scale(s) in feature units.
-        amplitude: RBF signal variance (prior variance of an empty GP).
-        noise_var: GP observation noise variance ``omega_n^2``.
-        budget: Basis-vector budget per GP.
-        novelty_tol: GP novelty tolerance relative to ``amplitude``.
-        metric: Table metric (``"l1"`` as DGPQ, ``"l2"``, ``"linf"``).
-        obs_scale: Per-observation-component feature scale ``(obs_dim,)``, each ``>= 0`` (0
-            drops a component, e.g. ``r_prev``); ``None`` derives ``1 / width`` of the task's
-            characteristic box (see :func:`default_obs_scale`).
-        obs_offset: Feature offset ``(obs_dim,)``; ``None`` = the characteristic box's lower
-            corner (features are translation invariant, so this only affects readability).
-        state_scale: Scale of the *state* components only ``(d,)`` (used when ``obs_scale``
-            is ``None``); the reward's extra components (``r_prev``) get ``extra_scale``.
-        extra_scale: Scale of the extra components; ``None`` = ``1 / d_max``; ``0`` drops
-            them. Under the SPT reward ``r_prev`` changes the normalised value by at most
-            ``d_max sum_t gamma^t / r_max`` (``<= gamma^T`` with Eq. 8's ``r_max``), so
-            dropping it trades a bounded bias for one dimension less to explore.
-        reward_scale: Divides rewards; ``None`` = ``r_max`` for the SPT reward, else ``d_max``.
-        v_max: Optimistic value bound in normalised units; ``None`` = 1 for the SPT reward
-            (``r_max`` is paid once and the episode ends; every other reward is ``<= 0``), else
-            ``reward_upper / (1 - gamma)`` with ``reward_upper`` from the reward if it has
-            ``upper_bound()`` or 1.
-        deploy: The policy :meth:`SPTDGPQ.predict` returns. ``"lower"`` (default): greedy on
-            the Lipschitz lower envelope of the returns realised in terminated training
-            episodes (:class:`~spt_dgpq.qtable.LipschitzLowerTable`), falling back to the
-            optimistic table where no action has data; ``"optimistic"``: greedy on the DGPQ
-            table, the paper's output (Algorithm 1 returns ``q_hat``). Training always explores
-            with the optimistic table. See ``docs/learner.md``.
-        lipschitz_lower: ``L`` of the lower envelope (normalised value per feature unit);
-            ``None`` = ``10 * lipschitz``.
-        lower_floor: The lower envelope decides only where its best value exceeds this
-            (normalised) floor, i.e. within ``(G_i - floor) / lipschitz_lower`` of a stored
-            return ``G_i``; elsewhere the optimistic table does. ``None``: -1 for the SPT
-            reward (reaching returns lie in ``(0, 1]``), ``-inf`` otherwise.
-        bootstrap: ``"max"`` (DGPQ Algorithm 1 line 8, the default): targets
-            ``r + gamma max_a Q_hat(s', a)``; ``"same"``: ``r + gamma Q_hat(s', a_t)``, the
-            paper's Algorithm 1 line 14 as printed (see ``docs/deviations.md``).
-    """
-
-    gamma: float = 0.95
-    epsilon: float = 0.05
-    epsilon1: float | None = None
-    sigma_tol: float = 0.5
-    lipschitz: float = 1.0
-    length_scale: float | tuple[float, ...] = 0.1
-    amplitude: float = 1.0
-    noise_var: float = 0.1
-    budget: int = 100
-    novelty_tol: float = 1e-3
-    metric: Literal["l1", "l2", "linf"] = "l1"
-    obs_scale: tuple[float, ...] | None = None
-    obs_offset: tuple[float, ...] | None = None
-    state_scale: tuple[float, ...] | None = None
-    extra_scale: float | None = None
-    reward_scale: float | None = None
-    v_max: float | None = None
-    bootstrap: Literal["max", "same"] = "max"
-    deploy: Literal["lower", "optimistic"] = "lower"
-    lipschitz_lower: float | None = None
-    lower_floor: float | None = None
-
-    def __post_init__(self) -> None:
-        def num(
-            name: str, lo: float | None = None, hi: float | None = None, strict: bool = True
-        ) -> None:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"{name}: must be a finite number (got {v!r})")
-            if lo is not None and (v <= lo if strict else v < lo):
-                raise ConfigError(f"{name}: must be {'>' if strict else '>='} {lo} (got {v})")
-            if hi is not None and v >= hi:
-                raise ConfigError(f"{name}: must be < {hi} (got {v})")
-
-        num("gamma", 0.0, 1.0)
-        num("epsilon", 0.0, strict=False)
-        if self.epsilon1 is not None:
-            num("epsilon1", 0.0, strict=False)
-        num("sigma_tol", 0.0)
-        num("lipschitz", 0.0)
-        num("amplitude", 0.0)
-        num("noise_var", 0.0)
-        num("novelty_tol", 0.0, strict=False)
-        if self.sigma_tol >= math.sqrt(self.amplitude):
-            raise ConfigError(
-                f"sigma_tol: sigma_tol={self.sigma_tol} must be below sqrt(amplitude)="
-                f"{math.sqrt(self.amplitude):.4g}, otherwise no GP update ever happens"
-            )
-        if isinstance(self.budget, bool) or not isinstance(self.budget, int) or self.budget < 1:
-            raise ConfigError(f"budget: must be an integer >= 1 (got {self.budget!r})")
-        if not isinstance(self.metric, str) or self.metric not in ("l1", "l2", "linf"):
-            raise ConfigError(f"metric: must be 'l1', 'l2' or 'linf' (got {self.metric!r})")
-        ls = self.length_scale
-        ls_t = tuple(ls) if isinstance(ls, (list, tuple)) else (ls,)
-        for v in ls_t:
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not (math.isfinite(v) and v > 0)
-            ):
-                raise ConfigError(f"length_scale: must be > 0 and finite (got {ls!r})")
-        if isinstance(ls, list):
-            object.__setattr__(self, "length_scale", tuple(float(v) for v in ls))
-        if self.extra_scale is not None:
-            num("extra_scale", 0.0, strict=False)
-        for name in ("obs_scale", "obs_offset", "state_scale"):
-            vec = getattr(self, name)
-            if vec is None:
-                continue
-            arr = as_real_array(vec, name)
-            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
-                raise ConfigError(f"{name}: must be a finite 1-D vector (got {vec!r})")
-            if name in ("obs_scale", "state_scale") and (np.any(arr < 0) or not np.any(arr > 0)):
-                raise ConfigError(
-                    f"{name}: components must be >= 0 (0 ignores one) and not all 0 (got {vec!r})"
-                )
-            object.__setattr__(self, name, tuple(float(v) for v in arr))
-        if self.reward_scale is not None:
-            num("reward_scale", 0.0)
-        if self.v_max is not None:
-            num("v_max")
-        if not isinstance(self.bootstrap, str) or self.bootstrap not in ("max", "same"):
-            raise ConfigError(f"bootstrap: must be 'max' or 'same' (got {self.bootstrap!r})")
-        if not isinstance(self.deploy, str) or self.deploy not in ("lower", "optimistic"):
-            raise ConfigError(f"deploy: must be 'lower' or 'optimistic' (got {self.deploy!r})")
-        if self.lipschitz_lower is not None:
-            num("lipschitz_lower", 0.0)
-        if self.lower_floor is not None:
-            num("lower_floor")
-
-    @property
-    def lipschitz_lower_resolved(self) -> float:
-        """The resolved ``L`` of the lower envelope."""
-        if self.lipschitz_lower is not None:
-            return float(self.lipschitz_lower)
-        return 10.0 * self.lipschitz
-
-    @property
-    def eps1(self) -> float:
-        """The resolved ``eps1``."""
-        if self.epsilon1 is not None:
-            return float(self.epsilon1)
-        return self.epsilon * (1.0 - self.gamma) / 3.0
-
-    @classmethod
-    def from_dict(cls, spec: dict[str, Any]) -> DGPQConfig:
-        """Build from a mapping, rejecting unknown keys."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(spec) - known
-        if unknown:
-            raise ConfigError(f"config: unknown keys {sorted(unknown)}; allowed: {sorted(known)}")
-        return cls(**spec)
-
-
-#: Per-benchmark defaults, tuned once (see ``docs/learner.md``); passed arguments override.
-BENCHMARK_DEFAULTS: dict[str, dict[str, Any]] = {
-    # features in rough "steps of control" units (theta, theta_dot, i), r_prev dropped
-    "spt_dgpq/DCMotor-v0": {
-        "state_scale": (20.0, 2.0, 1.0),
-        "extra_scale": 0.0,
-        "lipschitz": 0.05,
-        "lipschitz_lower": 0.5,
-        "length_scale": 1.0,
-    },
-    "spt_dgpq/AircraftPitch-v0": {
-        "state_scale": (0.5, 3.0, 1.0),
-        "extra_scale": 0.0,
-        "lipschitz": 8.0,
-        "lipschitz_lower": 8.0,
-        "noise_var": 0.01,
-    },
-    "spt_dgpq/InvertedPendulum-v0": {
-        "state_scale": (20.0, 20.0, 3.0),
-        "extra_scale": 0.0,
-        "lipschitz": 0.1,
-        "lipschitz_lower": 1.0,
-        "length_scale": 1.0,
-    },
-}
 
 
 @dataclass
@@ -391,7 +202,7 @@ class SPTDGPQ:
             raise ConfigError("env: SPT-DGPQ needs a 1-D Box observation space")
         self.env = env
         self.env_id, self.env_kwargs = _env_id(env)
-        base = dict(_benchmark_defaults(env, self.env_id))
+        base = dict(benchmark_defaults(env, self.env_id))
         cfg = asdict(config) if config is not None else {}
         if config is None:
             cfg.update(base)
@@ -663,9 +474,7 @@ class SPTDGPQ:
             self.num_timesteps = 0
         self.target_timesteps = self.num_timesteps + int(total_timesteps)
         self.checkpoint_every = None if checkpoint_every is None else int(checkpoint_every)
-        logger = _Logger(
-            log_dir, self.tensorboard_log, self.verbose, append=not reset_num_timesteps
-        )
+        logger = Logger(log_dir, self.tensorboard_log, self.verbose, append=not reset_num_timesteps)
         bar = None
         if progress_bar:
             from tqdm.auto import tqdm
@@ -699,7 +508,7 @@ class SPTDGPQ:
         self,
         total: int,
         callback: Callback | None,
-        logger: _Logger,
+        logger: Logger,
         bar: Any,
         log_interval: int,
         ckpt_path: Path | None = None,
@@ -825,7 +634,7 @@ class SPTDGPQ:
             "config": cfg,
             "seed": self.seed,
             "env_id": self.env_id,
-            "env_kwargs": _jsonable(self.env_kwargs),
+            "env_kwargs": jsonable(self.env_kwargs),
             "n_actions": self.n_actions,
             "obs_dim": self.obs_dim,
             "obs_scale": self.obs_scale.tolist(),
@@ -868,7 +677,7 @@ class SPTDGPQ:
             "target_timesteps": self.target_timesteps,
             "checkpoint_every": self.checkpoint_every,
             "episode_started": self._episode_started,
-            "env_rng_state": _jsonable(self.env.unwrapped.np_random.bit_generator.state),
+            "env_rng_state": jsonable(self.env.unwrapped.np_random.bit_generator.state),
         }
         return self._write_zip(path, meta)
 
@@ -879,12 +688,12 @@ class SPTDGPQ:
         arrays: dict[str, np.ndarray] = {}
         scalars: dict[str, Any] = {}
         for key, tvalue in self.table.state_dict().items():
-            _split(f"table/{key}", tvalue, arrays, scalars)
+            split_state(f"table/{key}", tvalue, arrays, scalars)
         for key, tvalue in self.lower.state_dict().items():
-            _split(f"lower/{key}", tvalue, arrays, scalars)
+            split_state(f"lower/{key}", tvalue, arrays, scalars)
         for i, gp in enumerate(self.gps):
             for key, value in gp.state_dict().items():
-                _split(f"gp{i}/{key}", value, arrays, scalars)
+                split_state(f"gp{i}/{key}", value, arrays, scalars)
         meta["scalars"] = scalars
         import io
 
@@ -908,7 +717,7 @@ class SPTDGPQ:
         Raises:
             SaveFileError: Missing, corrupt, foreign or newer-format file.
         """
-        meta, arrays = _read_save(Path(path))
+        meta, arrays = read_save(Path(path))
         return cls._from_saved(meta, arrays, path, env)
 
     @classmethod
@@ -931,7 +740,7 @@ class SPTDGPQ:
             SaveFileError: Missing, corrupt, foreign or newer-format file, a plain model file
                 (no checkpoint state), or an env that differs from the checkpoint's.
         """
-        meta, arrays = _read_save(Path(path))
+        meta, arrays = read_save(Path(path))
         ck = meta.get("checkpoint")
         if not isinstance(ck, dict):
             raise SaveFileError(
@@ -944,7 +753,7 @@ class SPTDGPQ:
                 f"env: the checkpoint was taken on {meta['env_id']!r}, not {agent.env_id!r}; "
                 "pass the same env (or env=None)"
             )
-        if agent.env_id and json.loads(json.dumps(_jsonable(agent.env_kwargs))) != meta.get(
+        if agent.env_id and json.loads(json.dumps(jsonable(agent.env_kwargs))) != meta.get(
             "env_kwargs", {}
         ):
             raise SaveFileError(
@@ -1044,11 +853,11 @@ class SPTDGPQ:
             raise SaveFileError(f"{path}: metadata.json v_max must be finite")
         scalars = meta.get("scalars", {})
         try:
-            agent.table.load_state_dict(_join("table/", arrays, scalars))
+            agent.table.load_state_dict(join_state("table/", arrays, scalars))
             if int(meta.get("format_version", 1)) >= 2:
-                agent.lower.load_state_dict(_join("lower/", arrays, scalars))
+                agent.lower.load_state_dict(join_state("lower/", arrays, scalars))
             for i, gp in enumerate(agent.gps):
-                gp.load_state_dict(_join(f"gp{i}/", arrays, scalars))
+                gp.load_state_dict(join_state(f"gp{i}/", arrays, scalars))
             agent.rng.bit_generator.state = meta["rng_state"]
             agent.num_timesteps = int(meta.get("num_timesteps", 0))
             st = dict(meta.get("stats", {}))
@@ -1083,23 +892,6 @@ class SPTDGPQ:
 
 
 # ---------------------------------------------------------------------- helpers
-_CLASS_IDS = {
-    "DCMotorEnv": "spt_dgpq/DCMotor-v0",
-    "AircraftPitchEnv": "spt_dgpq/AircraftPitch-v0",
-    "InvertedPendulumEnv": "spt_dgpq/InvertedPendulum-v0",
-}
-
-
-def _benchmark_defaults(env: gym.Env[Any, Any], env_id: str | None) -> dict[str, Any]:
-    """Registered defaults by env id, else by benchmark class (plain instances)."""
-    if env_id in BENCHMARK_DEFAULTS:
-        return BENCHMARK_DEFAULTS[env_id]
-    inner = env.unwrapped
-    if type(inner).__module__ == "spt_dgpq.envs.benchmarks":
-        return BENCHMARK_DEFAULTS.get(_CLASS_IDS.get(type(inner).__name__, ""), {})
-    return {}
-
-
 def _only_passive_wrappers(env: gym.Env[Any, Any]) -> bool:
     from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
 
@@ -1109,131 +901,3 @@ def _only_passive_wrappers(env: gym.Env[Any, Any]) -> bool:
             return False
         e = e.env
     return True
-
-
-def _jsonable(value: Any) -> Any:
-    try:
-        json.dumps(value)
-        return value
-    except TypeError:
-        if isinstance(value, dict):
-            return {str(k): _jsonable(v) for k, v in value.items()}
-        if isinstance(value, (list, tuple)):
-            return [_jsonable(v) for v in value]
-        if isinstance(value, np.ndarray):
-            return value.tolist()
-        return repr(value)
-
-
-def _split(key: str, value: Any, arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> None:
-    if isinstance(value, np.ndarray):
-        arrays[key] = value
-    elif isinstance(value, (np.integer, np.floating)):
-        scalars[key] = value.item()
-    else:
-        scalars[key] = value
-
-
-def _join(prefix: str, arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {k[len(prefix) :]: v for k, v in scalars.items() if k.startswith(prefix)}
-    out.update({k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)})
-    if not out:
-        raise KeyError(f"no entries for {prefix!r}")
-    return out
-
-
-def _read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    import io
-
-    if not path.exists() and path.with_suffix(".zip").exists():
-        path = path.with_suffix(".zip")
-    if not path.is_file():
-        raise SaveFileError(f"path: no saved agent at {path}; check the file name")
-    try:
-        with zipfile.ZipFile(path) as zf:
-            names = set(zf.namelist())
-            if "metadata.json" not in names or "arrays.npz" not in names:
-                raise SaveFileError(
-                    f"{path}: not an spt-dgpq agent file (missing metadata.json/arrays.npz)"
-                )
-            meta = json.loads(zf.read("metadata.json").decode("utf-8"))
-            raw = zf.read("arrays.npz")
-    except zipfile.BadZipFile:
-        raise SaveFileError(f"{path}: not a zip file or truncated; re-save the agent") from None
-    except (UnicodeDecodeError, json.JSONDecodeError):
-        raise SaveFileError(f"{path}: metadata.json is corrupt; re-save the agent") from None
-    except (OSError, zipfile.LargeZipFile, EOFError, zlib.error, RuntimeError) as exc:
-        raise SaveFileError(f"{path}: unreadable ({exc}); re-save the agent") from None
-    if not isinstance(meta, dict) or meta.get("format") != SAVE_FORMAT:
-        raise SaveFileError(
-            f"{path}: not an spt-dgpq agent file (format {meta.get('format')!r})"
-            if isinstance(meta, dict)
-            else f"{path}: not an spt-dgpq agent file"
-        )
-    version = meta.get("format_version")
-    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-        raise SaveFileError(f"{path}: invalid format_version {version!r}; re-save the agent")
-    if version > SAVE_VERSION:
-        raise SaveFileError(
-            f"{path}: format version {version!r} is newer than this library's {SAVE_VERSION}; "
-            "upgrade spt-dgpq to load it"
-        )
-    try:
-        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise SaveFileError(f"{path}: arrays.npz is corrupt ({exc}); re-save the agent") from None
-    return meta, arrays
-
-
-class _Logger:
-    """CSV (+ optional TensorBoard, + stdout) training log."""
-
-    def __init__(
-        self,
-        log_dir: str | os.PathLike[str] | None,
-        tb_dir: str | os.PathLike[str] | None,
-        verbose: int,
-        append: bool = False,
-    ) -> None:
-        self.verbose = verbose
-        self._file: Any = None
-        self._writer: Any = None
-        self._tb: Any = None
-        self._header_done = False
-        if log_dir is not None:
-            d = Path(log_dir)
-            d.mkdir(parents=True, exist_ok=True)
-            self._path = d / "progress.csv"
-            has_rows = append and self._path.is_file() and self._path.stat().st_size > 0
-            self._file = open(self._path, "a" if has_rows else "w", newline="")
-            self._header_done = has_rows
-        if tb_dir is not None:
-            try:
-                from tensorboardX import SummaryWriter
-            except ImportError:
-                raise ConfigError(
-                    "tensorboard_log: needs tensorboardX; pip install 'spt-dgpq[tensorboard]'"
-                ) from None
-            self._tb = SummaryWriter(str(tb_dir))
-
-    def write(self, row: dict[str, float | int]) -> None:
-        if self._file is not None:
-            if self._writer is None:
-                self._writer = csv.DictWriter(self._file, fieldnames=list(row))
-                if not self._header_done:
-                    self._writer.writeheader()
-            self._writer.writerow(row)
-            self._file.flush()
-        if self._tb is not None:
-            step = int(row["time/timesteps"])
-            for k, v in row.items():
-                self._tb.add_scalar(k, v, step)
-        if self.verbose:
-            print(" ".join(f"{k.split('/')[-1]}={v}" for k, v in row.items()))
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-        if self._tb is not None:
-            self._tb.close()
