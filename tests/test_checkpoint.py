@@ -272,6 +272,7 @@ def ok(res: Result) -> Result:
 def model_arrays(path: Path) -> dict[str, np.ndarray]:
     agent = SPTDGPQ.load(path)
     out = {f"table/{k}": v for k, v in agent.table.state_dict().items()}
+    out.update({f"lower/{k}": v for k, v in agent.lower.state_dict().items()})
     for i, g in enumerate(agent.gps):
         out.update({f"gp{i}/{k}": v for k, v in g.state_dict().items()})
     return {k: np.asarray(v) for k, v in out.items()}
@@ -309,7 +310,7 @@ def test_sigkill_at_a_random_point_then_resume_equals_uninterrupted(tmp_path: Pa
     seed = int.from_bytes(os.urandom(4), "little")
     delay = float(np.random.default_rng(seed).uniform(0.0, 0.8))
     killed = tmp_path / "killed"
-    args = ["train", "--env", MOTOR, "--steps", "6000", "--seed", "3", "--log-interval", "500"]
+    args = ["train", "--env", MOTOR, "--steps", "30000", "--seed", "3", "--log-interval", "500"]
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -346,7 +347,7 @@ def test_sigkill_at_a_random_point_then_resume_equals_uninterrupted(tmp_path: Pa
     assert was_killed, f"the run finished before the kill {note}"
     assert not (killed / "model.zip").exists(), note
     res = ok(run("train", "--resume", str(killed)))
-    assert f"from the checkpoint at step {at} of 6000" in res.output, note
+    assert f"from the checkpoint at step {at} of 30000" in res.output, note
     ref = tmp_path / "ref"
     ok(run(*args, "--out", str(ref)))
     assert_same_run(killed, ref)

@@ -298,7 +298,7 @@ def _task_workers() -> list[int]:
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the Ray workers")
 def test_ray_worker_killed_mid_sweep_is_retried(ray_cluster: Any, tmp_path: Path) -> None:
-    spec = {**SPEC, "steps": 1200, "checkpoint_every": 300, "grid": {"env": [PITCH]}}
+    spec = {**SPEC, "steps": 4000, "checkpoint_every": 1000, "grid": {"env": [PITCH]}}
     out = tmp_path / "killed"
     result: dict[str, Any] = {}
     thread = threading.Thread(

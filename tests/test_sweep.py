@@ -371,9 +371,9 @@ def test_config_errors_in_a_worker_are_not_retried(tmp_path: Path) -> None:
 def test_killed_worker_still_gives_the_complete_table(tmp_path: Path) -> None:
     """SIGKILL a pool worker while a run is in progress: the pool is recreated, the runs
     retried, and the tables equal the undisturbed sweep's byte for byte."""
-    spec = with_(TINY, "steps", 1200)  # long enough runs to catch one in progress
+    spec = with_(TINY, "steps", 4000)  # long enough runs to catch one in progress
     spec["grid"]["env"] = [PITCH]
-    spec["checkpoint_every"] = 300
+    spec["checkpoint_every"] = 1000
     ref_out = tmp_path / "ref"
     out = tmp_path / "killed"
     result: dict[str, Any] = {}

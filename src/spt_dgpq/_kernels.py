@@ -41,7 +41,6 @@ from numpy.typing import NDArray
 __all__ = [
     "BUCKET",
     "NUMBA_ENABLED",
-    "compact_block",
     "insert_point",
     "kd_order",
     "rebuild_buckets",
@@ -174,20 +173,6 @@ def _rebuild_py(
     cap: int,
 ) -> None:
     """The fallback does not use the index; nothing to maintain."""
-
-
-def compact_block(
-    pts: FloatArray, raw: FloatArray, mu: FloatArray, b: int, n: int, separate_raw: bool
-) -> int:
-    """Stably move the live points of block slots ``[b, b + n)`` to its front; returns them."""
-    live = np.isfinite(mu[b : b + n])
-    k = int(live.sum())
-    pts[:, b : b + k] = pts[:, b : b + n][:, live]
-    if separate_raw:
-        raw[:, b : b + k] = raw[:, b : b + n][:, live]
-    mu[b : b + k] = mu[b : b + n][live]
-    mu[b + k : b + n] = np.inf
-    return k
 
 
 def kd_order(pts: FloatArray, leaf: int = BUCKET) -> NDArray[np.intp]:

@@ -201,47 +201,48 @@ class LipschitzQTable:
             -(-n // bucket) * bucket,
         )
 
+    def _gather(self, lo: int, cols: NDArray[np.intp]) -> None:
+        """Write the slots ``cols`` (all arrays of a slot) to ``lo, lo + 1, ...`` in order."""
+        hi = lo + cols.shape[0]
+        self._pts[:, lo:hi] = self._pts[:, cols]
+        if self._scaled:
+            self._raw[:, lo:hi] = self._raw[:, cols]
+        self._mu[lo:hi] = self._mu[cols]
+        self._seq[lo:hi] = self._seq[cols]
+
+    def _live(self, a: int) -> NDArray[np.intp]:
+        """Slots of action ``a``'s live points, in storage order."""
+        lo = int(self._base[a])
+        return np.flatnonzero(np.isfinite(self._mu[lo : lo + int(self._slots[a])])) + lo
+
+    def _compact(self, a: int, sort: bool) -> None:
+        """Drop the tombstones of block ``a`` (stably, or into k-d leaf order if ``sort``)."""
+        lo, n = int(self._base[a]), int(self._slots[a])
+        live = self._live(a)
+        k = live.shape[0]
+        self._gather(lo, live[_k.kd_order(self._pts[:, live])] if sort else live)
+        self._mu[lo + k : lo + n] = np.inf
+        self._slots[a] = k
+        if sort:
+            self._sorted[a] = k
+            self._tail[a] = k // _k.BUCKET * _k.BUCKET
+        else:
+            self._tail[a] = min(int(self._tail[a]), k // _k.BUCKET * _k.BUCKET)
+        self._rebuild(a)
+
     def _sort_tail(self, a: int) -> None:
         """k-d sort the slots appended since the last sort (bucket-aligned), so that their
         buckets are spatially compact too (consecutive states of a fast trajectory are not)."""
         lo = int(self._base[a]) + int(self._tail[a])
         hi = int(self._base[a]) + int(self._slots[a])
-        perm = _k.kd_order(self._pts[:, lo:hi]) + lo
-        self._pts[:, lo:hi] = self._pts[:, perm]
-        if self._scaled:
-            self._raw[:, lo:hi] = self._raw[:, perm]
-        self._mu[lo:hi] = self._mu[perm]
-        self._seq[lo:hi] = self._seq[perm]
+        self._gather(lo, _k.kd_order(self._pts[:, lo:hi]) + lo)
         self._rebuild(a, lo, hi - lo)
         self._tail[a] = int(self._slots[a]) // _k.BUCKET * _k.BUCKET
 
-    def _reorder(self, a: int) -> None:
-        """Drop the tombstones of block ``a`` and sort its points into k-d leaf order."""
-        lo, n = int(self._base[a]), int(self._slots[a])
-        live = np.flatnonzero(np.isfinite(self._mu[lo : lo + n])) + lo
-        perm = live[_k.kd_order(self._pts[:, live])]
-        k = perm.shape[0]
-        self._pts[:, lo : lo + k] = self._pts[:, perm]
-        if self._scaled:
-            self._raw[:, lo : lo + k] = self._raw[:, perm]
-        self._mu[lo : lo + k] = self._mu[perm]
-        self._seq[lo : lo + k] = self._seq[perm]
-        self._mu[lo + k : lo + n] = np.inf
-        self._slots[a] = k
-        self._sorted[a] = k
-        self._tail[a] = k // _k.BUCKET * _k.BUCKET
-        self._rebuild(a)
-
     def _make_room(self, a: int) -> None:
         """Block ``a`` is full: compact it if at least half are tombstones, else double it."""
-        lo, cap = int(self._base[a]), int(self._cap[a])
-        if 2 * int(self._counts[a]) <= cap:
-            n = int(self._slots[a])
-            live = np.isfinite(self._mu[lo : lo + n])
-            self._seq[lo : lo + int(live.sum())] = self._seq[lo : lo + n][live]
-            self._slots[a] = _k.compact_block(self._pts, self._raw, self._mu, lo, n, self._scaled)
-            self._tail[a] = min(int(self._tail[a]), int(self._slots[a]) // _k.BUCKET * _k.BUCKET)
-            self._rebuild(a)
+        if 2 * int(self._counts[a]) <= int(self._cap[a]):
+            self._compact(a, sort=False)
             return
         old = (self._pts, self._raw, self._mu, self._seq, self._base.copy(), self._slots.copy())
         self._cap[a] *= 2
@@ -449,7 +450,7 @@ class LipschitzQTable:
         if self._slots[a] >= self._cap[a]:
             self._make_room(a)
         if self._slots[a] >= 2 * self._sorted[a] + _REORDER_MIN:
-            self._reorder(a)
+            self._compact(a, sort=True)
         elif self._slots[a] - self._tail[a] >= _TAIL_SORT:
             self._sort_tail(a)
         pruned = _k.insert_point(
@@ -537,9 +538,7 @@ class LipschitzQTable:
 
     def _live_columns(self, a: int) -> NDArray[np.intp]:
         """Columns of action ``a``'s live points in insertion order."""
-        lo = int(self._base[a])
-        hi = lo + int(self._slots[a])
-        cols = np.flatnonzero(np.isfinite(self._mu[lo:hi])) + lo
+        cols = self._live(a)
         return cols[np.argsort(self._seq[cols], kind="stable")]
 
     def __len__(self) -> int:
