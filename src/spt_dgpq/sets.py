@@ -4,8 +4,14 @@ A *set* here is any object implementing :class:`StateSet`: a dimension, a signed
 (negative inside, zero on the boundary, positive outside, Euclidean), membership, uniform
 sampling and a bound on the distance over a box (used for ``d_max`` in Eq. 8 of the paper).
 :class:`Ball`, :class:`Box` and :class:`Union` are provided; users add their own by
-implementing the same small protocol (see :class:`PendulumStartSet` in
-:mod:`spt_dgpq.envs.benchmarks` for an example).
+implementing the same small protocol (see :class:`~spt_dgpq.envs.benchmarks.PendulumStartSet`
+for an example).
+
+Sets round-trip through plain dicts (``to_dict`` / :func:`set_from_dict`) by their ``type``
+name, looked up in a registry: a :class:`SetBase` subclass with a class attribute
+``set_type = "name"`` registers itself (its ``to_dict()`` must return
+``{"type": "name", **constructor_kwargs}``); any other class or factory registers with
+:func:`register_set_type`.
 
 All methods accept a single state of shape ``(d,)`` (returning scalars) or a batch of shape
 ``(n, d)`` (returning arrays of shape ``(n,)``) and are vectorised.
@@ -13,13 +19,15 @@ All methods accept a single state of shape ``(d,)`` (returning scalars) or a bat
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Sequence
-from typing import Any, Protocol, runtime_checkable
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from spt_dgpq._checks import FloatArray, as_real_array, finite_vector
 from spt_dgpq._errors import ConfigError
 
 __all__ = [
@@ -30,10 +38,13 @@ __all__ = [
     "Union",
     "as_real_array",
     "as_state_batch",
+    "describe_set",
+    "register_set_type",
+    "registered_set_types",
     "set_from_dict",
 ]
 
-FloatArray = NDArray[np.float64]
+_REGISTRY: dict[str, Callable[..., StateSet]] = {}
 
 
 @runtime_checkable
@@ -77,35 +88,6 @@ class StateSet(Protocol):
         ...
 
 
-def as_real_array(value: Any, field: str) -> FloatArray:
-    """``np.asarray(value, float64)`` that rejects non-numeric, ragged and complex input.
-
-    Raises:
-        ConfigError: Naming ``field``.
-    """
-    try:
-        raw = np.asarray(value)
-        if raw.dtype.kind == "c":
-            raise ConfigError(f"{field}: must be real-valued (got a complex array)")
-        arr = np.asarray(raw, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise ConfigError(
-            f"{field}: must be an array of numbers (got {type(value).__name__})"
-        ) from None
-    return arr
-
-
-def _finite_vector(value: ArrayLike, field: str) -> FloatArray:
-    arr = as_real_array(value, field)
-    if arr.ndim != 1 or arr.size == 0:
-        raise ConfigError(
-            f"{field}: must be a non-empty 1-D vector (got shape {arr.shape}); pass e.g. [0.0, 0.0]"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{field}: contains NaN or inf ({arr.tolist()}); pass finite numbers")
-    return arr
-
-
 def as_state_batch(x: ArrayLike, dim: int, field: str = "x") -> tuple[FloatArray, bool]:
     """Convert ``x`` to a float64 batch ``(n, dim)``.
 
@@ -136,10 +118,57 @@ def as_state_batch(x: ArrayLike, dim: int, field: str = "x") -> tuple[FloatArray
     )
 
 
+def register_set_type(
+    name: str, factory: Callable[..., StateSet], *, replace: bool = False
+) -> None:
+    """Register a set type so that :func:`set_from_dict` can rebuild it.
+
+    Args:
+        name: The ``type`` value the set's ``to_dict()`` writes.
+        factory: Called as ``factory(**fields)`` with the other keys of the dict.
+        replace: Allow re-registering an existing name (e.g. on a module reload).
+
+    Raises:
+        ConfigError: Empty name, a non-callable factory, or a name already taken.
+    """
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(f"set_type: must be a non-empty string (got {name!r})")
+    if not callable(factory):
+        raise ConfigError(f"set_type: the factory for {name!r} must be callable")
+    if name in _REGISTRY and not replace and _REGISTRY[name] is not factory:
+        raise ConfigError(f"set_type: {name!r} is already registered; choose another name")
+    _REGISTRY[name] = factory
+
+
+def registered_set_types() -> tuple[str, ...]:
+    """The registered set type names, sorted."""
+    return tuple(sorted(_REGISTRY))
+
+
 class SetBase:
-    """Shared helpers for concrete sets (membership from the signed distance)."""
+    """Shared helpers for concrete sets (membership from the signed distance).
+
+    A subclass that sets the class attribute ``set_type`` is registered under that name for
+    :func:`set_from_dict` (its ``to_dict`` must then return ``{"type": set_type, **kwargs}``
+    with the constructor's keyword arguments).
+    """
 
     _dim: int
+    #: Registry name of the set type (``None``: not registered).
+    set_type: ClassVar[str | None] = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        name = cls.__dict__.get("set_type")
+        if name is not None:
+            register_set_type(name, cls, replace=True)
+
+    def describe(self) -> str:
+        """A short human-readable description (defaults to the compact ``to_dict`` JSON)."""
+        to_dict = getattr(self, "to_dict", None)
+        if to_dict is None:
+            return repr(self)
+        return json.dumps(to_dict(), separators=(",", ":"))
 
     @property
     def dim(self) -> int:
@@ -179,8 +208,10 @@ class Ball(SetBase):
         radius: Radius, ``> 0`` (same units as the state).
     """
 
+    set_type = "ball"
+
     def __init__(self, center: ArrayLike, radius: float) -> None:
-        self.center = _finite_vector(center, "center")
+        self.center = finite_vector(center, "center")
         self._dim = int(self.center.shape[0])
         try:
             r = float(radius)
@@ -223,6 +254,10 @@ class Ball(SetBase):
         """JSON description."""
         return {"type": "ball", "center": self.center.tolist(), "radius": self.radius}
 
+    def describe(self) -> str:
+        """``ball(center=[...], radius=r)``."""
+        return f"ball(center={_vec(self.center)}, radius={_num(self.radius)})"
+
     def __repr__(self) -> str:
         return f"Ball(center={self.center.tolist()}, radius={self.radius})"
 
@@ -238,9 +273,11 @@ class Box(SetBase):
         high: Upper corner ``(d,)``, ``high >= low`` elementwise.
     """
 
+    set_type = "box"
+
     def __init__(self, low: ArrayLike, high: ArrayLike) -> None:
-        self.low = _finite_vector(low, "low")
-        self.high = _finite_vector(high, "high")
+        self.low = finite_vector(low, "low")
+        self.high = finite_vector(high, "high")
         if self.low.shape != self.high.shape:
             raise ConfigError(
                 f"high: dimension {self.high.shape[0]} differs from low's {self.low.shape[0]}; "
@@ -293,6 +330,10 @@ class Box(SetBase):
         """JSON description."""
         return {"type": "box", "low": self.low.tolist(), "high": self.high.tolist()}
 
+    def describe(self) -> str:
+        """``box([low] .. [high])``."""
+        return f"box({_vec(self.low)} .. {_vec(self.high)})"
+
     def __repr__(self) -> str:
         return f"Box(low={self.low.tolist()}, high={self.high.tolist()})"
 
@@ -307,6 +348,8 @@ class Union(SetBase):
     Args:
         members: One or more sets of the same dimension.
     """
+
+    set_type = "union"
 
     def __init__(self, members: Sequence[StateSet]) -> None:
         if len(members) == 0:
@@ -362,12 +405,27 @@ class Union(SetBase):
         """JSON description."""
         return {"type": "union", "members": [m.to_dict() for m in self.members]}
 
+    def describe(self) -> str:
+        """``union(member, member, ...)``."""
+        return "union(" + ", ".join(describe_set(m) for m in self.members) + ")"
+
     def __repr__(self) -> str:
         return f"Union({list(self.members)!r})"
 
 
+def _num(x: float) -> str:
+    return "inf" if math.isinf(x) else f"{x:.4g}"
+
+
+def _vec(v: ArrayLike) -> str:
+    return "[" + ", ".join(_num(float(x)) for x in np.asarray(v).ravel()) + "]"
+
+
 def set_from_dict(spec: dict[str, Any]) -> StateSet:
     """Rebuild a set from :meth:`StateSet.to_dict` output.
+
+    ``union`` members are rebuilt recursively; every other type is looked up in the registry
+    (:func:`register_set_type`, or a :class:`SetBase` subclass's ``set_type``).
 
     Raises:
         ConfigError: On an unknown ``type`` or bad fields.
@@ -376,17 +434,24 @@ def set_from_dict(spec: dict[str, Any]) -> StateSet:
         raise ConfigError(f"set: expected a mapping with a 'type' key (got {spec!r})")
     kind = spec["type"]
     fields = {k: v for k, v in spec.items() if k != "type"}
+    if kind == "union":
+        members = fields.get("members")
+        if not isinstance(members, (list, tuple)) or set(fields) != {"members"}:
+            raise ConfigError("set: bad fields for type 'union': expected only a 'members' list")
+        return Union([set_from_dict(m) for m in members])
+    factory = _REGISTRY.get(kind) if isinstance(kind, str) else None
+    if factory is None:
+        known = ", ".join(repr(k) for k in registered_set_types())
+        raise ConfigError(f"set.type: unknown set type {kind!r}; use one of {known}")
     try:
-        if kind == "ball":
-            return Ball(**fields)
-        if kind == "box":
-            return Box(**fields)
-        if kind == "union":
-            return Union([set_from_dict(m) for m in fields["members"]])
-        if kind == "pendulum_start":
-            from spt_dgpq.envs.benchmarks import PendulumStartSet
-
-            return PendulumStartSet(**fields)
+        return factory(**fields)
     except (TypeError, KeyError) as exc:
         raise ConfigError(f"set: bad fields for type {kind!r}: {exc}") from None
-    raise ConfigError(f"set.type: unknown set type {kind!r}; use 'ball', 'box' or 'union'")
+
+
+def describe_set(region: StateSet) -> str:
+    """A short description of any set (its ``describe()``, else its ``to_dict`` JSON)."""
+    describe = getattr(region, "describe", None)
+    if callable(describe):
+        return str(describe())
+    return json.dumps(region.to_dict(), separators=(",", ":"))

@@ -88,6 +88,8 @@ class PendulumStartSet(SetBase):
         theta_dot: ``(w_lo, w_hi)`` in rad/s.
     """
 
+    set_type = "pendulum_start"
+
     def __init__(self, theta: Sequence[float], theta_dot: Sequence[float]) -> None:
         self.theta = _pair(theta, "theta")
         self.theta_dot = _pair(theta_dot, "theta_dot")
@@ -166,6 +168,12 @@ class PendulumStartSet(SetBase):
         xs, single = as_state_batch(x, 3)
         inside = self._signed_distance(xs) <= 1e-9
         return bool(inside[0]) if single else inside
+
+    def describe(self) -> str:
+        """``pendulum(theta=[lo, hi], theta_dot=[lo, hi])``."""
+        th = ", ".join(f"{v:.4g}" for v in self.theta)
+        w = ", ".join(f"{v:.4g}" for v in self.theta_dot)
+        return f"pendulum(theta=[{th}], theta_dot=[{w}])"
 
     def __repr__(self) -> str:
         return f"PendulumStartSet(theta={self.theta}, theta_dot={self.theta_dot})"
