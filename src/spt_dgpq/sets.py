@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, cast, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -161,7 +161,7 @@ class SetBase:
         super().__init_subclass__(**kwargs)
         name = cls.__dict__.get("set_type")
         if name is not None:
-            register_set_type(name, cls, replace=True)
+            register_set_type(name, cast("Callable[..., StateSet]", cls), replace=True)
 
     def describe(self) -> str:
         """A short human-readable description (defaults to the compact ``to_dict`` JSON)."""
