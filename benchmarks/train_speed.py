@@ -15,8 +15,8 @@ import time
 import gymnasium as gym
 
 import spt_dgpq.envs  # noqa: F401  (registers the environments)
-from spt_dgpq.agent import SPTDGPQ
 from spt_dgpq.envs import BENCHMARK_IDS
+from spt_dgpq.learner.agent import SPTDGPQ
 
 
 def measure(env_id: str, steps: int, seed: int) -> dict[str, float]:

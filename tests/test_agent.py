@@ -22,9 +22,9 @@ import pytest
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import ConfigError, SaveFileError
-from spt_dgpq.agent import SPTDGPQ, DGPQConfig
 from spt_dgpq.envs import DCMotorEnv, LinearSystem, ReachAvoidEnv
-from spt_dgpq.gp import RBFKernel, SparseOnlineGP
+from spt_dgpq.learner.agent import SPTDGPQ, DGPQConfig
+from spt_dgpq.learner.gp import RBFKernel, SparseOnlineGP
 from spt_dgpq.sets import Ball, Box
 from spt_dgpq.tasks import ReachAvoidTask
 
@@ -943,7 +943,7 @@ def test_bootstrap_config_checked() -> None:
 
 def test_numpy_fallback_trains_identically(monkeypatch: pytest.MonkeyPatch) -> None:
     """The compiled table kernels and the numpy ones give the same run, bit for bit."""
-    from spt_dgpq import _kernels as kernels
+    from spt_dgpq.learner import _kernels as kernels
 
     a = SPTDGPQ(gym.make(MOTOR), seed=3).learn(3000)
     for name, fn in {

@@ -28,8 +28,8 @@ from click.testing import CliRunner, Result
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import ConfigError, SaveFileError
-from spt_dgpq.agent import CHECKPOINT_FILE, SPTDGPQ
 from spt_dgpq.cli import main
+from spt_dgpq.learner.agent import CHECKPOINT_FILE, SPTDGPQ
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
 MOTOR = "spt_dgpq/DCMotor-v0"

@@ -25,7 +25,7 @@ import pytest
 from scipy.linalg import cho_factor, cho_solve
 
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.gp import RBFKernel, SparseOnlineGP
+from spt_dgpq.learner.gp import RBFKernel, SparseOnlineGP
 
 Array = np.ndarray[Any, np.dtype[np.float64]]
 

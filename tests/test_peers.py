@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmarks)
-from spt_dgpq import peers
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs import BENCHMARK_IDS
 from spt_dgpq.evaluation import evaluate
+from spt_dgpq.learner import peers
 
 MOTOR, PITCH, PENDULUM = BENCHMARK_IDS
 

@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from spt_dgpq import _kernels as kernels
 from spt_dgpq._errors import ConfigError, SaveFileError
-from spt_dgpq.qtable import LipschitzLowerTable, LipschitzQTable, Metric
+from spt_dgpq.learner import _kernels as kernels
+from spt_dgpq.learner.qtable import LipschitzLowerTable, LipschitzQTable, Metric
 
 METRICS: tuple[Metric, ...] = ("l1", "l2", "linf")
 SCALE = np.array([1.0, 2.5, 0.3])

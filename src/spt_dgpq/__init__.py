@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._version import __version__
-from spt_dgpq.agent import SPTDGPQ, DGPQConfig
 from spt_dgpq.bounds import eps_rec, r_max_lower_bound, r_max_monotonicity_bound
 from spt_dgpq.envs import (
     BENCHMARK_IDS,
@@ -21,8 +20,14 @@ from spt_dgpq.envs import (
     ReachAvoidEnv,
 )
 from spt_dgpq.evaluation import EvaluationResult, evaluate
-from spt_dgpq.gp import RBFKernel, SparseOnlineGP
-from spt_dgpq.qtable import LipschitzLowerTable, LipschitzQTable
+from spt_dgpq.learner import (
+    SPTDGPQ,
+    DGPQConfig,
+    LipschitzLowerTable,
+    LipschitzQTable,
+    RBFKernel,
+    SparseOnlineGP,
+)
 from spt_dgpq.rewards import DistanceReward, PhiReward, Reward, SPTReward
 from spt_dgpq.sets import Ball, Box, StateSet, Union
 from spt_dgpq.tasks import ReachAvoidTask

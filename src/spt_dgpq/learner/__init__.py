@@ -1,0 +1,38 @@
+"""The SPT-DGPQ learner: configuration, GP, Lipschitz tables, agent and save format.
+
+Modules, bottom-up: :mod:`~spt_dgpq.learner.config` (:class:`DGPQConfig`, per-benchmark
+defaults), :mod:`~spt_dgpq.learner.gp` (sparse online GP), :mod:`~spt_dgpq.learner.qtable`
+(Lipschitz upper and lower tables, with the compiled inner loops in ``_kernels``),
+:mod:`~spt_dgpq.learner.persist` (save format, checkpoints, training log) and
+:mod:`~spt_dgpq.learner.agent` (:class:`SPTDGPQ`). The DQN peer,
+:mod:`spt_dgpq.learner.peers`, is not imported here: it needs the optional ``[peers]`` extra
+(imported lazily inside it), so import it explicitly.
+"""
+
+from __future__ import annotations
+
+from spt_dgpq.learner.agent import (
+    CHECKPOINT_FILE,
+    SPTDGPQ,
+    TrainingStats,
+    default_obs_scale,
+)
+from spt_dgpq.learner.config import BENCHMARK_DEFAULTS, DGPQConfig, benchmark_defaults
+from spt_dgpq.learner.gp import PriorMean, RBFKernel, SparseOnlineGP
+from spt_dgpq.learner.qtable import LipschitzLowerTable, LipschitzQTable, Metric
+
+__all__ = [
+    "BENCHMARK_DEFAULTS",
+    "CHECKPOINT_FILE",
+    "SPTDGPQ",
+    "DGPQConfig",
+    "LipschitzLowerTable",
+    "LipschitzQTable",
+    "Metric",
+    "PriorMean",
+    "RBFKernel",
+    "SparseOnlineGP",
+    "TrainingStats",
+    "benchmark_defaults",
+    "default_obs_scale",
+]

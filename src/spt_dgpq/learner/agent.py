@@ -1,0 +1,910 @@
+"""SPT-DGPQ: Delayed GP Q-learning (Grande et al. 2014) with the PAC time-optimal reward.
+
+Algorithm 1 of the paper on top of DGPQ's Algorithm 1, per environment step:
+
+1. act greedily on the optimistic Lipschitz table ``Q_hat`` (random tie-breaking);
+2. target ``q_t = r_t + gamma * max_a Q_hat(s_{t+1})`` (``q_t = r_t`` on ``terminated``;
+   truncation at ``T`` bootstraps);
+3. if the latent variance of ``GP_{a_t}`` at ``s_t`` exceeds ``sigma_tol**2``, update the GP
+   with ``q_t``; if that update makes the variance cross the threshold (``sigma_1^2 >
+   sigma_tol^2 >= sigma_2^2``, an *attempted update*) and ``Q_hat(s_t, a_t) - mean > 2 eps1``,
+   insert ``mean + eps1`` into the table and reset **every** action's GP with the new table as
+   prior mean.
+
+When an episode reaches the target, the discounted return of each of its steps is added to a
+Lipschitz *lower* envelope (:class:`~spt_dgpq.qtable.LipschitzLowerTable`); with
+``deploy="lower"`` (default) :meth:`SPTDGPQ.predict` is greedy on that envelope near
+demonstrations and on ``Q_hat`` elsewhere; ``deploy="optimistic"`` is greedy on ``Q_hat`` (the
+paper's output). Training is the same either way.
+
+The GPs regress residuals ``q_t - Q_hat_a(s_t)`` with a zero prior and the table value is
+added back (the paper's "in practice" implementation of ``GP.init(mu = Q_hat_a)``); since the
+table only changes at a reset, residuals never need recomputing.
+
+Value scale: rewards are divided by ``reward_scale`` (``r_max`` for the SPT reward), so values
+live in ``[-gamma^T-ish, 1]`` whatever ``r_max`` is; a positive scaling does not change the
+greedy policy, and it makes ``epsilon``, ``lipschitz`` and the GP hyperparameters scale-free.
+State scale: observations are mapped to features ``(obs - obs_offset) * obs_scale`` before the
+GP and the table see them (``lipschitz`` and ``length_scale`` are in feature units).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import zipfile
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spt_dgpq._checks import as_real_array
+from spt_dgpq._errors import ConfigError, SaveFileError
+from spt_dgpq._io import atomic_write_bytes
+from spt_dgpq._version import __version__
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner.config import BENCHMARK_DEFAULTS, DGPQConfig, benchmark_defaults
+from spt_dgpq.learner.gp import RBFKernel, SparseOnlineGP
+from spt_dgpq.learner.persist import (
+    SAVE_FORMAT,
+    SAVE_VERSION,
+    Logger,
+    join_state,
+    jsonable,
+    read_save,
+    split_state,
+)
+from spt_dgpq.learner.qtable import LipschitzLowerTable, LipschitzQTable
+from spt_dgpq.rewards import SPTReward
+
+__all__ = [
+    "BENCHMARK_DEFAULTS",
+    "CHECKPOINT_FILE",
+    "SPTDGPQ",
+    "DGPQConfig",
+    "TrainingStats",
+    "default_obs_scale",
+]
+
+FloatArray = NDArray[np.float64]
+#: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
+CHECKPOINT_FILE = "checkpoint.zip"
+_BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
+    "PCG64": np.random.PCG64,
+    "PCG64DXSM": np.random.PCG64DXSM,
+    "MT19937": np.random.MT19937,
+    "Philox": np.random.Philox,
+    "SFC64": np.random.SFC64,
+}
+
+Callback = Callable[["SPTDGPQ"], bool | None]
+
+
+@dataclass
+class TrainingStats:
+    """Counters of a training run (all cumulative).
+
+    ``non_finite`` and ``out_of_bounds`` count the episodes that the environment ended because
+    the dynamics produced NaN/inf or left the task's declared ``state_bounds``; training goes
+    on with a fresh episode after either.
+    """
+
+    timesteps: int = 0
+    episodes: int = 0
+    successes: int = 0
+    collisions: int = 0
+    gp_updates: int = 0
+    attempted_updates: int = 0
+    successful_updates: int = 0
+    resets: int = 0
+    non_finite: int = 0
+    out_of_bounds: int = 0
+    wall_time: float = 0.0
+    recent_reach_times: list[int] = field(default_factory=list)
+
+    def as_row(self, agent: SPTDGPQ) -> dict[str, float | int]:
+        """A flat record for CSV / TensorBoard logging."""
+        window = self.recent_reach_times[-100:]
+        return {
+            "time/timesteps": self.timesteps,
+            "time/episodes": self.episodes,
+            "time/wall_s": round(self.wall_time, 4),
+            "time/steps_per_s": round(self.timesteps / self.wall_time, 1)
+            if self.wall_time
+            else 0.0,
+            "rollout/success_rate_100": (
+                round(float(np.mean([t >= 0 for t in window])), 4) if window else 0.0
+            ),
+            "train/table_size": agent.table.size,
+            "train/lower_table_size": agent.lower.size,
+            "train/gp_basis_total": sum(g.n_basis for g in agent.gps),
+            "train/gp_updates": self.gp_updates,
+            "train/attempted_updates": self.attempted_updates,
+            "train/successful_updates": self.successful_updates,
+            "train/resets": self.resets,
+            "safety/collisions": self.collisions,
+            "safety/non_finite": self.non_finite,
+            "safety/out_of_bounds": self.out_of_bounds,
+            "rollout/successes": self.successes,
+        }
+
+
+def _env_id(env: gym.Env[Any, Any]) -> tuple[str | None, dict[str, Any]]:
+    spec = getattr(env, "spec", None) or getattr(env.unwrapped, "spec", None)
+    if spec is None:
+        return None, {}
+    return spec.id, dict(spec.kwargs or {})
+
+
+def default_obs_scale(env: ReachAvoidEnv) -> tuple[FloatArray, FloatArray]:
+    """Feature scale and offset from the task's characteristic box.
+
+    The box is the hull of the initial set's and the target's bounding boxes; each state
+    component is divided by the box width (components whose width is below 1e-9, e.g. the
+    aircraft's pitch-rate, use the target's width). Reward extra components (``r_prev``) are
+    divided by ``d_max``.
+    """
+    task = env.task
+    lo_i, hi_i = task.initial_set.bounding_box()
+    lo_t, hi_t = task.target.bounding_box()
+    lo = np.minimum(lo_i, lo_t)
+    hi = np.maximum(hi_i, hi_t)
+    width = hi - lo
+    width = np.where(width > 1e-9, width, np.maximum(hi_t - lo_t, 1e-9))
+    extra = int(env.reward_fn.extra_obs_dim)
+    scale = np.concatenate([1.0 / width, np.full(extra, 1.0 / task.distance_bound)])
+    offset = np.concatenate([lo, np.zeros(extra)])
+    return scale, offset
+
+
+class SPTDGPQ:
+    """The SPT-DGPQ learner with a Stable-Baselines3-shaped API.
+
+    Args:
+        env: A Gymnasium env with ``Discrete`` actions and a ``Box`` observation (normally a
+            :class:`~spt_dgpq.envs.ReachAvoidEnv`, possibly wrapped), or a registered id.
+        gamma, epsilon, sigma_tol, lipschitz, ...: See :class:`DGPQConfig`. Arguments left
+            ``None`` take the registered per-benchmark default (``BENCHMARK_DEFAULTS``) and
+            then the :class:`DGPQConfig` default.
+        kernel: An :class:`~spt_dgpq.gp.RBFKernel` (overrides ``length_scale`` and
+            ``amplitude``).
+        config: A full :class:`DGPQConfig` (keyword arguments override its fields).
+        seed: Seeds the learner's generator (tie-breaking) and the env's first reset.
+        verbose: 0 silent, 1 prints a line per ``log_interval``.
+        tensorboard_log: Directory for TensorBoard scalars (needs ``tensorboardX``).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env[Any, Any] | str,
+        gamma: float | None = None,
+        epsilon: float | None = None,
+        sigma_tol: float | None = None,
+        lipschitz: float | None = None,
+        kernel: RBFKernel | None = None,
+        budget: int | None = None,
+        seed: int | None = None,
+        config: DGPQConfig | None = None,
+        verbose: int = 0,
+        tensorboard_log: str | os.PathLike[str] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(env, str):
+            env = gym.make(env)
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            raise ConfigError(
+                f"env: SPT-DGPQ needs a Discrete action space (got {env.action_space}); "
+                "use a ReachAvoidEnv with a discrete action set"
+            )
+        if (
+            not isinstance(env.observation_space, gym.spaces.Box)
+            or len(env.observation_space.shape) != 1
+        ):
+            raise ConfigError("env: SPT-DGPQ needs a 1-D Box observation space")
+        self.env = env
+        self.env_id, self.env_kwargs = _env_id(env)
+        base = dict(benchmark_defaults(env, self.env_id))
+        cfg = asdict(config) if config is not None else {}
+        if config is None:
+            cfg.update(base)
+        explicit = {
+            "gamma": gamma,
+            "epsilon": epsilon,
+            "sigma_tol": sigma_tol,
+            "lipschitz": lipschitz,
+            "budget": budget,
+        }
+        cfg.update({k: v for k, v in explicit.items() if v is not None})
+        if kernel is not None:
+            cfg["length_scale"] = kernel.length_scale
+            cfg["amplitude"] = kernel.amplitude
+        cfg.update(kwargs)
+        self.config = DGPQConfig.from_dict(cfg)
+        self.seed = seed
+        self.verbose = int(verbose)
+        self.tensorboard_log = tensorboard_log
+        self._setup()
+
+    # ------------------------------------------------------------------ setup
+    def _setup(self) -> None:
+        cfg = self.config
+        env = self.env
+        space = env.action_space
+        assert isinstance(space, gym.spaces.Discrete)
+        self.n_actions = int(space.n)
+        self.obs_dim = int(env.observation_space.shape[0])  # type: ignore[index]
+        inner = env.unwrapped
+        self._ra_env: ReachAvoidEnv | None = inner if isinstance(inner, ReachAvoidEnv) else None
+        scale = np.ones(self.obs_dim)
+        offset = np.zeros(self.obs_dim)
+        if self._ra_env is not None:
+            scale, offset = default_obs_scale(self._ra_env)
+        n_state = self._ra_env.task.dim if self._ra_env is not None else self.obs_dim
+        if cfg.state_scale is not None:
+            if len(cfg.state_scale) != n_state:
+                raise ConfigError(
+                    f"state_scale: needs {n_state} components to match the state "
+                    f"(got {len(cfg.state_scale)})"
+                )
+            scale[:n_state] = cfg.state_scale
+        if cfg.extra_scale is not None:
+            scale[n_state:] = cfg.extra_scale
+        if cfg.obs_scale is not None:
+            scale = np.asarray(cfg.obs_scale, dtype=np.float64)
+        if cfg.obs_offset is not None:
+            offset = np.asarray(cfg.obs_offset, dtype=np.float64)
+        for name, vec in (("obs_scale", scale), ("obs_offset", offset)):
+            if vec.shape != (self.obs_dim,):
+                raise ConfigError(
+                    f"{name}: needs {self.obs_dim} components to match the observation "
+                    f"(got {vec.shape[0]})"
+                )
+        self.obs_scale = scale
+        self.obs_offset = offset
+        reward_fn = self._ra_env.reward_fn if self._ra_env is not None else None
+        is_spt = isinstance(reward_fn, SPTReward)
+        if cfg.reward_scale is not None:
+            self.reward_scale = float(cfg.reward_scale)
+        elif is_spt:
+            assert isinstance(reward_fn, SPTReward)
+            self.reward_scale = float(reward_fn.r_max)
+        elif self._ra_env is not None:
+            self.reward_scale = float(self._ra_env.task.distance_bound)
+        else:
+            self.reward_scale = 1.0
+        if cfg.v_max is not None:
+            self.v_max = float(cfg.v_max)
+        elif is_spt:
+            self.v_max = 1.0
+        else:
+            upper = getattr(reward_fn, "upper_bound", None)
+            r_up = float(upper()) / self.reward_scale if callable(upper) else 1.0
+            self.v_max = max(r_up, 0.0) / (1.0 - cfg.gamma) if r_up > 0 else 0.0
+        self.eps1 = cfg.eps1
+        self.var_tol = cfg.sigma_tol**2
+        self.kernel = RBFKernel(cfg.length_scale, cfg.amplitude)
+        self.table = LipschitzQTable(
+            self.n_actions, self.obs_dim, cfg.lipschitz, self.v_max, metric=cfg.metric
+        )
+        self.lower = LipschitzLowerTable(
+            self.n_actions, self.obs_dim, cfg.lipschitz_lower_resolved, metric=cfg.metric
+        )
+        self._episode: list[tuple[FloatArray, int, float]] = []
+        if cfg.lower_floor is not None:
+            self.lower_floor = float(cfg.lower_floor)
+        else:
+            self.lower_floor = -1.0 if is_spt else -math.inf
+        self.gps = [
+            SparseOnlineGP(
+                self.obs_dim,
+                self.kernel,
+                noise_var=cfg.noise_var,
+                budget=cfg.budget,
+                novelty_tol=cfg.novelty_tol,
+            )
+            for _ in range(self.n_actions)
+        ]
+        self.rng = np.random.default_rng(self.seed)
+        self.stats = TrainingStats()
+        self.num_timesteps = 0
+        self._obs: FloatArray | None = None
+        self._needs_reset = True
+        self._episode_started = False
+        # fast path: skip the checker/order wrappers of gym.make (they only validate)
+        self._step_env: gym.Env[Any, Any] = self.env
+        if self._ra_env is not None and _only_passive_wrappers(self.env):
+            self._step_env = self._ra_env
+
+    # ------------------------------------------------------------------ features
+    def features(self, obs: ArrayLike) -> FloatArray:
+        """Map observations ``(obs_dim,)`` or ``(n, obs_dim)`` to learner features."""
+        arr = np.asarray(obs, dtype=np.float64)
+        out: FloatArray = (arr - self.obs_offset) * self.obs_scale
+        return out
+
+    def q_values(self, obs: ArrayLike) -> FloatArray:
+        """Optimistic table values ``(n_actions,)`` or ``(n, n_actions)``, normalised units."""
+        f = self.features(obs)
+        if f.ndim == 1:
+            return self.table.values(f)
+        return self.table.values_batch(f)
+
+    def lower_values(self, obs: ArrayLike) -> FloatArray:
+        """Lower-envelope values ``(n_actions,)`` or ``(n, n_actions)`` (``-inf``: no data)."""
+        f = self.features(obs)
+        if f.ndim == 1:
+            return self.lower.values(f)
+        return self.lower.values_batch(f)
+
+    def policy_values(self, obs: ArrayLike) -> FloatArray:
+        """The values :meth:`predict` is greedy on, ``(n_actions,)`` or ``(n, n_actions)``.
+
+        With ``deploy="lower"``: the lower envelope where its best value exceeds
+        ``lower_floor`` (a demonstrated reach nearby), else the optimistic table (per
+        observation); with ``deploy="optimistic"``: :meth:`q_values`.
+        """
+        q = self.q_values(obs)
+        if self.config.deploy != "lower":
+            return q
+        lo = self.lower_values(obs)
+        known = lo.max(axis=-1, keepdims=True) > self.lower_floor
+        out: FloatArray = np.where(known, lo, q)
+        return out
+
+    # ------------------------------------------------------------------ acting
+    def _greedy(self, q: FloatArray, rng: np.random.Generator | None) -> int:
+        best = q.max()
+        ties = np.flatnonzero(q >= best)
+        if ties.shape[0] == 1 or rng is None:
+            return int(ties[0])
+        return int(ties[rng.integers(ties.shape[0])])
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.int64], None]:
+        """Greedy action(s) on :meth:`policy_values` (SB3 signature; works with SB3's
+        ``evaluate_policy``).
+
+        Args:
+            observation: ``(obs_dim,)`` or a batch ``(n, obs_dim)``.
+            state: Ignored (no recurrent state).
+            episode_start: Ignored.
+            deterministic: Ties go to the lowest action index; otherwise they are broken at
+                random with the learner's generator.
+
+        Returns:
+            ``(actions, None)``: a 0-d array for one observation, ``(n,)`` for a batch.
+        """
+        obs = as_real_array(observation, "observation")
+        if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
+            raise ConfigError(
+                f"observation: expected shape ({self.obs_dim},) or (n, {self.obs_dim}), "
+                f"got {obs.shape}"
+            )
+        if not np.all(np.isfinite(obs)):
+            raise ConfigError("observation: contains NaN or inf")
+        rng = None if deterministic else self.rng
+        if obs.ndim == 1:
+            return np.array(self._greedy(self.policy_values(obs), rng), dtype=np.int64), None
+        q = self.policy_values(obs)
+        return np.array([self._greedy(row, rng) for row in q], dtype=np.int64), None
+
+    # ------------------------------------------------------------------ learning
+    #: Step count at which the current (or checkpointed) :meth:`learn` call ends.
+    target_timesteps: int | None = None
+    #: Checkpoint interval of the current (or checkpointed) :meth:`learn` call.
+    checkpoint_every: int | None = None
+
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: Callback | None = None,
+        progress_bar: bool = False,
+        log_dir: str | os.PathLike[str] | None = None,
+        log_interval: int = 1000,
+        reset_num_timesteps: bool = True,
+        checkpoint_every: int | None = None,
+        checkpoint_path: str | os.PathLike[str] | None = None,
+    ) -> SPTDGPQ:
+        """Run DGPQ for ``total_timesteps`` environment steps.
+
+        Checkpoints are taken at episode boundaries: once ``checkpoint_every`` steps have
+        passed since the last one, the checkpoint is written (atomically) when the current
+        episode ends, before the next reset. It holds the full learner state (table, GPs,
+        tie-breaking generator, counters, statistics) and the environment's ``np_random``
+        state, so no mid-episode environment state is needed: :meth:`load_checkpoint`
+        followed by ``learn(agent.target_timesteps - agent.num_timesteps,
+        reset_num_timesteps=False)`` continues exactly as the uninterrupted run would have
+        (same actions, same final table and GPs). Wrappers that keep state across episodes
+        (other than Gymnasium's passive checkers) are not captured.
+
+        Args:
+            total_timesteps: Number of environment steps (``m`` of Algorithm 1).
+            callback: Called as ``callback(agent)`` after every step; returning ``False``
+                stops training.
+            progress_bar: Show a tqdm progress bar.
+            log_dir: Write ``progress.csv`` (one row whenever the step counter is a multiple
+                of ``log_interval``, plus a final row) here; with
+                ``reset_num_timesteps=False`` rows are appended to an existing file.
+            log_interval: Steps between log rows.
+            reset_num_timesteps: Start the step counter at 0 (``False`` continues).
+            checkpoint_every: Take a checkpoint at the first episode end after this many steps
+                (``None``: no checkpoints).
+            checkpoint_path: The checkpoint file (overwritten each time); default
+                ``log_dir/checkpoint.zip``.
+
+        Returns:
+            ``self``.
+
+        Raises:
+            ConfigError: Invalid arguments (named).
+        """
+        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, (int, np.integer)):
+            raise ConfigError(f"total_timesteps: must be an integer (got {total_timesteps!r})")
+        if total_timesteps < 0:
+            raise ConfigError(f"total_timesteps: must be >= 0 (got {total_timesteps})")
+        if (
+            isinstance(log_interval, bool)
+            or not isinstance(log_interval, (int, np.integer))
+            or log_interval < 1
+        ):
+            raise ConfigError(f"log_interval: must be an integer >= 1 (got {log_interval!r})")
+        ckpt_path: Path | None = None
+        if checkpoint_every is not None:
+            if (
+                isinstance(checkpoint_every, bool)
+                or not isinstance(checkpoint_every, (int, np.integer))
+                or checkpoint_every < 1
+            ):
+                raise ConfigError(
+                    f"checkpoint_every: must be an integer >= 1 steps (got {checkpoint_every!r})"
+                )
+            if checkpoint_path is None and log_dir is None:
+                raise ConfigError(
+                    "checkpoint_path: needed with checkpoint_every (or pass log_dir to use "
+                    "log_dir/checkpoint.zip)"
+                )
+            ckpt_path = Path(checkpoint_path or Path(log_dir or ".") / CHECKPOINT_FILE)
+        elif checkpoint_path is not None:
+            raise ConfigError("checkpoint_path: given without checkpoint_every; pass both")
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+        self.target_timesteps = self.num_timesteps + int(total_timesteps)
+        self.checkpoint_every = None if checkpoint_every is None else int(checkpoint_every)
+        logger = Logger(log_dir, self.tensorboard_log, self.verbose, append=not reset_num_timesteps)
+        bar = None
+        if progress_bar:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=int(total_timesteps), unit="step", desc="SPT-DGPQ")
+        try:
+            self._run(
+                int(total_timesteps),
+                callback,
+                logger,
+                bar,
+                int(log_interval),
+                ckpt_path,
+                None if checkpoint_every is None else int(checkpoint_every),
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+            logger.close()
+        return self
+
+    def _reset_env(self) -> FloatArray:
+        if not self._episode_started and self.seed is not None:
+            obs, _ = self._step_env.reset(seed=self.seed)
+        else:
+            obs, _ = self._step_env.reset()
+        self._episode_started = True
+        return np.asarray(obs, dtype=np.float64)
+
+    def _run(
+        self,
+        total: int,
+        callback: Callback | None,
+        logger: Logger,
+        bar: Any,
+        log_interval: int,
+        ckpt_path: Path | None = None,
+        ckpt_every: int | None = None,
+    ) -> None:
+        env = self._step_env
+        table = self.table
+        gps = self.gps
+        gamma = self.config.gamma
+        var_tol = self.var_tol
+        eps1 = self.eps1
+        two_eps1 = 2.0 * eps1
+        r_scale = 1.0 / self.reward_scale
+        scale, offset = self.obs_scale, self.obs_offset
+        rng = self.rng
+        stats = self.stats
+        start = time.perf_counter()
+        wall0 = stats.wall_time
+        next_ckpt = None if ckpt_every is None else self.num_timesteps + ckpt_every
+        if self._needs_reset or self._obs is None:
+            self._obs = self._reset_env()
+            self._needs_reset = False
+            self._episode.clear()
+        f = (self._obs - offset) * scale
+        values = table.values_unchecked
+        insert = table.update_unchecked
+        cone = table.cone
+        same_action = self.config.bootstrap == "same"
+        lower_insert = self.lower.update_unchecked
+        episode = self._episode
+        q = values(f)
+        done_steps = 0
+        while done_steps < total:
+            best = q.max()
+            ties = np.flatnonzero(q >= best)
+            a = int(ties[0]) if ties.shape[0] == 1 else int(ties[rng.integers(ties.shape[0])])
+            obs2, reward, terminated, truncated, info = env.step(a)
+            o2 = np.asarray(obs2, dtype=np.float64)
+            f2 = (o2 - offset) * scale
+            r = float(reward) * r_scale
+            episode.append((f, a, r))
+            if terminated:
+                target = r
+                q2 = None
+            else:
+                q2 = values(f2)
+                target = r + gamma * float(q2[a] if same_action else q2.max())
+            gp = gps[a]
+            var1 = gp._variance(f)
+            if var1 > var_tol:
+                qa = float(q[a])
+                gp._update(f, target - qa)
+                stats.gp_updates += 1
+                resid, var2 = gp._predict_point(f)
+                if var2 <= var_tol:
+                    stats.attempted_updates += 1
+                    if -resid > two_eps1:
+                        mu_new = qa + resid + eps1
+                        if insert(f, f, a, mu_new) and q2 is not None:
+                            # only Q_a changed, by the new cone: no second table pass
+                            q2[a] = min(q2[a], cone(f, f2, mu_new))
+                        for g in gps:
+                            g.reset()
+                        stats.successful_updates += 1
+                        stats.resets += 1
+            done_steps += 1
+            self.num_timesteps += 1
+            stats.timesteps += 1
+            if terminated or truncated:
+                stats.episodes += 1
+                if terminated and info.get("is_success"):  # a demonstrated reach: exact returns
+                    ret = 0.0
+                    for fk, ak, rk in reversed(episode):
+                        ret = rk + gamma * ret
+                        lower_insert(fk, ak, ret)
+                episode.clear()
+                reason = info.get("termination_reason")
+                if reason == "unsafe":
+                    stats.collisions += 1
+                elif reason == "non_finite":
+                    stats.non_finite += 1
+                elif reason == "out_of_bounds":
+                    stats.out_of_bounds += 1
+                if info.get("is_success"):
+                    stats.successes += 1
+                    stats.recent_reach_times.append(int(info.get("reach_time") or 0))
+                else:
+                    stats.recent_reach_times.append(-1)
+                if len(stats.recent_reach_times) > 1000:
+                    del stats.recent_reach_times[:-100]
+                if next_ckpt is not None and ckpt_every is not None and ckpt_path is not None:
+                    if self.num_timesteps >= next_ckpt:
+                        stats.wall_time = wall0 + time.perf_counter() - start
+                        self.save_checkpoint(ckpt_path)
+                        next_ckpt = self.num_timesteps + ckpt_every
+                obs_next = self._reset_env()
+                f = (obs_next - offset) * scale
+                q = values(f)
+                self._obs = obs_next
+            else:
+                f = f2
+                q = q2 if q2 is not None else values(f2)
+                self._obs = o2
+            if bar is not None and done_steps % 500 == 0:
+                bar.update(500)
+            if self.num_timesteps % log_interval == 0 or done_steps == total:
+                stats.wall_time = wall0 + time.perf_counter() - start
+                logger.write(stats.as_row(self))
+            if callback is not None and callback(self) is False:
+                break
+        stats.wall_time = wall0 + time.perf_counter() - start
+        if bar is not None:
+            bar.update(done_steps % 500)
+
+    # ------------------------------------------------------------------ persistence
+    def _metadata(self) -> dict[str, Any]:
+        cfg = asdict(self.config)
+        return {
+            "format": SAVE_FORMAT,
+            "format_version": SAVE_VERSION,
+            "library_version": __version__,
+            "class": type(self).__name__,
+            "config": cfg,
+            "seed": self.seed,
+            "env_id": self.env_id,
+            "env_kwargs": jsonable(self.env_kwargs),
+            "n_actions": self.n_actions,
+            "obs_dim": self.obs_dim,
+            "obs_scale": self.obs_scale.tolist(),
+            "obs_offset": self.obs_offset.tolist(),
+            "reward_scale": self.reward_scale,
+            "v_max": self.v_max,
+            "num_timesteps": self.num_timesteps,
+            "stats": asdict(self.stats),
+            "rng_state": self.rng.bit_generator.state,
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Save to a zip of ``metadata.json`` + ``arrays.npz`` (no pickle), atomically.
+
+        Args:
+            path: Target file; ``.zip`` is appended if missing.
+
+        Returns:
+            The written path.
+        """
+        return self._write_zip(path, self._metadata())
+
+    def save_checkpoint(self, path: str | os.PathLike[str]) -> Path:
+        """Write a resumable checkpoint (a :meth:`save` file plus the resumption state).
+
+        Only valid at an episode boundary (as :meth:`learn` calls it): besides the learner
+        state it records the environment's ``np_random`` bit-generator state, the step target
+        of the current :meth:`learn` call and the checkpoint interval. The file is also a
+        valid model for :meth:`load`.
+
+        Args:
+            path: Target file; ``.zip`` is appended if missing.
+
+        Returns:
+            The written path.
+        """
+        meta = self._metadata()
+        meta["checkpoint"] = {
+            "resume_at": "episode_boundary",
+            "target_timesteps": self.target_timesteps,
+            "checkpoint_every": self.checkpoint_every,
+            "episode_started": self._episode_started,
+            "env_rng_state": jsonable(self.env.unwrapped.np_random.bit_generator.state),
+        }
+        return self._write_zip(path, meta)
+
+    def _write_zip(self, path: str | os.PathLike[str], meta: dict[str, Any]) -> Path:
+        p = Path(path)
+        if p.suffix != ".zip":
+            p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
+        arrays: dict[str, np.ndarray] = {}
+        scalars: dict[str, Any] = {}
+        for key, tvalue in self.table.state_dict().items():
+            split_state(f"table/{key}", tvalue, arrays, scalars)
+        for key, tvalue in self.lower.state_dict().items():
+            split_state(f"lower/{key}", tvalue, arrays, scalars)
+        for i, gp in enumerate(self.gps):
+            for key, value in gp.state_dict().items():
+                split_state(f"gp{i}/{key}", value, arrays, scalars)
+        meta["scalars"] = scalars
+        import io
+
+        npz = io.BytesIO()
+        np.savez(npz, **arrays)  # type: ignore[arg-type]
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("metadata.json", json.dumps(meta, indent=2, sort_keys=True))
+            zf.writestr("arrays.npz", npz.getvalue())
+        atomic_write_bytes(p, buf.getvalue())
+        return p
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None) -> SPTDGPQ:
+        """Load a saved agent.
+
+        Args:
+            path: A file written by :meth:`save`.
+            env: The env to attach; ``None`` re-makes it from the saved env id and kwargs.
+
+        Raises:
+            SaveFileError: Missing, corrupt, foreign or newer-format file.
+        """
+        meta, arrays = read_save(Path(path))
+        return cls._from_saved(meta, arrays, path, env)
+
+    @classmethod
+    def load_checkpoint(
+        cls, path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None
+    ) -> SPTDGPQ:
+        """Load a checkpoint written by :meth:`save_checkpoint` (e.g. by ``learn``).
+
+        Restores the learner and the environment's ``np_random`` state; the next
+        :meth:`learn` call starts a fresh episode. Continue the interrupted run with
+        ``agent.learn(agent.target_timesteps - agent.num_timesteps,
+        reset_num_timesteps=False, checkpoint_every=agent.checkpoint_every, ...)``.
+
+        Args:
+            path: The checkpoint file.
+            env: The env to attach (must be the one the checkpoint was taken on); ``None``
+                re-makes it from the saved env id and kwargs.
+
+        Raises:
+            SaveFileError: Missing, corrupt, foreign or newer-format file, a plain model file
+                (no checkpoint state), or an env that differs from the checkpoint's.
+        """
+        meta, arrays = read_save(Path(path))
+        ck = meta.get("checkpoint")
+        if not isinstance(ck, dict):
+            raise SaveFileError(
+                f"{path}: a model file, not a checkpoint (no resumption state); pass a file "
+                "written with checkpoint_every / --checkpoint-every"
+            )
+        agent = cls._from_saved(meta, arrays, path, env)
+        if meta.get("env_id") and agent.env_id and meta["env_id"] != agent.env_id:
+            raise SaveFileError(
+                f"env: the checkpoint was taken on {meta['env_id']!r}, not {agent.env_id!r}; "
+                "pass the same env (or env=None)"
+            )
+        if agent.env_id and json.loads(json.dumps(jsonable(agent.env_kwargs))) != meta.get(
+            "env_kwargs", {}
+        ):
+            raise SaveFileError(
+                "env: its kwargs differ from the checkpoint's; pass the same env (or env=None)"
+            )
+        try:
+            target = ck["target_timesteps"]
+            every = ck.get("checkpoint_every")
+            for name, value in (("target_timesteps", target), ("checkpoint_every", every)):
+                if value is not None and (
+                    isinstance(value, bool) or not isinstance(value, int) or value < 0
+                ):
+                    raise ValueError(f"{name} {value!r}")
+            state = ck["env_rng_state"]
+            bitgen = _BIT_GENERATORS[state["bit_generator"]]()
+            bitgen.state = state
+            episode_started = bool(ck.get("episode_started", True))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SaveFileError(f"{path}: corrupt checkpoint state ({exc})") from None
+        agent.env.unwrapped.np_random = np.random.Generator(bitgen)
+        agent.target_timesteps = target
+        agent.checkpoint_every = every
+        agent._episode_started = episode_started
+        agent._needs_reset = True
+        agent._obs = None
+        return agent
+
+    @classmethod
+    def _from_saved(
+        cls,
+        meta: dict[str, Any],
+        arrays: dict[str, np.ndarray],
+        path: str | os.PathLike[str],
+        env: gym.Env[Any, Any] | None,
+    ) -> SPTDGPQ:
+        try:
+            return cls._restore(meta, arrays, path, env)
+        except SaveFileError:
+            raise
+        except (ConfigError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+            text = " ".join(str(exc).split())
+            raise SaveFileError(
+                f"{path}: corrupt or foreign metadata ({type(exc).__name__}: {text}); "
+                "re-save the agent"
+            ) from None
+
+    @classmethod
+    def _restore(
+        cls,
+        meta: dict[str, Any],
+        arrays: dict[str, np.ndarray],
+        path: str | os.PathLike[str],
+        env: gym.Env[Any, Any] | None,
+    ) -> SPTDGPQ:
+        required = ("config", "n_actions", "obs_dim", "obs_scale", "obs_offset")
+        missing = [k for k in (*required, "reward_scale", "v_max") if k not in meta]
+        if missing:
+            raise SaveFileError(f"{path}: metadata.json lacks {missing}; re-save the agent")
+        if env is None:
+            if not meta.get("env_id"):
+                raise SaveFileError(
+                    "env: the saved agent has no registered env id; pass env= to load()"
+                )
+            if not isinstance(meta["env_id"], str) or not isinstance(
+                meta.get("env_kwargs", {}), dict
+            ):
+                raise SaveFileError(f"{path}: metadata.json has an invalid env_id / env_kwargs")
+            try:
+                env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+            except gym.error.Error as exc:
+                raise SaveFileError(
+                    f"env: cannot re-make {meta['env_id']!r} ({exc}); import the package that "
+                    "registers it or pass env= to load()"
+                ) from None
+        try:
+            config = DGPQConfig.from_dict(meta["config"])
+        except (ConfigError, TypeError) as exc:
+            raise SaveFileError(f"metadata.json: invalid config ({exc})") from None
+        agent = cls(env, config=config, seed=meta.get("seed"))
+        if agent.n_actions != meta["n_actions"] or agent.obs_dim != meta["obs_dim"]:
+            raise SaveFileError(
+                f"env: has {agent.n_actions} actions / obs dim {agent.obs_dim}, the file expects "
+                f"{meta['n_actions']} / {meta['obs_dim']}; pass the env the agent was trained on"
+            )
+        agent.obs_scale = np.asarray(meta["obs_scale"], dtype=np.float64)
+        agent.obs_offset = np.asarray(meta["obs_offset"], dtype=np.float64)
+        agent.reward_scale = float(meta["reward_scale"])
+        agent.v_max = float(meta["v_max"])
+        for name, vec in (("obs_scale", agent.obs_scale), ("obs_offset", agent.obs_offset)):
+            if vec.shape != (agent.obs_dim,) or not np.all(np.isfinite(vec)):
+                raise SaveFileError(
+                    f"{path}: metadata.json {name} is not a finite ({agent.obs_dim},) vector"
+                )
+        if not (math.isfinite(agent.reward_scale) and agent.reward_scale > 0):
+            raise SaveFileError(f"{path}: metadata.json reward_scale must be finite and > 0")
+        if not math.isfinite(agent.v_max):
+            raise SaveFileError(f"{path}: metadata.json v_max must be finite")
+        scalars = meta.get("scalars", {})
+        try:
+            agent.table.load_state_dict(join_state("table/", arrays, scalars))
+            if int(meta.get("format_version", 1)) >= 2:
+                agent.lower.load_state_dict(join_state("lower/", arrays, scalars))
+            for i, gp in enumerate(agent.gps):
+                gp.load_state_dict(join_state(f"gp{i}/", arrays, scalars))
+            agent.rng.bit_generator.state = meta["rng_state"]
+            agent.num_timesteps = int(meta.get("num_timesteps", 0))
+            st = dict(meta.get("stats", {}))
+            agent.stats = TrainingStats(**st)
+        except (ConfigError, KeyError, TypeError, ValueError) as exc:
+            raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None
+        return agent
+
+    def resolved_settings(self) -> dict[str, Any]:
+        """Values derived at construction (``eps1``, scales, ``v_max``, sizes), JSON-friendly."""
+        return {
+            "eps1": float(self.eps1),
+            "lipschitz_lower": float(self.config.lipschitz_lower_resolved),
+            "lower_floor": float(self.lower_floor),
+            "reward_scale": float(self.reward_scale),
+            "v_max": float(self.v_max),
+            "obs_scale": self.obs_scale.tolist(),
+            "obs_offset": self.obs_offset.tolist(),
+            "n_actions": int(self.n_actions),
+            "obs_dim": int(self.obs_dim),
+        }
+
+    def get_stats(self) -> dict[str, float | int]:
+        """Current training statistics (the same keys as ``progress.csv``)."""
+        return self.stats.as_row(self)
+
+    def __repr__(self) -> str:
+        return (
+            f"SPTDGPQ(env={self.env_id or type(self.env.unwrapped).__name__}, "
+            f"table={self.table.size}, steps={self.num_timesteps})"
+        )
+
+
+# ---------------------------------------------------------------------- helpers
+def _only_passive_wrappers(env: gym.Env[Any, Any]) -> bool:
+    from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
+
+    e: Any = env
+    while isinstance(e, gym.Wrapper):
+        if not isinstance(e, (OrderEnforcing, PassiveEnvChecker)):
+            return False
+        e = e.env
+    return True

@@ -1,0 +1,783 @@
+"""DGPQ's optimistic Lipschitz Q table (Grande, Walsh & How 2014, Eq. 7).
+
+For every action ``a`` the table stores a set of "basis vectors" ``BV_a = {(s_i, mu_i)}`` and
+represents the optimistic upper bound
+
+.. math::
+
+    \\hat Q_a(s) = \\min\\Big(V_{max},\\; \\min_{(s_i, \\mu_i) \\in BV_a}
+        \\mu_i + L \\, d(s, s_i)\\Big)                                   \\qquad (7)
+
+where ``L`` is the Lipschitz constant ``L_Q`` of ``Q*`` in the chosen metric ``d`` and only the
+points stored for the *same* action enter the minimum. An empty table is ``V_max`` everywhere.
+The metric is evaluated on the weighted difference ``scale * (s - s_i)`` (``scale`` is a
+per-dimension positive weight, e.g. the inverse of each state coordinate's range), with
+``"l1"`` (the paper's choice), ``"l2"`` or ``"linf"``.
+
+Inserting a point ``(s, mu)`` for action ``a`` (DGPQ Algorithm 1, line 14) removes every stored
+point ``j`` of that action whose cone the new one dominates, ``mu + L d(s, s_j) <= mu_j``; by
+the triangle inequality this does not change the represented function other than lowering it
+where the new cone is lower. DGPQ only inserts when the new value is more than ``2 eps1`` below
+``Q_a(s)``, so the new point is never dominated there; this class stays correct regardless: a
+point that is dominated by a stored point (``mu_j + L d(s_j, s) <= mu``) or by the cap
+(``mu >= V_max``) is not inserted, and :meth:`LipschitzQTable.update` returns ``False``.
+Equivalently, a point is inserted iff ``mu < Q_a(s)``.
+
+Layout (for speed): all actions' points live in one column-major array of shape
+``(d, capacity)``, one contiguous block of columns per action with spare room (a block doubles
+when full); unused columns hold the value ``+inf``, so they never win the minimum. Eq. 7 for
+every action at once (the learner's hot path: the greedy action and the bootstrap target of
+Algorithm 1, lines 6 and 8) and the insertion with pruning run in :mod:`spt_dgpq._kernels`
+(numba when installed, else numpy; both give the same bits).
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from typing import Any, Literal, cast, get_args
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spt_dgpq._errors import ConfigError, SaveFileError
+from spt_dgpq.learner import _kernels as _k
+
+__all__ = ["LipschitzLowerTable", "LipschitzQTable", "Metric", "StateValue"]
+
+Metric = Literal["l1", "l2", "linf"]
+"""Name of the distance used in Eq. 7: ``"l1"`` (paper, §6), ``"l2"`` or ``"linf"``."""
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+StateValue = NDArray[Any] | float | int | str
+"""Value type of :meth:`LipschitzQTable.state_dict` entries."""
+
+_METRICS: tuple[str, ...] = get_args(Metric)
+_METRIC_CODE = {"l1": 0, "l2": 1, "linf": 2}
+_FORMAT = "spt_dgpq.LipschitzQTable"
+_FORMAT_VERSION = 1
+_INITIAL_CAPACITY = 64
+_REORDER_MIN = 256  # re-sort a block once it has grown past 2x its sorted part + this
+_TAIL_SORT = 512  # k-d sort the newest slots of a block in chunks of this many
+
+
+def _positive_int(value: object, field: str, minimum: int = 1) -> int:
+    """Validate an integer ``>= minimum`` (bools are rejected)."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{field}: must be an integer >= {minimum} (got {value!r})")
+    try:
+        out = operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise ConfigError(
+            f"{field}: must be an integer >= {minimum} (got {value!r}); pass a Python int"
+        ) from None
+    if out < minimum:
+        raise ConfigError(f"{field}: must be an integer >= {minimum} (got {out})")
+    return int(out)
+
+
+def _finite_float(value: object, field: str) -> float:
+    """Validate a finite real scalar."""
+    if isinstance(value, (bool, str, bytes)):
+        raise ConfigError(f"{field}: must be a finite real number (got {value!r})")
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{field}: must be a finite real number (got {value!r})") from None
+    if not math.isfinite(out):
+        raise ConfigError(f"{field}: must be finite (got {out}); pass a finite real number")
+    return out
+
+
+def _scale_vector(scale: ArrayLike | None, dim: int) -> FloatArray:
+    """Validate the per-dimension distance weights, shape ``(dim,)``, all positive and finite."""
+    if scale is None:
+        return np.ones(dim, dtype=np.float64)
+    try:
+        arr = np.array(scale, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"scale: must be a real vector of shape ({dim},) (got {scale!r}); pass None or "
+            "positive weights"
+        ) from None
+    if arr.shape != (dim,):
+        raise ConfigError(
+            f"scale: must have shape ({dim},) (got {arr.shape}); pass one weight per dimension"
+        )
+    if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+        raise ConfigError(
+            f"scale: every weight must be finite and > 0 (got {arr.tolist()}); pass positive "
+            "weights"
+        )
+    return arr
+
+
+class LipschitzQTable:
+    """Optimistic Lipschitz upper-bound Q table for ``n_actions`` actions (DGPQ Eq. 7).
+
+    Args:
+        n_actions: Number of discrete actions ``|A| >= 1``.
+        dim: State dimension ``d >= 1``.
+        lipschitz: Lipschitz constant ``L_Q > 0`` of ``Q*`` in the chosen metric (value units
+            per unit of weighted distance).
+        v_max: Value cap ``V_max`` (finite), the value of an empty table, typically
+            ``R_max / (1 - gamma)``.
+        metric: Distance ``d`` of Eq. 7: ``"l1"`` (the paper's), ``"l2"`` or ``"linf"``.
+        scale: Per-dimension positive weights, shape ``(d,)``; distances are computed on
+            ``scale * (s - s_i)``. ``None`` means all ones.
+
+    Raises:
+        ConfigError: If an argument is invalid.
+    """
+
+    def __init__(
+        self,
+        n_actions: int,
+        dim: int,
+        lipschitz: float,
+        v_max: float,
+        metric: Metric = "l1",
+        scale: ArrayLike | None = None,
+    ) -> None:
+        self._n_actions = _positive_int(n_actions, "n_actions")
+        self._dim = _positive_int(dim, "dim")
+        lip = _finite_float(lipschitz, "lipschitz")
+        if lip <= 0:
+            raise ConfigError(
+                f"lipschitz: must be > 0 (got {lip}); pass a positive Lipschitz constant"
+            )
+        self._lipschitz = lip
+        self._v_max = _finite_float(v_max, "v_max")
+        if metric not in _METRICS:
+            raise ConfigError(f"metric: must be one of {list(_METRICS)} (got {metric!r})")
+        self._metric: Metric = metric
+        self._metric_code = _METRIC_CODE[metric]
+        self._scale = _scale_vector(scale, self._dim)
+        self._scaled = bool(np.any(self._scale != 1.0))
+        self._reset_storage(_INITIAL_CAPACITY)
+
+    # ------------------------------------------------------------------ storage
+
+    def _reset_storage(self, capacity: int) -> None:
+        """Allocate empty storage: a block of ``capacity`` slots per action, no points."""
+        n_act = self._n_actions
+        bucket = _k.BUCKET
+        cap = max(bucket, -(-int(capacity) // bucket) * bucket)
+        self._cap = np.full(n_act, cap, dtype=np.int64)
+        self._base = np.arange(n_act, dtype=np.int64) * cap
+        self._slots = np.zeros(n_act, dtype=np.int64)  # used slots, tombstones included
+        self._counts = np.zeros(n_act, dtype=np.int64)  # live points
+        self._sorted = np.zeros(n_act, dtype=np.int64)  # slots at the last k-d reorder
+        self._tail = np.zeros(n_act, dtype=np.int64)  # first slot of the unsorted tail
+        self._inserted = 0  # insertions so far (the next point's number)
+        self._allocate(n_act * cap)
+
+    def _allocate(self, total: int) -> None:
+        d, nb = self._dim, total // _k.BUCKET
+        # Scaled coordinates used for distances, and raw coordinates returned to users.
+        self._pts = np.zeros((d, total), dtype=np.float64)
+        self._raw = np.zeros((d, total), dtype=np.float64) if self._scaled else self._pts
+        self._mu = np.full(total, np.inf, dtype=np.float64)
+        self._seq = np.zeros(total, dtype=np.int64)  # insertion number of each slot
+        self._blo = np.full((d, nb), np.inf, dtype=np.float64)
+        self._bhi = np.full((d, nb), -np.inf, dtype=np.float64)
+        self._bmin = np.full(nb, np.inf, dtype=np.float64)
+        self._bmax = np.full(nb, -np.inf, dtype=np.float64)
+
+    def _rebuild(self, a: int, lo: int | None = None, n: int | None = None) -> None:
+        """Recompute the bucket index over slots ``[lo, lo + n)`` (default: all of block a)."""
+        lo = int(self._base[a]) if lo is None else lo
+        n = int(self._cap[a]) if n is None else n
+        bucket = _k.BUCKET
+        _k.rebuild_buckets(
+            self._pts,
+            self._mu,
+            self._blo,
+            self._bhi,
+            self._bmin,
+            self._bmax,
+            lo,
+            -(-n // bucket) * bucket,
+        )
+
+    def _gather(self, lo: int, cols: NDArray[np.intp]) -> None:
+        """Write the slots ``cols`` (all arrays of a slot) to ``lo, lo + 1, ...`` in order."""
+        hi = lo + cols.shape[0]
+        self._pts[:, lo:hi] = self._pts[:, cols]
+        if self._scaled:
+            self._raw[:, lo:hi] = self._raw[:, cols]
+        self._mu[lo:hi] = self._mu[cols]
+        self._seq[lo:hi] = self._seq[cols]
+
+    def _live(self, a: int) -> NDArray[np.intp]:
+        """Slots of action ``a``'s live points, in storage order."""
+        lo = int(self._base[a])
+        return np.flatnonzero(np.isfinite(self._mu[lo : lo + int(self._slots[a])])) + lo
+
+    def _compact(self, a: int, sort: bool) -> None:
+        """Drop the tombstones of block ``a`` (stably, or into k-d leaf order if ``sort``)."""
+        lo, n = int(self._base[a]), int(self._slots[a])
+        live = self._live(a)
+        k = live.shape[0]
+        self._gather(lo, live[_k.kd_order(self._pts[:, live])] if sort else live)
+        self._mu[lo + k : lo + n] = np.inf
+        self._slots[a] = k
+        if sort:
+            self._sorted[a] = k
+            self._tail[a] = k // _k.BUCKET * _k.BUCKET
+        else:
+            self._tail[a] = min(int(self._tail[a]), k // _k.BUCKET * _k.BUCKET)
+        self._rebuild(a)
+
+    def _sort_tail(self, a: int) -> None:
+        """k-d sort the slots appended since the last sort (bucket-aligned), so that their
+        buckets are spatially compact too (consecutive states of a fast trajectory are not)."""
+        lo = int(self._base[a]) + int(self._tail[a])
+        hi = int(self._base[a]) + int(self._slots[a])
+        self._gather(lo, _k.kd_order(self._pts[:, lo:hi]) + lo)
+        self._rebuild(a, lo, hi - lo)
+        self._tail[a] = int(self._slots[a]) // _k.BUCKET * _k.BUCKET
+
+    def _make_room(self, a: int) -> None:
+        """Block ``a`` is full: compact it if at least half are tombstones, else double it."""
+        if 2 * int(self._counts[a]) <= int(self._cap[a]):
+            self._compact(a, sort=False)
+            return
+        old = (self._pts, self._raw, self._mu, self._seq, self._base.copy(), self._slots.copy())
+        self._cap[a] *= 2
+        self._base = np.concatenate([[0], np.cumsum(self._cap)[:-1]]).astype(np.int64)
+        self._allocate(int(self._cap.sum()))
+        pts, raw, mu, seq, base, slots = old
+        for b in range(self._n_actions):
+            src, n, dst = int(base[b]), int(slots[b]), int(self._base[b])
+            self._pts[:, dst : dst + n] = pts[:, src : src + n]
+            if self._scaled:
+                self._raw[:, dst : dst + n] = raw[:, src : src + n]
+            self._mu[dst : dst + n] = mu[src : src + n]
+            self._seq[dst : dst + n] = seq[src : src + n]
+            self._rebuild(b)
+
+    # ------------------------------------------------------------------ validation
+
+    def _state(self, s: ArrayLike, field: str = "s") -> FloatArray:
+        """Validate one state ``(d,)``; return its *scaled* coordinates."""
+        try:
+            x = np.asarray(s, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"{field}: must be a real vector of shape ({self._dim},) (got {s!r})"
+            ) from None
+        if x.shape != (self._dim,):
+            raise ConfigError(
+                f"{field}: must have shape ({self._dim},) (got {x.shape}); pass one state "
+                "vector of the table's dimension"
+            )
+        if not np.isfinite(x).all():
+            raise ConfigError(f"{field}: must be finite (got {x.tolist()}); remove NaN/inf")
+        return x * self._scale if self._scaled else x
+
+    def _action(self, a: object) -> int:
+        if isinstance(a, bool):
+            raise ConfigError(f"a: must be an integer action index (got {a!r})")
+        try:
+            idx = operator.index(a)  # type: ignore[arg-type]
+        except TypeError:
+            raise ConfigError(f"a: must be an integer action index (got {a!r})") from None
+        if not 0 <= idx < self._n_actions:
+            raise ConfigError(
+                f"a: must be in [0, {self._n_actions - 1}] (got {idx}); pass a valid action index"
+            )
+        return int(idx)
+
+    # ------------------------------------------------------------------ queries
+
+    def values(self, s: ArrayLike) -> FloatArray:
+        """All actions' values at one state (Eq. 7).
+
+        Args:
+            s: State, shape ``(d,)``.
+
+        Returns:
+            ``Q_a(s)`` for every action, shape ``(n_actions,)`` (a new array).
+
+        Raises:
+            ConfigError: If ``s`` has the wrong shape or is not finite.
+        """
+        return self.values_unchecked(self._state(s))
+
+    def values_unchecked(self, x: FloatArray) -> FloatArray:
+        """:meth:`values` for an already validated, *scaled*, float64 state ``(d,)``.
+
+        The learner's hot path (it validates its features once); no checks are made.
+        """
+        out = np.empty(self._n_actions, dtype=np.float64)
+        _k.values_one(
+            self._pts,
+            self._mu,
+            self._base,
+            self._slots,
+            self._blo,
+            self._bhi,
+            self._bmin,
+            x,
+            self._lipschitz,
+            self._v_max,
+            self._metric_code,
+            out,
+        )
+        return out
+
+    def value(self, s: ArrayLike, a: int) -> float:
+        """One action's value ``Q_a(s)`` (Eq. 7).
+
+        Args:
+            s: State, shape ``(d,)``.
+            a: Action index in ``[0, n_actions)``.
+
+        Returns:
+            ``Q_a(s)`` as a float; bit-identical to ``values(s)[a]``.
+
+        Raises:
+            ConfigError: If ``s`` or ``a`` is invalid.
+        """
+        x = self._state(s)
+        a = self._action(a)
+        return float(self.values_unchecked(x)[a])
+
+    def cone(self, s: ArrayLike, x: ArrayLike, mu: float) -> float:
+        """The value ``mu + L d(s, x)`` of one cone (same formula and bits as Eq. 7's terms).
+
+        Args:
+            s: Apex of the cone, *scaled* coordinates ``(d,)``.
+            x: Query state, *scaled* coordinates ``(d,)``.
+            mu: Value at the apex.
+
+        Returns:
+            ``mu + L d(s, x)``.
+        """
+        code = self._metric_code
+        acc = 0.0
+        for k, (si, xi) in enumerate(
+            zip(np.asarray(s, float).tolist(), np.asarray(x, float).tolist(), strict=True)
+        ):
+            t = si - xi
+            if code == 0:
+                acc = abs(t) if k == 0 else acc + abs(t)
+            elif code == 1:
+                acc = t * t if k == 0 else acc + t * t
+            elif abs(t) > acc or k == 0:
+                acc = abs(t)
+        if code == 1:
+            acc = math.sqrt(acc)
+        return acc * self._lipschitz + mu
+
+    def values_batch(self, states: ArrayLike) -> FloatArray:
+        """All actions' values at many states (vectorised Eq. 7).
+
+        Args:
+            states: States, shape ``(n, d)`` (``n`` may be 0).
+
+        Returns:
+            ``Q_a(s_k)``, shape ``(n, n_actions)``; row ``k`` equals ``values(states[k])``
+            bit for bit.
+
+        Raises:
+            ConfigError: If ``states`` has the wrong shape or is not finite.
+        """
+        try:
+            x = np.asarray(states, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"S: must be a real array of shape (n, {self._dim}) (got {states!r})"
+            ) from None
+        if x.ndim != 2 or x.shape[1] != self._dim:
+            raise ConfigError(
+                f"S: must have shape (n, {self._dim}) (got {x.shape}); pass a batch of states"
+            )
+        if not np.isfinite(x).all():
+            raise ConfigError("S: must be finite; remove NaN/inf states")
+        x = np.ascontiguousarray(x * self._scale if self._scaled else x)
+        out = np.empty((x.shape[0], self._n_actions), dtype=np.float64)
+        if x.shape[0]:
+            _k.values_many(
+                self._pts,
+                self._mu,
+                self._base,
+                self._slots,
+                self._blo,
+                self._bhi,
+                self._bmin,
+                x,
+                self._lipschitz,
+                self._v_max,
+                self._metric_code,
+                out,
+            )
+        return out
+
+    # ------------------------------------------------------------------ update
+
+    def update(self, s: ArrayLike, a: int, mu: float) -> bool:
+        """Insert the cone ``mu + L d(s, .)`` for action ``a`` and prune what it dominates.
+
+        Implements the table update of DGPQ (Algorithm 1, line 14, §4.2): the point ``(s, mu)``
+        is added and every stored point ``j`` of action ``a`` with ``mu + L d(s, s_j) <= mu_j``
+        is deleted. If the new point is itself dominated, i.e. ``mu_j + L d(s_j, s) <= mu`` for
+        some stored ``j`` of action ``a`` or ``mu >= v_max``, the table is left unchanged (the
+        point would never be the minimum in Eq. 7). So the point is inserted iff
+        ``mu < Q_a(s)``, and afterwards ``Q_a = min(Q_a_old, mu + L d(s, .), v_max)``.
+
+        Args:
+            s: State, shape ``(d,)``.
+            a: Action index in ``[0, n_actions)``.
+            mu: Value at ``s`` (finite; DGPQ passes the GP mean plus ``eps1``).
+
+        Returns:
+            ``True`` if the point was inserted, ``False`` if it was dominated.
+
+        Raises:
+            ConfigError: If ``s``, ``a`` or ``mu`` is invalid.
+        """
+        x = self._state(s)
+        x_raw = np.array(s, dtype=np.float64)
+        return self.update_unchecked(x, x_raw, self._action(a), _finite_float(mu, "mu"))
+
+    def update_unchecked(self, x: FloatArray, x_raw: FloatArray, a: int, mu: float) -> bool:
+        """:meth:`update` for a validated *scaled* state ``x`` (``x_raw`` unscaled), no checks."""
+        if mu >= self._v_max:
+            return False
+        if self._slots[a] >= self._cap[a]:
+            self._make_room(a)
+        if self._slots[a] >= 2 * self._sorted[a] + _REORDER_MIN:
+            self._compact(a, sort=True)
+        elif self._slots[a] - self._tail[a] >= _TAIL_SORT:
+            self._sort_tail(a)
+        pruned = _k.insert_point(
+            self._pts,
+            self._raw,
+            self._mu,
+            self._blo,
+            self._bhi,
+            self._bmin,
+            self._bmax,
+            int(self._base[a]),
+            int(self._slots[a]),
+            x,
+            x_raw,
+            float(mu),
+            self._lipschitz,
+            self._metric_code,
+            self._scaled,
+        )
+        if pruned < 0:
+            return False
+        self._seq[self._base[a] + self._slots[a]] = self._inserted
+        self._inserted += 1
+        self._slots[a] += 1
+        self._counts[a] += 1 - pruned
+        return True
+
+    # ------------------------------------------------------------------ introspection
+
+    @property
+    def n_actions(self) -> int:
+        """Number of actions ``|A|``."""
+        return self._n_actions
+
+    @property
+    def dim(self) -> int:
+        """State dimension ``d``."""
+        return self._dim
+
+    @property
+    def lipschitz(self) -> float:
+        """Lipschitz constant ``L_Q`` of Eq. 7."""
+        return self._lipschitz
+
+    @property
+    def v_max(self) -> float:
+        """Value cap ``V_max`` of Eq. 7 (the value of an empty table)."""
+        return self._v_max
+
+    @property
+    def metric(self) -> Metric:
+        """Distance name: ``"l1"``, ``"l2"`` or ``"linf"``."""
+        return self._metric
+
+    @property
+    def scale(self) -> FloatArray:
+        """Per-dimension distance weights, shape ``(d,)`` (a copy)."""
+        return self._scale.copy()
+
+    @property
+    def size(self) -> int:
+        """Total number of stored points over all actions."""
+        return int(self._counts.sum())
+
+    def sizes(self) -> IntArray:
+        """Number of stored points per action, shape ``(n_actions,)``."""
+        return self._counts.copy()
+
+    def points(self, a: int) -> tuple[FloatArray, FloatArray]:
+        """Copies of the points stored for action ``a``.
+
+        Args:
+            a: Action index in ``[0, n_actions)``.
+
+        Returns:
+            ``(S_a, mu_a)`` with shapes ``(k, d)`` (unscaled states) and ``(k,)``, in storage
+            order (insertion order among the surviving points).
+
+        Raises:
+            ConfigError: If ``a`` is invalid.
+        """
+        a = self._action(a)
+        cols = self._live_columns(a)
+        return self._raw[:, cols].T.copy(), self._mu[cols].copy()
+
+    def _live_columns(self, a: int) -> NDArray[np.intp]:
+        """Columns of action ``a``'s live points in insertion order."""
+        cols = self._live(a)
+        return cols[np.argsort(self._seq[cols], kind="stable")]
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __repr__(self) -> str:
+        return (
+            f"LipschitzQTable(n_actions={self._n_actions}, dim={self._dim}, "
+            f"lipschitz={self._lipschitz!r}, v_max={self._v_max!r}, metric={self._metric!r}, "
+            f"size={self.size})"
+        )
+
+    # ------------------------------------------------------------------ save / load
+
+    def state_dict(self) -> dict[str, StateValue]:
+        """Everything needed to rebuild the table bit for bit (numpy arrays and scalars only).
+
+        Returns:
+            A dict with keys ``format``, ``version``, ``n_actions``, ``dim``, ``lipschitz``,
+            ``v_max``, ``metric``, ``scale`` ``(d,)``, ``points`` ``(size, d)`` (unscaled),
+            ``mu`` ``(size,)`` and ``actions`` ``(size,)`` (int64). Arrays are copies.
+        """
+        actions = np.repeat(np.arange(self._n_actions, dtype=np.int64), self._counts)
+        cols = np.concatenate([self._live_columns(a) for a in range(self._n_actions)])
+        return {
+            "format": _FORMAT,
+            "version": _FORMAT_VERSION,
+            "n_actions": self._n_actions,
+            "dim": self._dim,
+            "lipschitz": self._lipschitz,
+            "v_max": self._v_max,
+            "metric": self._metric,
+            "scale": self._scale.copy(),
+            "points": self._raw[:, cols].T.copy(),
+            "mu": self._mu[cols].copy(),
+            "actions": actions,
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, StateValue]) -> LipschitzQTable:
+        """Build a table from :meth:`state_dict` output.
+
+        Args:
+            state: A dict produced by :meth:`state_dict` (e.g. after ``np.savez`` / ``np.load``,
+                where scalars come back as 0-d arrays; both forms are accepted).
+
+        Returns:
+            A new table identical to the saved one.
+
+        Raises:
+            SaveFileError: If keys are missing or arrays are malformed (a ConfigError).
+        """
+        table = cls.__new__(cls)
+        table._load(state, expect=None)
+        return table
+
+    def load_state_dict(self, state: dict[str, StateValue]) -> None:
+        """Replace this table's contents (points and hyper-parameters) by a saved state.
+
+        Args:
+            state: A dict produced by :meth:`state_dict` of a table with the same
+                ``n_actions`` and ``dim``.
+
+        Raises:
+            SaveFileError: If keys are missing, arrays are malformed, or ``n_actions`` / ``dim``
+                differ from this table's.
+        """
+        self._load(state, expect=(self._n_actions, self._dim))
+
+    def _load(self, state: dict[str, StateValue], expect: tuple[int, int] | None) -> None:
+        def get(key: str) -> object:
+            if key not in state:
+                raise SaveFileError(
+                    f"state[{key!r}]: missing; pass a dict produced by LipschitzQTable.state_dict()"
+                )
+            value = state[key]
+            if isinstance(value, np.ndarray) and value.ndim == 0:
+                return value.item()
+            return value
+
+        fmt = get("format")
+        if fmt != _FORMAT:
+            raise SaveFileError(f"state['format']: expected {_FORMAT!r} (got {fmt!r})")
+        version = get("version")
+        if not isinstance(version, int) or version > _FORMAT_VERSION:
+            raise SaveFileError(
+                f"state['version']: unsupported {version!r} (this code reads <= "
+                f"{_FORMAT_VERSION}); upgrade spt_dgpq"
+            )
+        try:
+            fresh = LipschitzQTable(
+                n_actions=cast(int, get("n_actions")),
+                dim=cast(int, get("dim")),
+                lipschitz=cast(float, get("lipschitz")),
+                v_max=cast(float, get("v_max")),
+                metric=cast(Metric, get("metric")),
+                scale=np.asarray(get("scale")),
+            )
+        except SaveFileError:
+            raise
+        except ConfigError as exc:
+            raise SaveFileError(f"state: {exc}") from None
+        if expect is not None and (fresh.n_actions, fresh.dim) != expect:
+            raise SaveFileError(
+                f"state['n_actions'], state['dim']: saved ({fresh.n_actions}, {fresh.dim}) != "
+                f"this table's {expect}; load into a table of the same shape or use "
+                "from_state_dict"
+            )
+        n_act, dim = fresh.n_actions, fresh.dim
+        points = np.asarray(get("points"), dtype=np.float64)
+        mu = np.asarray(get("mu"), dtype=np.float64)
+        actions = np.asarray(get("actions"))
+        k = mu.shape[0] if mu.ndim == 1 else -1
+        if (
+            mu.ndim != 1
+            or points.shape != (k, dim)
+            or actions.shape != (k,)
+            or not np.issubdtype(actions.dtype, np.integer)
+        ):
+            raise SaveFileError(
+                f"state['points'/'mu'/'actions']: inconsistent shapes {points.shape}, "
+                f"{mu.shape}, {actions.shape} (expected (k, {dim}), (k,), (k,) int)"
+            )
+        if k and (actions.min() < 0 or actions.max() >= n_act):
+            raise SaveFileError(f"state['actions']: values must lie in [0, {n_act - 1}]")
+        if not (np.isfinite(points).all() and np.isfinite(mu).all()):
+            raise SaveFileError("state['points'/'mu']: must be finite")
+
+        order = np.argsort(actions, kind="stable")
+        points, mu, actions = points[order], mu[order], actions[order]
+        self.__dict__.update(fresh.__dict__)
+        counts = np.bincount(actions, minlength=n_act).astype(np.int64)
+        self._reset_storage(max(_INITIAL_CAPACITY, 2 * int(counts.max(initial=0))))
+        for b in range(n_act):
+            sel = actions == b
+            lo, n = int(self._base[b]), int(counts[b])
+            self._raw[:, lo : lo + n] = points[sel].T
+            if self._scaled:
+                self._pts[:, lo : lo + n] = points[sel].T * self._scale[:, np.newaxis]
+            self._mu[lo : lo + n] = mu[sel]
+            self._seq[lo : lo + n] = np.flatnonzero(sel)
+            self._rebuild(b)
+        self._counts = counts
+        self._slots = counts.copy()
+        self._tail = counts // _k.BUCKET * _k.BUCKET
+        self._inserted = k
+
+
+_EMPTY = 1e300  # stand-in for +inf inside the wrapped table (its cap must be finite)
+
+
+class LipschitzLowerTable:
+    """Pessimistic counterpart of Eq. 7: a Lipschitz *lower* envelope of observed returns.
+
+    For every action ``a`` it stores points ``(s_i, G_i)`` and represents
+
+    .. math::
+
+        \\check Q_a(s) = \\max_{(s_i, G_i) \\in D_a} G_i - L \\, d(s, s_i)
+
+    (``-inf`` where ``D_a`` is empty). With deterministic dynamics the discounted return
+    ``G_i`` realised after taking ``a`` in ``s_i`` is the value of an action sequence that
+    exists, so ``G_i <= Q*(s_i, a)`` at the data points; ``L`` spreads it to neighbouring states
+    (a lower bound there only if ``L`` bounds how fast ``Q*`` can fall). It is stored as a
+    :class:`LipschitzQTable` of ``-G`` (the same kernels, pruning and bucket index): inserting
+    ``(s, G)`` drops every point whose cone is below the new one, and a point below the current
+    envelope is not stored.
+
+    Args:
+        n_actions: Number of actions ``|A| >= 1``.
+        dim: State dimension ``d >= 1``.
+        lipschitz: ``L > 0`` (value units per unit of distance).
+        metric: ``"l1"``, ``"l2"`` or ``"linf"``.
+
+    Raises:
+        ConfigError: If an argument is invalid.
+    """
+
+    def __init__(self, n_actions: int, dim: int, lipschitz: float, metric: Metric = "l1") -> None:
+        self._t = LipschitzQTable(n_actions, dim, lipschitz, _EMPTY, metric=metric)
+
+    @staticmethod
+    def _flip(u: FloatArray) -> FloatArray:
+        out: FloatArray = np.where(u >= _EMPTY, -np.inf, -u)
+        return out
+
+    def values(self, s: ArrayLike) -> FloatArray:
+        """``check Q_a(s)`` for every action, shape ``(n_actions,)`` (``-inf``: no data)."""
+        return self._flip(self._t.values(s))
+
+    def values_unchecked(self, x: FloatArray) -> FloatArray:
+        """:meth:`values` for a validated float64 state ``(d,)`` (no checks)."""
+        return self._flip(self._t.values_unchecked(x))
+
+    def values_batch(self, states: ArrayLike) -> FloatArray:
+        """``check Q_a(s_k)``, shape ``(n, n_actions)``."""
+        return self._flip(self._t.values_batch(states))
+
+    def update(self, s: ArrayLike, a: int, value: float) -> bool:
+        """Add the observed return ``value`` of action ``a`` at ``s``; ``True`` if stored."""
+        return self._t.update(s, a, -_finite_float(value, "value"))
+
+    def update_unchecked(self, x: FloatArray, a: int, value: float) -> bool:
+        """:meth:`update` for a validated float64 state ``x`` ``(d,)`` and finite value."""
+        return self._t.update_unchecked(x, x, a, -value)
+
+    @property
+    def lipschitz(self) -> float:
+        """``L``."""
+        return self._t.lipschitz
+
+    @property
+    def size(self) -> int:
+        """Total number of stored points."""
+        return self._t.size
+
+    def sizes(self) -> IntArray:
+        """Stored points per action, shape ``(n_actions,)``."""
+        return self._t.sizes()
+
+    def points(self, a: int) -> tuple[FloatArray, FloatArray]:
+        """``(S_a, G_a)`` with shapes ``(k, d)`` and ``(k,)``, in insertion order."""
+        pts, mu = self._t.points(a)
+        return pts, -mu
+
+    def state_dict(self) -> dict[str, StateValue]:
+        """Everything needed to rebuild the table (see :meth:`LipschitzQTable.state_dict`;
+        ``mu`` holds ``-G``)."""
+        return self._t.state_dict()
+
+    def load_state_dict(self, state: dict[str, StateValue]) -> None:
+        """Replace the contents by a :meth:`state_dict` of a table of the same shape."""
+        self._t.load_state_dict(state)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __repr__(self) -> str:
+        return (
+            f"LipschitzLowerTable(n_actions={self._t.n_actions}, dim={self._t.dim}, "
+            f"lipschitz={self._t.lipschitz!r}, size={self.size})"
+        )
