@@ -30,11 +30,9 @@ GP and the table see them (``lipschitz`` and ``length_scale`` are in feature uni
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
-import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -42,23 +40,21 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
+from numpy.typing import ArrayLike
 
-from spt_dgpq._checks import as_real_array
-from spt_dgpq._errors import ConfigError, SaveFileError
-from spt_dgpq._io import atomic_write_bytes
-from spt_dgpq._version import __version__
+from spt_dgpq._checks import FloatArray, IntArray, as_real_array
+from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.config import BENCHMARK_DEFAULTS, DGPQConfig, benchmark_defaults
 from spt_dgpq.learner.gp import RBFKernel, SparseOnlineGP
 from spt_dgpq.learner.persist import (
-    SAVE_FORMAT,
-    SAVE_VERSION,
+    CHECKPOINT_FILE,
     Logger,
-    join_state,
-    jsonable,
-    read_save,
-    split_state,
+    load_agent,
+    load_agent_checkpoint,
+    save_agent,
+    save_agent_checkpoint,
 )
 from spt_dgpq.learner.qtable import LipschitzLowerTable, LipschitzQTable
 from spt_dgpq.rewards import SPTReward
@@ -71,17 +67,6 @@ __all__ = [
     "TrainingStats",
     "default_obs_scale",
 ]
-
-FloatArray = NDArray[np.float64]
-#: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
-CHECKPOINT_FILE = "checkpoint.zip"
-_BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
-    "PCG64": np.random.PCG64,
-    "PCG64DXSM": np.random.PCG64DXSM,
-    "MT19937": np.random.MT19937,
-    "Philox": np.random.Philox,
-    "SFC64": np.random.SFC64,
-}
 
 Callback = Callable[["SPTDGPQ"], bool | None]
 
@@ -371,7 +356,7 @@ class SPTDGPQ:
         state: Any = None,
         episode_start: Any = None,
         deterministic: bool = True,
-    ) -> tuple[NDArray[np.int64], None]:
+    ) -> tuple[IntArray, None]:
         """Greedy action(s) on :meth:`policy_values` (SB3 signature; works with SB3's
         ``evaluate_policy``).
 
@@ -631,28 +616,6 @@ class SPTDGPQ:
             bar.update(done_steps % 500)
 
     # ------------------------------------------------------------------ persistence
-    def _metadata(self) -> dict[str, Any]:
-        cfg = asdict(self.config)
-        return {
-            "format": SAVE_FORMAT,
-            "format_version": SAVE_VERSION,
-            "library_version": __version__,
-            "class": type(self).__name__,
-            "config": cfg,
-            "seed": self.seed,
-            "env_id": self.env_id,
-            "env_kwargs": jsonable(self.env_kwargs),
-            "n_actions": self.n_actions,
-            "obs_dim": self.obs_dim,
-            "obs_scale": self.obs_scale.tolist(),
-            "obs_offset": self.obs_offset.tolist(),
-            "reward_scale": self.reward_scale,
-            "v_max": self.v_max,
-            "num_timesteps": self.num_timesteps,
-            "stats": asdict(self.stats),
-            "rng_state": self.rng.bit_generator.state,
-        }
-
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Save to a zip of ``metadata.json`` + ``arrays.npz`` (no pickle), atomically.
 
@@ -662,7 +625,7 @@ class SPTDGPQ:
         Returns:
             The written path.
         """
-        return self._write_zip(path, self._metadata())
+        return save_agent(self, path)
 
     def save_checkpoint(self, path: str | os.PathLike[str]) -> Path:
         """Write a resumable checkpoint (a :meth:`save` file plus the resumption state).
@@ -678,40 +641,7 @@ class SPTDGPQ:
         Returns:
             The written path.
         """
-        meta = self._metadata()
-        meta["checkpoint"] = {
-            "resume_at": "episode_boundary",
-            "target_timesteps": self.target_timesteps,
-            "checkpoint_every": self.checkpoint_every,
-            "episode_started": self._episode_started,
-            "env_rng_state": jsonable(self.env.unwrapped.np_random.bit_generator.state),
-        }
-        return self._write_zip(path, meta)
-
-    def _write_zip(self, path: str | os.PathLike[str], meta: dict[str, Any]) -> Path:
-        p = Path(path)
-        if p.suffix != ".zip":
-            p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
-        arrays: dict[str, np.ndarray] = {}
-        scalars: dict[str, Any] = {}
-        for key, tvalue in self.table.state_dict().items():
-            split_state(f"table/{key}", tvalue, arrays, scalars)
-        for key, tvalue in self.lower.state_dict().items():
-            split_state(f"lower/{key}", tvalue, arrays, scalars)
-        for i, gp in enumerate(self.gps):
-            for key, value in gp.state_dict().items():
-                split_state(f"gp{i}/{key}", value, arrays, scalars)
-        meta["scalars"] = scalars
-        import io
-
-        npz = io.BytesIO()
-        np.savez(npz, **arrays)  # type: ignore[arg-type]
-        buf = io.BytesIO()
-        with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("metadata.json", json.dumps(meta, indent=2, sort_keys=True))
-            zf.writestr("arrays.npz", npz.getvalue())
-        atomic_write_bytes(p, buf.getvalue())
-        return p
+        return save_agent_checkpoint(self, path, self._episode_started)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None) -> SPTDGPQ:
@@ -724,8 +654,7 @@ class SPTDGPQ:
         Raises:
             SaveFileError: Missing, corrupt, foreign or newer-format file.
         """
-        meta, arrays = read_save(Path(path))
-        return cls._from_saved(meta, arrays, path, env)
+        return load_agent(cls, path, env)
 
     @classmethod
     def load_checkpoint(
@@ -747,130 +676,13 @@ class SPTDGPQ:
             SaveFileError: Missing, corrupt, foreign or newer-format file, a plain model file
                 (no checkpoint state), or an env that differs from the checkpoint's.
         """
-        meta, arrays = read_save(Path(path))
-        ck = meta.get("checkpoint")
-        if not isinstance(ck, dict):
-            raise SaveFileError(
-                f"{path}: a model file, not a checkpoint (no resumption state); pass a file "
-                "written with checkpoint_every / --checkpoint-every"
-            )
-        agent = cls._from_saved(meta, arrays, path, env)
-        if meta.get("env_id") and agent.env_id and meta["env_id"] != agent.env_id:
-            raise SaveFileError(
-                f"env: the checkpoint was taken on {meta['env_id']!r}, not {agent.env_id!r}; "
-                "pass the same env (or env=None)"
-            )
-        if agent.env_id and json.loads(json.dumps(jsonable(agent.env_kwargs))) != meta.get(
-            "env_kwargs", {}
-        ):
-            raise SaveFileError(
-                "env: its kwargs differ from the checkpoint's; pass the same env (or env=None)"
-            )
-        try:
-            target = ck["target_timesteps"]
-            every = ck.get("checkpoint_every")
-            for name, value in (("target_timesteps", target), ("checkpoint_every", every)):
-                if value is not None and (
-                    isinstance(value, bool) or not isinstance(value, int) or value < 0
-                ):
-                    raise ValueError(f"{name} {value!r}")
-            state = ck["env_rng_state"]
-            bitgen = _BIT_GENERATORS[state["bit_generator"]]()
-            bitgen.state = state
-            episode_started = bool(ck.get("episode_started", True))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise SaveFileError(f"{path}: corrupt checkpoint state ({exc})") from None
-        agent.env.unwrapped.np_random = np.random.Generator(bitgen)
-        agent.target_timesteps = target
-        agent.checkpoint_every = every
-        agent._episode_started = episode_started
+        agent, resume = load_agent_checkpoint(cls, path, env)
+        agent.env.unwrapped.np_random = resume.env_rng
+        agent.target_timesteps = resume.target_timesteps
+        agent.checkpoint_every = resume.checkpoint_every
+        agent._episode_started = resume.episode_started
         agent._needs_reset = True
         agent._obs = None
-        return agent
-
-    @classmethod
-    def _from_saved(
-        cls,
-        meta: dict[str, Any],
-        arrays: dict[str, np.ndarray],
-        path: str | os.PathLike[str],
-        env: gym.Env[Any, Any] | None,
-    ) -> SPTDGPQ:
-        try:
-            return cls._restore(meta, arrays, path, env)
-        except SaveFileError:
-            raise
-        except (ConfigError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
-            text = " ".join(str(exc).split())
-            raise SaveFileError(
-                f"{path}: corrupt or foreign metadata ({type(exc).__name__}: {text}); "
-                "re-save the agent"
-            ) from None
-
-    @classmethod
-    def _restore(
-        cls,
-        meta: dict[str, Any],
-        arrays: dict[str, np.ndarray],
-        path: str | os.PathLike[str],
-        env: gym.Env[Any, Any] | None,
-    ) -> SPTDGPQ:
-        required = ("config", "n_actions", "obs_dim", "obs_scale", "obs_offset")
-        missing = [k for k in (*required, "reward_scale", "v_max") if k not in meta]
-        if missing:
-            raise SaveFileError(f"{path}: metadata.json lacks {missing}; re-save the agent")
-        if env is None:
-            if not meta.get("env_id"):
-                raise SaveFileError(
-                    "env: the saved agent has no registered env id; pass env= to load()"
-                )
-            if not isinstance(meta["env_id"], str) or not isinstance(
-                meta.get("env_kwargs", {}), dict
-            ):
-                raise SaveFileError(f"{path}: metadata.json has an invalid env_id / env_kwargs")
-            try:
-                env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
-            except gym.error.Error as exc:
-                raise SaveFileError(
-                    f"env: cannot re-make {meta['env_id']!r} ({exc}); import the package that "
-                    "registers it or pass env= to load()"
-                ) from None
-        try:
-            config = DGPQConfig.from_dict(meta["config"])
-        except (ConfigError, TypeError) as exc:
-            raise SaveFileError(f"metadata.json: invalid config ({exc})") from None
-        agent = cls(env, config=config, seed=meta.get("seed"))
-        if agent.n_actions != meta["n_actions"] or agent.obs_dim != meta["obs_dim"]:
-            raise SaveFileError(
-                f"env: has {agent.n_actions} actions / obs dim {agent.obs_dim}, the file expects "
-                f"{meta['n_actions']} / {meta['obs_dim']}; pass the env the agent was trained on"
-            )
-        agent.obs_scale = np.asarray(meta["obs_scale"], dtype=np.float64)
-        agent.obs_offset = np.asarray(meta["obs_offset"], dtype=np.float64)
-        agent.reward_scale = float(meta["reward_scale"])
-        agent.v_max = float(meta["v_max"])
-        for name, vec in (("obs_scale", agent.obs_scale), ("obs_offset", agent.obs_offset)):
-            if vec.shape != (agent.obs_dim,) or not np.all(np.isfinite(vec)):
-                raise SaveFileError(
-                    f"{path}: metadata.json {name} is not a finite ({agent.obs_dim},) vector"
-                )
-        if not (math.isfinite(agent.reward_scale) and agent.reward_scale > 0):
-            raise SaveFileError(f"{path}: metadata.json reward_scale must be finite and > 0")
-        if not math.isfinite(agent.v_max):
-            raise SaveFileError(f"{path}: metadata.json v_max must be finite")
-        scalars = meta.get("scalars", {})
-        try:
-            agent.table.load_state_dict(join_state("table/", arrays, scalars))
-            if int(meta.get("format_version", 1)) >= 2:
-                agent.lower.load_state_dict(join_state("lower/", arrays, scalars))
-            for i, gp in enumerate(agent.gps):
-                gp.load_state_dict(join_state(f"gp{i}/", arrays, scalars))
-            agent.rng.bit_generator.state = meta["rng_state"]
-            agent.num_timesteps = int(meta.get("num_timesteps", 0))
-            st = dict(meta.get("stats", {}))
-            agent.stats = TrainingStats(**st)
-        except (ConfigError, KeyError, TypeError, ValueError) as exc:
-            raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None
         return agent
 
     def resolved_settings(self) -> dict[str, Any]:
@@ -900,8 +712,6 @@ class SPTDGPQ:
 
 # ---------------------------------------------------------------------- helpers
 def _only_passive_wrappers(env: gym.Env[Any, Any]) -> bool:
-    from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
-
     e: Any = env
     while isinstance(e, gym.Wrapper):
         if not isinstance(e, (OrderEnforcing, PassiveEnvChecker)):

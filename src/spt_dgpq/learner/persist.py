@@ -1,8 +1,18 @@
-"""The agent's save format: a zip of ``metadata.json`` + ``arrays.npz`` (no pickle), and the
-training log writer (CSV, optional TensorBoard, stdout).
+"""The agent's save format, both ways, its checkpoints, and the training log writer.
+
+A saved agent is a zip of ``metadata.json`` (settings, counters, generator state and the
+scalar entries of the table/GP state dicts) and ``arrays.npz`` (their arrays); no pickle. A
+checkpoint is the same file plus a ``checkpoint`` entry in the metadata holding the
+resumption state (the environment's ``np_random`` state, the step target and interval of the
+interrupted :meth:`~spt_dgpq.learner.agent.SPTDGPQ.learn` call). :class:`Logger` writes the
+training log (CSV, optional TensorBoard, stdout).
 
 Version history of :data:`SAVE_VERSION`: 1 = optimistic table, GPs, learner state; 2 = adds the
 lower table (version-1 files load with an empty one).
+
+The functions here are what :class:`~spt_dgpq.learner.agent.SPTDGPQ`'s ``save``, ``load``,
+``save_checkpoint`` and ``load_checkpoint`` delegate to; they read and write the agent's
+public attributes only.
 """
 
 from __future__ import annotations
@@ -10,31 +20,64 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import zipfile
 import zlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
+import gymnasium as gym
 import numpy as np
 
 from spt_dgpq._errors import ConfigError, SaveFileError
+from spt_dgpq._io import atomic_write_bytes
+from spt_dgpq._version import __version__
+from spt_dgpq.learner.config import DGPQConfig
+
+if TYPE_CHECKING:  # the agent imports this module; only the type is needed here
+    from spt_dgpq.learner.agent import SPTDGPQ
 
 __all__ = [
+    "CHECKPOINT_FILE",
     "SAVE_FORMAT",
     "SAVE_VERSION",
     "Logger",
+    "Resumption",
+    "agent_metadata",
     "join_state",
     "jsonable",
+    "load_agent",
+    "load_agent_checkpoint",
     "read_save",
+    "save_agent",
+    "save_agent_checkpoint",
     "split_state",
+    "write_agent",
 ]
 
 SAVE_FORMAT = "spt-dgpq-agent"
 SAVE_VERSION = 2
+#: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
+CHECKPOINT_FILE = "checkpoint.zip"
+
+_BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
+    "PCG64": np.random.PCG64,
+    "PCG64DXSM": np.random.PCG64DXSM,
+    "MT19937": np.random.MT19937,
+    "Philox": np.random.Philox,
+    "SFC64": np.random.SFC64,
+}
+
+_Agent = TypeVar("_Agent", bound="SPTDGPQ")
 
 
+# ---------------------------------------------------------------------- state dicts
 def jsonable(value: Any) -> Any:
+    """``value`` if it serialises to JSON, else a JSON-friendly copy (arrays to lists, others
+    to their ``repr``)."""
     try:
         json.dumps(value)
         return value
@@ -51,6 +94,8 @@ def jsonable(value: Any) -> Any:
 def split_state(
     key: str, value: Any, arrays: dict[str, np.ndarray], scalars: dict[str, Any]
 ) -> None:
+    """File one state-dict entry under ``key``: arrays into ``arrays``, the rest into
+    ``scalars`` (numpy scalars as Python ones)."""
     if isinstance(value, np.ndarray):
         arrays[key] = value
     elif isinstance(value, (np.integer, np.floating)):
@@ -62,6 +107,11 @@ def split_state(
 def join_state(
     prefix: str, arrays: dict[str, np.ndarray], scalars: dict[str, Any]
 ) -> dict[str, Any]:
+    """The state dict filed under ``prefix`` by :func:`split_state`, prefix removed.
+
+    Raises:
+        KeyError: Nothing is filed under ``prefix``.
+    """
     out: dict[str, Any] = {k[len(prefix) :]: v for k, v in scalars.items() if k.startswith(prefix)}
     out.update({k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)})
     if not out:
@@ -69,8 +119,30 @@ def join_state(
     return out
 
 
-def read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+# ---------------------------------------------------------------------- the file
+def _check_format(meta: Any, path: Path) -> None:
+    if not isinstance(meta, dict) or meta.get("format") != SAVE_FORMAT:
+        raise SaveFileError(
+            f"{path}: not an spt-dgpq agent file (format {meta.get('format')!r})"
+            if isinstance(meta, dict)
+            else f"{path}: not an spt-dgpq agent file"
+        )
+    version = meta.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise SaveFileError(f"{path}: invalid format_version {version!r}; re-save the agent")
+    if version > SAVE_VERSION:
+        raise SaveFileError(
+            f"{path}: format version {version!r} is newer than this library's {SAVE_VERSION}; "
+            "upgrade spt-dgpq to load it"
+        )
 
+
+def read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Read a saved agent's metadata and arrays (``.zip`` is appended if ``path`` is missing).
+
+    Raises:
+        SaveFileError: Missing, corrupt, foreign or newer-format file.
+    """
     if not path.exists() and path.with_suffix(".zip").exists():
         path = path.with_suffix(".zip")
     if not path.is_file():
@@ -90,20 +162,7 @@ def read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         raise SaveFileError(f"{path}: metadata.json is corrupt; re-save the agent") from None
     except (OSError, zipfile.LargeZipFile, EOFError, zlib.error, RuntimeError) as exc:
         raise SaveFileError(f"{path}: unreadable ({exc}); re-save the agent") from None
-    if not isinstance(meta, dict) or meta.get("format") != SAVE_FORMAT:
-        raise SaveFileError(
-            f"{path}: not an spt-dgpq agent file (format {meta.get('format')!r})"
-            if isinstance(meta, dict)
-            else f"{path}: not an spt-dgpq agent file"
-        )
-    version = meta.get("format_version")
-    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-        raise SaveFileError(f"{path}: invalid format_version {version!r}; re-save the agent")
-    if version > SAVE_VERSION:
-        raise SaveFileError(
-            f"{path}: format version {version!r} is newer than this library's {SAVE_VERSION}; "
-            "upgrade spt-dgpq to load it"
-        )
+    _check_format(meta, path)
     try:
         with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
@@ -112,8 +171,275 @@ def read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     return meta, arrays
 
 
+# ---------------------------------------------------------------------- saving
+def agent_metadata(agent: SPTDGPQ) -> dict[str, Any]:
+    """The ``metadata.json`` record of ``agent`` (without the state-dict scalars)."""
+    return {
+        "format": SAVE_FORMAT,
+        "format_version": SAVE_VERSION,
+        "library_version": __version__,
+        "class": type(agent).__name__,
+        "config": asdict(agent.config),
+        "seed": agent.seed,
+        "env_id": agent.env_id,
+        "env_kwargs": jsonable(agent.env_kwargs),
+        "n_actions": agent.n_actions,
+        "obs_dim": agent.obs_dim,
+        "obs_scale": agent.obs_scale.tolist(),
+        "obs_offset": agent.obs_offset.tolist(),
+        "reward_scale": agent.reward_scale,
+        "v_max": agent.v_max,
+        "num_timesteps": agent.num_timesteps,
+        "stats": asdict(agent.stats),
+        "rng_state": agent.rng.bit_generator.state,
+    }
+
+
+def write_agent(agent: SPTDGPQ, path: str | os.PathLike[str], meta: dict[str, Any]) -> Path:
+    """Write ``meta`` and the agent's table, lower table and GP states, atomically.
+
+    Args:
+        agent: The agent whose learner state is written.
+        path: Target file; ``.zip`` is appended if missing.
+        meta: The metadata record (its ``scalars`` entry is set here).
+
+    Returns:
+        The written path.
+    """
+    p = Path(path)
+    if p.suffix != ".zip":
+        p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
+    arrays: dict[str, np.ndarray] = {}
+    scalars: dict[str, Any] = {}
+    for key, tvalue in agent.table.state_dict().items():
+        split_state(f"table/{key}", tvalue, arrays, scalars)
+    for key, tvalue in agent.lower.state_dict().items():
+        split_state(f"lower/{key}", tvalue, arrays, scalars)
+    for i, gp in enumerate(agent.gps):
+        for key, value in gp.state_dict().items():
+            split_state(f"gp{i}/{key}", value, arrays, scalars)
+    meta["scalars"] = scalars
+    npz = io.BytesIO()
+    np.savez(npz, **arrays)  # type: ignore[arg-type]
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("metadata.json", json.dumps(meta, indent=2, sort_keys=True))
+        zf.writestr("arrays.npz", npz.getvalue())
+    atomic_write_bytes(p, buf.getvalue())
+    return p
+
+
+def save_agent(agent: SPTDGPQ, path: str | os.PathLike[str]) -> Path:
+    """Save ``agent`` (see :meth:`SPTDGPQ.save`); returns the written path."""
+    return write_agent(agent, path, agent_metadata(agent))
+
+
+def save_agent_checkpoint(
+    agent: SPTDGPQ, path: str | os.PathLike[str], episode_started: bool
+) -> Path:
+    """Save ``agent`` with its resumption state (see :meth:`SPTDGPQ.save_checkpoint`).
+
+    Args:
+        agent: The agent, at an episode boundary.
+        path: Target file; ``.zip`` is appended if missing.
+        episode_started: Whether the env has had its first (seeded) reset.
+
+    Returns:
+        The written path.
+    """
+    meta = agent_metadata(agent)
+    meta["checkpoint"] = {
+        "resume_at": "episode_boundary",
+        "target_timesteps": agent.target_timesteps,
+        "checkpoint_every": agent.checkpoint_every,
+        "episode_started": episode_started,
+        "env_rng_state": jsonable(agent.env.unwrapped.np_random.bit_generator.state),
+    }
+    return write_agent(agent, path, meta)
+
+
+# ---------------------------------------------------------------------- loading
+@dataclass(frozen=True)
+class Resumption:
+    """The resumption state of a checkpoint (see :func:`load_agent_checkpoint`).
+
+    Attributes:
+        target_timesteps: Step count at which the interrupted ``learn`` call ends.
+        checkpoint_every: Its checkpoint interval (``None``: none).
+        episode_started: Whether the env had had its first (seeded) reset.
+        env_rng: The environment's ``np_random`` generator at the checkpoint.
+    """
+
+    target_timesteps: int
+    checkpoint_every: int | None
+    episode_started: bool
+    env_rng: np.random.Generator
+
+
+def load_agent(
+    cls: type[_Agent], path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None
+) -> _Agent:
+    """Load a saved agent of class ``cls`` (see :meth:`SPTDGPQ.load`).
+
+    Raises:
+        SaveFileError: Missing, corrupt, foreign or newer-format file.
+    """
+    meta, arrays = read_save(Path(path))
+    return _from_saved(cls, meta, arrays, path, env)
+
+
+def load_agent_checkpoint(
+    cls: type[_Agent], path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None
+) -> tuple[_Agent, Resumption]:
+    """Load a checkpoint: the agent and its resumption state (see
+    :meth:`SPTDGPQ.load_checkpoint`, which applies the latter).
+
+    Raises:
+        SaveFileError: Missing, corrupt, foreign or newer-format file, a plain model file
+            (no checkpoint state), or an env that differs from the checkpoint's.
+    """
+    meta, arrays = read_save(Path(path))
+    ck = meta.get("checkpoint")
+    if not isinstance(ck, dict):
+        raise SaveFileError(
+            f"{path}: a model file, not a checkpoint (no resumption state); pass a file "
+            "written with checkpoint_every / --checkpoint-every"
+        )
+    agent = _from_saved(cls, meta, arrays, path, env)
+    if meta.get("env_id") and agent.env_id and meta["env_id"] != agent.env_id:
+        raise SaveFileError(
+            f"env: the checkpoint was taken on {meta['env_id']!r}, not {agent.env_id!r}; "
+            "pass the same env (or env=None)"
+        )
+    if agent.env_id and json.loads(json.dumps(jsonable(agent.env_kwargs))) != meta.get(
+        "env_kwargs", {}
+    ):
+        raise SaveFileError(
+            "env: its kwargs differ from the checkpoint's; pass the same env (or env=None)"
+        )
+    return agent, _resumption(ck, path)
+
+
+def _resumption(ck: dict[str, Any], path: str | os.PathLike[str]) -> Resumption:
+    try:
+        target = ck["target_timesteps"]
+        every = ck.get("checkpoint_every")
+        for name, value in (("target_timesteps", target), ("checkpoint_every", every)):
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, int) or value < 0
+            ):
+                raise ValueError(f"{name} {value!r}")
+        state = ck["env_rng_state"]
+        bitgen = _BIT_GENERATORS[state["bit_generator"]]()
+        bitgen.state = state
+        episode_started = bool(ck.get("episode_started", True))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SaveFileError(f"{path}: corrupt checkpoint state ({exc})") from None
+    return Resumption(target, every, episode_started, np.random.Generator(bitgen))
+
+
+def _from_saved(
+    cls: type[_Agent],
+    meta: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+    path: str | os.PathLike[str],
+    env: gym.Env[Any, Any] | None,
+) -> _Agent:
+    try:
+        return _restore(cls, meta, arrays, path, env)
+    except SaveFileError:
+        raise
+    except (ConfigError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        text = " ".join(str(exc).split())
+        raise SaveFileError(
+            f"{path}: corrupt or foreign metadata ({type(exc).__name__}: {text}); re-save the agent"
+        ) from None
+
+
+def _saved_env(meta: dict[str, Any], path: str | os.PathLike[str]) -> gym.Env[Any, Any]:
+    """Re-make the env from the saved id and kwargs."""
+    if not meta.get("env_id"):
+        raise SaveFileError("env: the saved agent has no registered env id; pass env= to load()")
+    if not isinstance(meta["env_id"], str) or not isinstance(meta.get("env_kwargs", {}), dict):
+        raise SaveFileError(f"{path}: metadata.json has an invalid env_id / env_kwargs")
+    try:
+        return gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+    except gym.error.Error as exc:
+        raise SaveFileError(
+            f"env: cannot re-make {meta['env_id']!r} ({exc}); import the package that "
+            "registers it or pass env= to load()"
+        ) from None
+
+
+def _restore_scales(agent: SPTDGPQ, meta: dict[str, Any], path: str | os.PathLike[str]) -> None:
+    """Set the saved feature scales and value bounds on ``agent``, checked."""
+    agent.obs_scale = np.asarray(meta["obs_scale"], dtype=np.float64)
+    agent.obs_offset = np.asarray(meta["obs_offset"], dtype=np.float64)
+    agent.reward_scale = float(meta["reward_scale"])
+    agent.v_max = float(meta["v_max"])
+    for name, vec in (("obs_scale", agent.obs_scale), ("obs_offset", agent.obs_offset)):
+        if vec.shape != (agent.obs_dim,) or not np.all(np.isfinite(vec)):
+            raise SaveFileError(
+                f"{path}: metadata.json {name} is not a finite ({agent.obs_dim},) vector"
+            )
+    if not (math.isfinite(agent.reward_scale) and agent.reward_scale > 0):
+        raise SaveFileError(f"{path}: metadata.json reward_scale must be finite and > 0")
+    if not math.isfinite(agent.v_max):
+        raise SaveFileError(f"{path}: metadata.json v_max must be finite")
+
+
+def _restore(
+    cls: type[_Agent],
+    meta: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+    path: str | os.PathLike[str],
+    env: gym.Env[Any, Any] | None,
+) -> _Agent:
+    required = ("config", "n_actions", "obs_dim", "obs_scale", "obs_offset")
+    missing = [k for k in (*required, "reward_scale", "v_max") if k not in meta]
+    if missing:
+        raise SaveFileError(f"{path}: metadata.json lacks {missing}; re-save the agent")
+    if env is None:
+        env = _saved_env(meta, path)
+    try:
+        config = DGPQConfig.from_dict(meta["config"])
+    except (ConfigError, TypeError) as exc:
+        raise SaveFileError(f"metadata.json: invalid config ({exc})") from None
+    agent = cls(env, config=config, seed=meta.get("seed"))
+    if agent.n_actions != meta["n_actions"] or agent.obs_dim != meta["obs_dim"]:
+        raise SaveFileError(
+            f"env: has {agent.n_actions} actions / obs dim {agent.obs_dim}, the file expects "
+            f"{meta['n_actions']} / {meta['obs_dim']}; pass the env the agent was trained on"
+        )
+    _restore_scales(agent, meta, path)
+    scalars = meta.get("scalars", {})
+    try:
+        agent.table.load_state_dict(join_state("table/", arrays, scalars))
+        if int(meta.get("format_version", 1)) >= 2:
+            agent.lower.load_state_dict(join_state("lower/", arrays, scalars))
+        for i, gp in enumerate(agent.gps):
+            gp.load_state_dict(join_state(f"gp{i}/", arrays, scalars))
+        agent.rng.bit_generator.state = meta["rng_state"]
+        agent.num_timesteps = int(meta.get("num_timesteps", 0))
+        agent.stats = type(agent.stats)(**dict(meta.get("stats", {})))
+    except (ConfigError, KeyError, TypeError, ValueError) as exc:
+        raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None
+    return agent
+
+
+# ---------------------------------------------------------------------- training log
 class Logger:
-    """CSV (+ optional TensorBoard, + stdout) training log."""
+    """CSV (+ optional TensorBoard, + stdout) training log.
+
+    Args:
+        log_dir: Directory of ``progress.csv`` (``None``: no CSV).
+        tb_dir: TensorBoard directory (``None``: none; needs ``tensorboardX``).
+        verbose: Print each row to stdout when non-zero.
+        append: Append to an existing non-empty ``progress.csv`` (no second header).
+
+    Raises:
+        ConfigError: ``tb_dir`` given without ``tensorboardX`` installed.
+    """
 
     def __init__(
         self,
@@ -135,7 +461,7 @@ class Logger:
             self._file = open(self._path, "a" if has_rows else "w", newline="")
             self._header_done = has_rows
         if tb_dir is not None:
-            try:
+            try:  # optional dependency (the [tensorboard] extra), imported only when asked for
                 from tensorboardX import SummaryWriter
             except ImportError:
                 raise ConfigError(
@@ -144,6 +470,7 @@ class Logger:
             self._tb = SummaryWriter(str(tb_dir))
 
     def write(self, row: dict[str, float | int]) -> None:
+        """Write one row (the keys of the first row fix the CSV columns)."""
         if self._file is not None:
             if self._writer is None:
                 self._writer = csv.DictWriter(self._file, fieldnames=list(row))
@@ -159,6 +486,7 @@ class Logger:
             print(" ".join(f"{k.split('/')[-1]}={v}" for k, v in row.items()))
 
     def close(self) -> None:
+        """Close the CSV file and the TensorBoard writer."""
         if self._file is not None:
             self._file.close()
         if self._tb is not None:
