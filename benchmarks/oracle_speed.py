@@ -5,11 +5,11 @@ Usage::
     python benchmarks/oracle_speed.py --starts 1000 --jobs 1
 
 For each setting, ``--starts`` starts are drawn with ``task.sample_initial`` and
-:func:`spt_dgpq.oracle.min_reach_times` computes the proven minimum reach time of each. The
+:func:`spt_dgpq.analysis.oracle.min_reach_times` computes the proven minimum reach time of each. The
 settings are the paper's case study (DC motor, actions ``{-2, -1, 1, 2}``, ``T = 30``), the
 full DC motor (6 actions, ``T = 100``), aircraft pitch and the inverted pendulum (defaults).
 On horizons brute force can still enumerate, the oracle and
-:func:`~spt_dgpq.oracle.brute_force_min_reach_time` run on the same ``--brute-starts``
+:func:`~spt_dgpq.analysis.oracle.brute_force_min_reach_time` run on the same ``--brute-starts``
 starts; their answers must agree, and the ratio of their times is the speed-up.
 
 Prints a Markdown table.
@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from spt_dgpq.analysis.oracle import OracleResult, brute_force_min_reach_time, min_reach_times
 from spt_dgpq.envs import AircraftPitchEnv, DCMotorEnv, InvertedPendulumEnv, ReachAvoidEnv
-from spt_dgpq.oracle import OracleResult, brute_force_min_reach_time, min_reach_times
 
 __all__ = ["Row", "main"]
 

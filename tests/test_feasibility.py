@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import spt_dgpq.envs  # noqa: F401
+from spt_dgpq.analysis.oracle import min_reach_times
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
-from spt_dgpq.oracle import min_reach_times
 
 CASES = [
     # (env id, starts, minimum feasible fraction, expected mean optimal steps range)

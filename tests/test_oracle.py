@@ -1,4 +1,4 @@
-"""Tests for :mod:`spt_dgpq.oracle`: the exact minimum-reach-time search.
+"""Tests for :mod:`spt_dgpq.analysis.oracle`: the exact minimum-reach-time search.
 
 The pruned search is checked against plain brute-force enumeration on short horizons (the
 three benchmarks and randomised linear, pendulum and generic problems with ball, box and
@@ -17,8 +17,16 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+import spt_dgpq.analysis.oracle as new_oracle
 import spt_dgpq.envs  # registers the benchmark ids
+import spt_dgpq.oracle as old_oracle
 from spt_dgpq._errors import ConfigError
+from spt_dgpq.analysis.oracle import (
+    OracleResult,
+    brute_force_min_reach_time,
+    min_reach_time,
+    min_reach_times,
+)
 from spt_dgpq.envs import (
     AircraftPitchEnv,
     DCMotorEnv,
@@ -26,12 +34,6 @@ from spt_dgpq.envs import (
     LinearSystem,
     PendulumDynamics,
     ReachAvoidEnv,
-)
-from spt_dgpq.oracle import (
-    OracleResult,
-    brute_force_min_reach_time,
-    min_reach_time,
-    min_reach_times,
 )
 from spt_dgpq.sets import Ball, Box, Union
 from spt_dgpq.tasks import ReachAvoidTask
@@ -486,3 +488,9 @@ def test_invalid_inputs_raise_config_error() -> None:
         min_reach_time(env, np.zeros(3), max_nodes=0)
     with pytest.raises(ConfigError, match="horizon"):
         brute_force_min_reach_time(env, np.zeros(3), horizon=30)
+
+
+def test_deprecated_module_path_reexports_the_package() -> None:
+    assert old_oracle.__all__ == new_oracle.__all__
+    for name in new_oracle.__all__:
+        assert getattr(old_oracle, name) is getattr(new_oracle, name)
