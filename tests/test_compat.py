@@ -79,6 +79,22 @@ MOVED: list[tuple[str, str, tuple[str, ...]]] = [
             "train_dqn",
         ),
     ),
+    (
+        "spt_dgpq.sweep",
+        "spt_dgpq.pipeline.sweep",
+        (
+            "BACKENDS",
+            "MAX_RUNS",
+            "SweepPoint",
+            "SweepResult",
+            "SweepSpec",
+            "aggregate",
+            "load_spec",
+            "parse_spec",
+            "run_sweep",
+            "start_local_ray",
+        ),
+    ),
 ]
 
 

@@ -46,8 +46,9 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq.agent import SPTDGPQ, DGPQConfig
 from spt_dgpq.cli import main
 from spt_dgpq.experiment import ExperimentConfig
+from spt_dgpq.pipeline.sweep import parse_spec
+from spt_dgpq.pipeline.sweep.spec import _TOP_KEYS
 from spt_dgpq.sets import Ball, Box, StateSet
-from spt_dgpq.sweep import _TOP_KEYS, parse_spec
 from spt_dgpq.tasks import ReachAvoidTask
 
 PITCH = "spt_dgpq/AircraftPitch-v0"

@@ -291,7 +291,7 @@ def _task_workers() -> list[int]:
             cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
         except OSError:
             continue
-        if cmd.startswith(b"ray::_execute"):
+        if cmd.startswith(b"ray::call_task"):  # spt_dgpq._pool.call_task, as Ray runs it
             found.append(pid)
     return found
 

@@ -11,6 +11,7 @@ import math
 import multiprocessing
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -23,10 +24,12 @@ from click.testing import CliRunner
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.agent import SPTDGPQ
 from spt_dgpq.cli import main
-from spt_dgpq.experiment import ExperimentConfig, config_hash, run_name
-from spt_dgpq.sweep import MAX_RUNS, aggregate, load_spec, parse_spec, run_sweep
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.pipeline.config import ExperimentConfig, config_hash, run_name
+from spt_dgpq.pipeline.lock import LOCK_FILE
+from spt_dgpq.pipeline.rundir import MARKER_FILE
+from spt_dgpq.pipeline.sweep import MAX_RUNS, aggregate, load_spec, parse_spec, run_sweep
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
 MOTOR = "spt_dgpq/DCMotor-v0"
@@ -349,7 +352,9 @@ def test_failing_runs_are_retried_then_reported(tmp_path: Path) -> None:
     spec = parse_spec({**TINY, "seeds": [0], "grid": {"env": [PITCH]}})
     cfg = spec.points[0].configs[0]
     # a directory where metrics.json must go: every attempt fails with an OSError
-    (tmp_path / "runs" / run_name(cfg) / "metrics.json").mkdir(parents=True)
+    run_dir = tmp_path / "runs" / run_name(cfg)
+    (run_dir / "metrics.json").mkdir(parents=True)
+    (run_dir / MARKER_FILE).touch()  # our run directory (else it is refused, not retried)
     lines: list[str] = []
     res = run_sweep(spec, tmp_path, jobs=1, max_retries=2, echo=lines.append)
     assert not res.ok
@@ -443,6 +448,53 @@ def test_default_out_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
     assert res.ok
 
 
+def test_second_sweep_into_the_same_out_is_refused(tmp_path: Path) -> None:
+    """Two processes sweeping into one --out: the second stops with a one-line error (exit 2
+    from the CLI) while the first holds the lock, and writes nothing; the first finishes."""
+    spec = {**TINY, "name": "lock", "seeds": [0], "steps": 20_000, "grid": {"env": [PITCH]}}
+    spec_file = tmp_path / "s.json"
+    spec_file.write_text(json.dumps(spec))
+    out = tmp_path / "out"
+    code = (
+        "import sys\n"
+        "from spt_dgpq.pipeline.sweep import run_sweep\n"
+        "sys.exit(0 if run_sweep(sys.argv[1], sys.argv[2], jobs=1).ok else 1)\n"
+    )
+    first = subprocess.Popen(
+        [sys.executable, "-c", code, str(spec_file), str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / LOCK_FILE).exists():
+            assert first.poll() is None, first.communicate()[0].decode()
+            assert time.monotonic() < deadline, "the first sweep never took the lock"
+            time.sleep(0.02)
+        report = out / "sweep_report.json"
+        with pytest.raises(ConfigError) as info:
+            run_sweep(spec, out, jobs=1)
+        message = str(info.value)
+        assert message.startswith(f"--out: another `spt-dgpq sweep` (pid {first.pid})"), message
+        assert "\n" not in message
+        assert not report.exists()  # the refused sweep wrote no tables
+        res = CliRunner().invoke(main, ["sweep", str(spec_file), "--out", str(out)])
+        assert res.exit_code == 2, res.output
+        lines = res.output.strip().splitlines()
+        assert len(lines) == 1 and "another `spt-dgpq sweep`" in lines[0], res.output
+        assert first.poll() is None, "the first sweep ended before the second was tried"
+        output = first.communicate(timeout=300)[0].decode()
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 0, output
+    assert not (out / LOCK_FILE).exists()
+    assert json.loads(report.read_text())["n_ran"] == 1
+    again = run_sweep(spec, out, jobs=1)  # the lock is free again
+    assert (again.n_skipped, again.n_ran) == (1, 0)
+
+
 # --------------------------------------------------------------------------- CLI
 
 
@@ -466,6 +518,7 @@ def test_cli_sweep_reports_failures_with_exit_1(tmp_path: Path) -> None:
     cfg = ExperimentConfig(env_id=PITCH, steps=200, eval_episodes=5, log_interval=100)
     out = tmp_path / "out"
     (out / "runs" / run_name(cfg) / "metrics.json").mkdir(parents=True)
+    (out / "runs" / run_name(cfg) / MARKER_FILE).touch()
     res = CliRunner().invoke(
         main, ["sweep", str(tmp_path / "s.json"), "--out", str(out), "--max-retries", "0"]
     )

@@ -1,0 +1,551 @@
+"""Sweep specs: parsing and validation of the grid, the fixed settings and random samples.
+
+A sweep spec (TOML, YAML or JSON) names the points; every point and seed is one
+:class:`~spt_dgpq.pipeline.config.ExperimentConfig`. Example::
+
+    name = "tiny"
+    seeds = [0, 1, 2]          # or a count: seeds = 3 means 0, 1, 2
+    steps = 300                # training steps per run
+    eval_episodes = 10
+    checkpoint_every = 100     # optional: killed runs continue from their last checkpoint
+
+    [grid]                     # the Cartesian product of these lists
+    env = ["spt_dgpq/AircraftPitch-v0", "spt_dgpq/DCMotor-v0"]
+    reward = ["spt"]
+    [grid.learner]             # DGPQConfig fields
+    lipschitz = [0.5, 1.0]
+    [grid.env_kwargs]          # gymnasium.make arguments
+    horizon = [30]
+
+    [fixed.learner]            # the same for every point
+    budget = 50
+
+    [random]                   # optional: `samples` draws (generator seeded by `seed`),
+    samples = 2                # crossed with the grid
+    seed = 0
+    [random.learner]
+    length_scale = { low = 0.05, high = 0.3, log = true }
+    budget = { low = 20, high = 80, integer = true }
+    sigma_tol = { choice = [0.3, 0.5] }
+
+Top-level keys: ``name``, ``seeds``, ``steps``, ``eval_episodes``, ``eval_seed``,
+``checkpoint_every``, ``log_interval``, ``grid``, ``fixed``, ``random``. ``grid`` and
+``fixed`` take ``env``, ``reward``, ``learner`` and ``env_kwargs`` (lists in ``grid``, single
+values in ``fixed``); a key may be set in only one of ``grid``, ``fixed`` and ``random``.
+Every point is validated before anything runs (unknown keys, wrong types, out-of-range values,
+NaN/inf and each point's env and learner settings): a :class:`~spt_dgpq.ConfigError` names
+the field.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+
+from spt_dgpq._checks import integer, is_real
+from spt_dgpq._errors import ConfigError
+from spt_dgpq._pool import one_line
+from spt_dgpq.envs.factory import DEFAULT_ENV
+from spt_dgpq.learner.config import DGPQConfig
+from spt_dgpq.pipeline.config import ExperimentConfig
+
+__all__ = ["MAX_RUNS", "SweepPoint", "SweepSpec", "load_spec", "parse_spec"]
+
+#: Upper bound on the number of runs of one spec (guards against an accidental explosion).
+MAX_RUNS = 10_000
+
+_TOP_KEYS = (
+    "name",
+    "seeds",
+    "steps",
+    "eval_episodes",
+    "eval_seed",
+    "checkpoint_every",
+    "log_interval",
+    "grid",
+    "fixed",
+    "random",
+)
+_SECTION_KEYS = ("env", "reward", "learner", "env_kwargs")
+_RANDOM_KEYS = ("samples", "seed", "learner", "env_kwargs")
+_DIST_KEYS = ("low", "high", "log", "integer", "choice")
+_PARTS = ("learner", "env_kwargs")
+_WHERE = ("grid", "fixed", "random")
+
+# part ("learner" / "env_kwargs") -> where ("grid" / "fixed" / "random") -> key -> value
+_Settings = dict[str, dict[str, dict[str, Any]]]
+# one random draw: part -> key -> value
+_Sample = dict[str, dict[str, Any]]
+_Key = tuple[str, str]
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One point of the sweep (all its seeds).
+
+    Attributes:
+        index: Position in the sweep (0-based).
+        params: Column name -> value (``env``, ``reward`` and every varied setting, e.g.
+            ``learner.lipschitz``).
+        configs: One :class:`~spt_dgpq.pipeline.config.ExperimentConfig` per seed.
+    """
+
+    index: int
+    params: dict[str, Any]
+    configs: tuple[ExperimentConfig, ...]
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A parsed, validated sweep.
+
+    Attributes:
+        name: The sweep's name.
+        points: The points in order.
+        columns: The parameter columns of the result tables.
+        seeds: The seeds every point runs with.
+        raw: The spec as given (recorded in ``sweep.json``).
+    """
+
+    name: str
+    points: tuple[SweepPoint, ...]
+    columns: tuple[str, ...]
+    seeds: tuple[int, ...]
+    raw: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_runs(self) -> int:
+        """Number of runs (points x seeds)."""
+        return sum(len(p.configs) for p in self.points)
+
+
+# --------------------------------------------------------------------------- validators
+
+
+def _fail(path: str, message: str) -> ConfigError:
+    return ConfigError(f"{path}: {message}")
+
+
+def _table(value: Any, path: str) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise _fail(path, f"must be a table (got {type(value).__name__})")
+    for k in value:
+        if not isinstance(k, str):
+            raise _fail(path, f"keys must be strings (got {k!r})")
+    return dict(value)
+
+
+def _only(table: Mapping[str, Any], allowed: Sequence[str], path: str) -> None:
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise _fail(path, f"unknown keys {unknown}; allowed: {', '.join(allowed)}")
+
+
+def _int_value(value: Any, path: str, lo: int) -> int:
+    """An integer ``>= lo`` (``"<path>: must be an integer"`` / ``"must be >= lo"``)."""
+    out = integer(value, path)
+    if out < lo:
+        raise _fail(path, f"must be >= {lo} (got {value})")
+    return out
+
+
+def _dist_int(value: Any, path: str) -> int:
+    try:
+        return integer(value, path)
+    except ConfigError:
+        raise _fail(path, f"must be an integer with integer = true (got {value!r})") from None
+
+
+def _number(value: Any, path: str) -> float:
+    if not is_real(value):
+        raise _fail(path, f"must be a number (got {value!r})")
+    if not math.isfinite(value):
+        raise _fail(path, f"must be finite (got {value})")
+    return float(value)
+
+
+def _nonempty_list(value: Any, path: str) -> list[Any]:
+    if not isinstance(value, (list, tuple)):
+        raise _fail(path, f"must be a list of values (got {type(value).__name__})")
+    if not value:
+        raise _fail(path, "must not be empty")
+    return list(value)
+
+
+def _dedupe(values: list[Any], path: str) -> list[Any]:
+    seen: set[str] = set()
+    for v in values:
+        key = json.dumps(v, sort_keys=True, default=repr)
+        if key in seen:
+            raise _fail(path, f"lists {v!r} twice")
+        seen.add(key)
+    return values
+
+
+def _seeds(value: Any) -> tuple[int, ...]:
+    if isinstance(value, int) and not isinstance(value, bool):
+        n = _int_value(value, "seeds", 1)
+        if n > MAX_RUNS:
+            raise _fail("seeds", f"at most {MAX_RUNS} (got {n})")
+        return tuple(range(n))
+    if not isinstance(value, (list, tuple)):
+        raise _fail("seeds", f"must be a count or a list of integers (got {value!r})")
+    if not value:
+        raise _fail("seeds", "must not be empty")
+    seeds = [_int_value(v, f"seeds[{i}]", 0) for i, v in enumerate(value)]
+    _dedupe(list(seeds), "seeds")
+    return tuple(seeds)
+
+
+class _Dist:
+    """A random-search distribution: uniform (optionally log or integer) or a choice."""
+
+    def __init__(self, spec: Any, path: str) -> None:
+        table = _table(spec, path)
+        _only(table, _DIST_KEYS, path)
+        self.path = path
+        self.choice: list[Any] | None = None
+        self.log = self.integer = False
+        self.low = self.high = 0.0
+        if "choice" in table:
+            extra = sorted(set(table) - {"choice"})
+            if extra:
+                raise _fail(path, f"'choice' cannot be combined with {extra}")
+            self.choice = _nonempty_list(table["choice"], f"{path}.choice")
+            return
+        self._uniform(table, path)
+
+    def _uniform(self, table: dict[str, Any], path: str) -> None:
+        if "low" not in table or "high" not in table:
+            raise _fail(path, "needs low and high (or choice = [...])")
+        for flag in ("log", "integer"):
+            if not isinstance(table.get(flag, False), bool):
+                raise _fail(f"{path}.{flag}", f"must be true or false (got {table[flag]!r})")
+        self.log = bool(table.get("log", False))
+        self.integer = bool(table.get("integer", False))
+        if self.integer:
+            self.low = float(_dist_int(table["low"], f"{path}.low"))
+            self.high = float(_dist_int(table["high"], f"{path}.high"))
+        else:
+            self.low = _number(table["low"], f"{path}.low")
+            self.high = _number(table["high"], f"{path}.high")
+        if self.low > self.high:
+            raise _fail(path, f"low must be <= high (got {self.low} > {self.high})")
+        if self.log and self.low <= 0:
+            raise _fail(f"{path}.low", f"must be > 0 with log = true (got {self.low})")
+        if self.log and self.integer:
+            raise _fail(path, "log and integer cannot both be true")
+
+    def draw(self, rng: np.random.Generator) -> Any:
+        if self.choice is not None:
+            return self.choice[int(rng.integers(len(self.choice)))]
+        if self.integer:
+            return int(rng.integers(int(self.low), int(self.high) + 1))
+        if self.log:
+            return float(math.exp(rng.uniform(math.log(self.low), math.log(self.high))))
+        return float(rng.uniform(self.low, self.high))
+
+
+def _describe(params: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={json.dumps(v)}" for k, v in params.items())
+
+
+# --------------------------------------------------------------------------- parsing steps
+
+
+def _name(top: Mapping[str, Any], source: str) -> str:
+    name = top.get("name", Path(source).stem or "sweep")
+    if not isinstance(name, str) or not name.strip():
+        raise _fail("name", f"must be a non-empty string (got {name!r})")
+    return name.strip()
+
+
+def _run_settings(top: Mapping[str, Any]) -> dict[str, Any]:
+    """The per-run integers given at the top level (``steps``, ``eval_episodes``, ...)."""
+    base: dict[str, Any] = {}
+    for key, lo in (("steps", 0), ("eval_episodes", 1), ("log_interval", 1)):
+        if key in top:
+            base[key] = _int_value(top[key], key, lo)
+    for key, lo in (("eval_seed", 0), ("checkpoint_every", 1)):
+        if key in top and top[key] is not None:
+            base[key] = _int_value(top[key], key, lo)
+    return base
+
+
+def _section(top: Mapping[str, Any], key: str, allowed: Sequence[str]) -> dict[str, Any]:
+    table = _table(top.get(key, {}), key)
+    _only(table, allowed, key)
+    return table
+
+
+def _one_of(grid: Mapping[str, Any], fixed: Mapping[str, Any], key: str, default: str) -> list[str]:
+    """The values of a single-valued choice (``env``, ``reward``): a grid list or one value."""
+    if key in grid and key in fixed:
+        raise _fail(f"grid.{key}", f"also set in fixed.{key}; set it in one place")
+    if key in grid:
+        values = _dedupe(_nonempty_list(grid[key], f"grid.{key}"), f"grid.{key}")
+        for i, v in enumerate(values):
+            if not isinstance(v, str):
+                raise _fail(f"grid.{key}[{i}]", f"must be a string (got {v!r})")
+        return [str(v) for v in values]
+    value = fixed.get(key, default)
+    if not isinstance(value, str):
+        raise _fail(f"fixed.{key}", f"must be a string (got {value!r})")
+    return [value]
+
+
+def _settings(
+    grid: Mapping[str, Any], fixed: Mapping[str, Any], rand: Mapping[str, Any]
+) -> _Settings:
+    """The ``learner`` and ``env_kwargs`` tables of each section, each key set once."""
+    out: _Settings = {}
+    for part in _PARTS:
+        g = _table(grid.get(part, {}), f"grid.{part}")
+        f = _table(fixed.get(part, {}), f"fixed.{part}")
+        r = _table(rand.get(part, {}), f"random.{part}")
+        for k in sorted(set(g) & set(f)):
+            raise _fail(f"grid.{part}.{k}", f"also set in fixed.{part}.{k}; set it in one place")
+        for k in sorted(set(r) & (set(g) | set(f))):
+            raise _fail(f"random.{part}.{k}", "also set in grid or fixed; set it in one place")
+        for k, v in g.items():
+            _dedupe(_nonempty_list(v, f"grid.{part}.{k}"), f"grid.{part}.{k}")
+        out[part] = {"grid": g, "fixed": f, "random": r}
+    allowed = sorted(fl.name for fl in fields(DGPQConfig))
+    for where in _WHERE:
+        unknown = sorted(set(out["learner"][where]) - set(allowed))
+        if unknown:
+            raise _fail(
+                f"{where}.learner", f"unknown settings {unknown}; allowed: {', '.join(allowed)}"
+            )
+    return out
+
+
+def _samples(rand: Mapping[str, Any], settings: _Settings) -> list[_Sample]:
+    """The random draws (one empty draw without a ``random`` section)."""
+    has_random = any(settings[p]["random"] for p in settings)
+    if "samples" not in rand and not has_random:
+        if "seed" in rand:
+            raise _fail("random.seed", "given without random.learner / random.env_kwargs")
+        return [{"learner": {}, "env_kwargs": {}}]
+    n = _int_value(rand.get("samples", 1), "random.samples", 1)
+    if n > MAX_RUNS:
+        raise _fail("random.samples", f"at most {MAX_RUNS} (got {n})")
+    rseed = _int_value(rand.get("seed", 0), "random.seed", 0)
+    if not has_random:
+        raise _fail("random", "samples given but no random.learner / random.env_kwargs")
+    dists = {
+        (part, k): _Dist(v, f"random.{part}.{k}")
+        for part in _PARTS
+        for k, v in sorted(settings[part]["random"].items())
+    }
+    rng = np.random.default_rng(rseed)
+    samples = []
+    for _ in range(n):
+        s: _Sample = {"learner": {}, "env_kwargs": {}}
+        for (part, k), dist in dists.items():
+            s[part][k] = dist.draw(rng)
+        samples.append(s)
+    return samples
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Everything the points are built from."""
+
+    envs: list[str]
+    rewards: list[str]
+    grid_keys: list[_Key]
+    random_keys: list[_Key]
+    samples: list[_Sample]
+    settings: _Settings
+    seeds: tuple[int, ...]
+    base: dict[str, Any]
+
+    @property
+    def columns(self) -> list[str]:
+        return ["env", "reward"] + [f"{p}.{k}" for p, k in self.grid_keys + self.random_keys]
+
+    @property
+    def grid_values(self) -> list[list[Any]]:
+        return [self.settings[p]["grid"][k] for p, k in self.grid_keys]
+
+    def check_size(self) -> None:
+        sizes = [len(v) for v in self.grid_values]
+        n_points = len(self.envs) * len(self.rewards) * len(self.samples) * math.prod(sizes)
+        if n_points * len(self.seeds) > MAX_RUNS:
+            raise _fail(
+                "grid", f"{n_points} points x {len(self.seeds)} seeds is more than {MAX_RUNS} runs"
+            )
+
+
+def _configs(
+    plan: _Plan, env_id: str, reward: str, chosen: list[tuple[_Key, Any]], index: int
+) -> tuple[dict[str, Any], tuple[ExperimentConfig, ...]]:
+    """A point's parameter columns and its config per seed."""
+    learner = dict(plan.settings["learner"]["fixed"])
+    env_kwargs = dict(plan.settings["env_kwargs"]["fixed"])
+    params: dict[str, Any] = {"env": env_id, "reward": reward}
+    for (part, k), v in chosen:
+        (learner if part == "learner" else env_kwargs)[k] = v
+        params[f"{part}.{k}"] = v
+    configs = []
+    for seed in plan.seeds:
+        try:
+            cfg = ExperimentConfig(
+                env_id=env_id,
+                reward=reward,
+                env_kwargs=env_kwargs,
+                learner=learner,
+                seed=seed,
+                **plan.base,
+            )
+        except ConfigError as exc:
+            raise ConfigError(f"point {index} ({_describe(params)}): {exc}") from None
+        configs.append(cfg)
+    return params, tuple(configs)
+
+
+def _validate_once(probe: ExperimentConfig, where: str, validated: set[str]) -> None:
+    """Build the env and learner of ``probe`` unless a point with its settings already was."""
+    key = json.dumps([probe.env_id, probe.reward, probe.env_kwargs, probe.learner], sort_keys=True)
+    if key in validated:
+        return
+    try:
+        probe.validate()
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    validated.add(key)
+
+
+def _points(plan: _Plan, validate: bool) -> list[SweepPoint]:
+    points: list[SweepPoint] = []
+    validated: set[str] = set()
+    for env_id, reward, combo, sample in itertools.product(
+        plan.envs, plan.rewards, itertools.product(*plan.grid_values), plan.samples
+    ):
+        chosen = list(zip(plan.grid_keys, combo, strict=True))
+        chosen += [((part, k), sample[part][k]) for part, k in plan.random_keys]
+        params, configs = _configs(plan, env_id, reward, chosen, len(points))
+        if validate:
+            _validate_once(configs[0], f"point {len(points)} ({_describe(params)})", validated)
+        points.append(SweepPoint(len(points), params, configs))
+    return points
+
+
+def _parse(data: Mapping[str, Any], source: str, validate: bool) -> SweepSpec:
+    top = _table(data, "top level")
+    _only(top, _TOP_KEYS, "top level")
+    name = _name(top, source)
+    seeds = _seeds(top.get("seeds", [0]))
+    base = _run_settings(top)
+    grid = _section(top, "grid", _SECTION_KEYS)
+    fixed = _section(top, "fixed", _SECTION_KEYS)
+    rand = _section(top, "random", _RANDOM_KEYS)
+    envs = _one_of(grid, fixed, "env", DEFAULT_ENV)
+    rewards = _one_of(grid, fixed, "reward", "spt")
+    settings = _settings(grid, fixed, rand)
+    samples = _samples(rand, settings)
+    plan = _Plan(
+        envs=envs,
+        rewards=rewards,
+        grid_keys=[(part, k) for part in _PARTS for k in sorted(settings[part]["grid"])],
+        random_keys=[(part, k) for part in _PARTS for k in sorted(settings[part]["random"])],
+        samples=samples,
+        settings=settings,
+        seeds=seeds,
+        base=base,
+    )
+    plan.check_size()
+    return SweepSpec(
+        name=name,
+        points=tuple(_points(plan, validate)),
+        columns=tuple(plan.columns),
+        seeds=seeds,
+        raw=json.loads(json.dumps(dict(top), default=str)),
+    )
+
+
+def parse_spec(data: Mapping[str, Any], source: str = "spec", validate: bool = True) -> SweepSpec:
+    """Parse and validate a sweep spec given as a mapping (as read from TOML/YAML/JSON).
+
+    Args:
+        data: The spec (see the module docstring).
+        source: Name used in error messages (e.g. the file name).
+        validate: Also build every point's env and learner (catches bad env kwargs and
+            learner values before anything runs).
+
+    Returns:
+        The :class:`SweepSpec`.
+
+    Raises:
+        ConfigError: ``<source>: <field>: <what is wrong>``.
+    """
+    try:
+        return _parse(data, source, validate)
+    except ConfigError as exc:
+        msg = str(exc)
+        raise ConfigError(msg if msg.startswith(f"{source}:") else f"{source}: {msg}") from None
+
+
+# --------------------------------------------------------------------------- files
+
+
+def _read_toml(text: str, src: str) -> Any:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{src}: invalid TOML ({exc})") from None
+
+
+def _read_yaml(text: str, src: str) -> Any:
+    try:
+        import yaml  # optional dependency (PyYAML): only needed for .yaml specs
+    except ImportError:
+        raise ConfigError(
+            f"{src}: reading YAML needs PyYAML (pip install pyyaml); or use TOML"
+        ) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{src}: invalid YAML ({one_line(exc)})") from None
+
+
+def _read_json(text: str, src: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{src}: invalid JSON ({exc})") from None
+
+
+_READERS = {".toml": _read_toml, ".yaml": _read_yaml, ".yml": _read_yaml, ".json": _read_json}
+
+
+def load_spec(path: str | os.PathLike[str], validate: bool = True) -> SweepSpec:
+    """Read a sweep spec file (``.toml``, ``.yaml``/``.yml`` or ``.json``) and parse it.
+
+    Raises:
+        ConfigError: Missing or unreadable file, a syntax error, or an invalid spec.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"SPEC: no file {p}; pass a .toml, .yaml or .json sweep spec")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"SPEC: cannot read {p} ({exc})") from None
+    reader = _READERS.get(p.suffix.lower())
+    if reader is None:
+        raise ConfigError(f"SPEC: {p} must end in .toml, .yaml, .yml or .json")
+    data = reader(text, p.name)
+    if data is None:
+        data = {}
+    return parse_spec(data, source=p.name, validate=validate)
