@@ -1,4 +1,4 @@
-"""Contract tests for :mod:`spt_dgpq.agent` (config, determinism, persistence, Algorithm 1).
+"""Contract tests for :mod:`spt_dgpq.learner.agent` (config, determinism, persistence, Alg. 1).
 
 The learner's default hyperparameters are being tuned, so nothing here asserts learning
 quality; the gate tests pin every hyperparameter they depend on explicitly.

@@ -1,4 +1,4 @@
-"""Tests for spt_dgpq.gp: the RBF kernel and the budgeted sparse online GP (Csató-Opper).
+"""Tests for spt_dgpq.learner.gp: the RBF kernel and the sparse online GP (Csató-Opper).
 
 Tolerances used below (all measured on this implementation; margins noted per test):
 

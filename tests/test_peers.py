@@ -1,8 +1,10 @@
-"""The DQN peer (:mod:`spt_dgpq.peers`); the training tests need the ``[peers]`` extra."""
+"""The DQN peer (:mod:`spt_dgpq.learner.peers`); the training tests need the ``[peers]`` extra."""
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +19,17 @@ from spt_dgpq.evaluation import evaluate
 from spt_dgpq.learner import peers
 
 MOTOR, PITCH, PENDULUM = BENCHMARK_IDS
+
+
+def test_importing_the_learner_does_not_import_the_peer() -> None:
+    """torch and SB3 stay out of ``import spt_dgpq.learner`` (the peer is imported on demand)."""
+    code = (
+        "import sys, spt_dgpq.learner; "
+        "print('spt_dgpq.learner.peers' in sys.modules, 'torch' in sys.modules, "
+        "'stable_baselines3' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False", "False"]
 
 
 def test_missing_extra_is_a_one_line_config_error(monkeypatch: pytest.MonkeyPatch) -> None:

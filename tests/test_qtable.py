@@ -1,4 +1,4 @@
-"""Tests for :mod:`spt_dgpq.qtable` (DGPQ's Lipschitz Q table, Eq. 7)."""
+"""Tests for :mod:`spt_dgpq.learner.qtable` (DGPQ's Lipschitz Q table, Eq. 7)."""
 
 from __future__ import annotations
 

@@ -38,6 +38,8 @@ from typing import Any, TypeVar, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from spt_dgpq._checks import FloatArray, IntArray
+
 __all__ = [
     "BUCKET",
     "NUMBA_ENABLED",
@@ -49,8 +51,6 @@ __all__ = [
     "values_one",
 ]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 #: Slots per bucket of the index (block bases and capacities are multiples of it).
 BUCKET = 32
@@ -281,8 +281,10 @@ if _numba_requested():  # pragma: no branch
             stop_at: float,
             ub: float,
         ) -> float:
-            """``min(ub, min_j mu_j + L d_j)`` over the block, exactly (early exit once the
-            running minimum is ``<= stop_at``)."""
+            """``min(ub, min_j mu_j + L d_j)`` over the block, exactly.
+
+            Exits early once the running minimum is ``<= stop_at``.
+            """
             end = b + n
             b0 = b // BUCKET
             b1 = (end + BUCKET - 1) // BUCKET
@@ -359,6 +361,74 @@ if _numba_requested():  # pragma: no branch
                 )
 
         @_jit
+        def _prune_nb(
+            pts: FloatArray,
+            mu: FloatArray,
+            blo: FloatArray,
+            bhi: FloatArray,
+            bmax: FloatArray,
+            b: int,
+            n: int,
+            x: FloatArray,
+            mu_new: float,
+            lip: float,
+            code: int,
+        ) -> int:
+            """Tombstone the block's points whose cone ``(x, mu_new)`` dominates; their count."""
+            pruned = 0
+            end = b + n
+            for bk in range(b // BUCKET, (end + BUCKET - 1) // BUCKET):
+                if mu_new + _box_dist_nb(blo, bhi, bk, x, code) * lip > bmax[bk]:
+                    continue
+                hi = min((bk + 1) * BUCKET, end)
+                for j in range(bk * BUCKET, hi):
+                    if mu[j] < np.inf and mu_new + _dist_nb(pts, j, x, code) * lip <= mu[j]:
+                        mu[j] = np.inf
+                        pruned += 1
+            return pruned
+
+        @_jit
+        def _append_nb(
+            pts: FloatArray,
+            raw: FloatArray,
+            mu: FloatArray,
+            blo: FloatArray,
+            bhi: FloatArray,
+            bmin: FloatArray,
+            bmax: FloatArray,
+            j: int,
+            x: FloatArray,
+            x_raw: FloatArray,
+            mu_new: float,
+            separate_raw: bool,
+        ) -> None:
+            """Store ``(x, mu_new)`` at slot ``j`` and widen its bucket's box and value range."""
+            d = pts.shape[0]
+            for i in range(d):
+                pts[i, j] = x[i]
+            if separate_raw:
+                for i in range(d):
+                    raw[i, j] = x_raw[i]
+            mu[j] = mu_new
+            bk = j // BUCKET
+            if j % BUCKET == 0:
+                for i in range(d):
+                    blo[i, bk] = x[i]
+                    bhi[i, bk] = x[i]
+                bmin[bk] = mu_new
+                bmax[bk] = mu_new
+            else:
+                for i in range(d):
+                    if x[i] < blo[i, bk]:
+                        blo[i, bk] = x[i]
+                    if x[i] > bhi[i, bk]:
+                        bhi[i, bk] = x[i]
+                if mu_new < bmin[bk]:
+                    bmin[bk] = mu_new
+                if mu_new > bmax[bk]:
+                    bmax[bk] = mu_new
+
+        @_jit
         def _insert_nb(
             pts: FloatArray,
             raw: FloatArray,
@@ -383,41 +453,8 @@ if _numba_requested():  # pragma: no branch
                     <= mu_new
                 ):
                     return -1
-            d = pts.shape[0]
-            pruned = 0
-            end = b + n
-            for bk in range(b // BUCKET, (end + BUCKET - 1) // BUCKET):
-                if mu_new + _box_dist_nb(blo, bhi, bk, x, code) * lip > bmax[bk]:
-                    continue
-                hi = min((bk + 1) * BUCKET, end)
-                for j in range(bk * BUCKET, hi):
-                    if mu[j] < np.inf and mu_new + _dist_nb(pts, j, x, code) * lip <= mu[j]:
-                        mu[j] = np.inf
-                        pruned += 1
-            j = end
-            for i in range(d):
-                pts[i, j] = x[i]
-            if separate_raw:
-                for i in range(d):
-                    raw[i, j] = x_raw[i]
-            mu[j] = mu_new
-            bk = j // BUCKET
-            if j % BUCKET == 0:
-                for i in range(d):
-                    blo[i, bk] = x[i]
-                    bhi[i, bk] = x[i]
-                bmin[bk] = mu_new
-                bmax[bk] = mu_new
-            else:
-                for i in range(d):
-                    if x[i] < blo[i, bk]:
-                        blo[i, bk] = x[i]
-                    if x[i] > bhi[i, bk]:
-                        bhi[i, bk] = x[i]
-                if mu_new < bmin[bk]:
-                    bmin[bk] = mu_new
-                if mu_new > bmax[bk]:
-                    bmax[bk] = mu_new
+            pruned = _prune_nb(pts, mu, blo, bhi, bmax, b, n, x, mu_new, lip, code)
+            _append_nb(pts, raw, mu, blo, bhi, bmin, bmax, b + n, x, x_raw, mu_new, separate_raw)
             return pruned
 
         @_jit

@@ -12,7 +12,7 @@ Algorithm 1 of the paper on top of DGPQ's Algorithm 1, per environment step:
    prior mean.
 
 When an episode reaches the target, the discounted return of each of its steps is added to a
-Lipschitz *lower* envelope (:class:`~spt_dgpq.qtable.LipschitzLowerTable`); with
+Lipschitz *lower* envelope (:class:`~spt_dgpq.learner.qtable.LipschitzLowerTable`); with
 ``deploy="lower"`` (default) :meth:`SPTDGPQ.predict` is greedy on that envelope near
 demonstrations and on ``Q_hat`` elsewhere; ``deploy="optimistic"`` is greedy on ``Q_hat`` (the
 paper's output). Training is the same either way.
@@ -34,7 +34,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -43,14 +43,20 @@ import numpy as np
 from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
 from numpy.typing import ArrayLike
 
-from spt_dgpq._checks import FloatArray, IntArray, as_real_array
+from spt_dgpq._checks import FloatArray, IntArray, as_real_array, integer, optional_integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
-from spt_dgpq.learner.config import BENCHMARK_DEFAULTS, DGPQConfig, benchmark_defaults
+from spt_dgpq.learner.config import (
+    BENCHMARK_DEFAULTS,
+    DGPQConfig,
+    benchmark_defaults,
+    default_obs_scale,
+)
 from spt_dgpq.learner.gp import RBFKernel, SparseOnlineGP
 from spt_dgpq.learner.persist import (
     CHECKPOINT_FILE,
     Logger,
+    TrainingStats,
     load_agent,
     load_agent_checkpoint,
     save_agent,
@@ -71,81 +77,11 @@ __all__ = [
 Callback = Callable[["SPTDGPQ"], bool | None]
 
 
-@dataclass
-class TrainingStats:
-    """Counters of a training run (all cumulative).
-
-    ``non_finite`` and ``out_of_bounds`` count the episodes that the environment ended because
-    the dynamics produced NaN/inf or left the task's declared ``state_bounds``; training goes
-    on with a fresh episode after either.
-    """
-
-    timesteps: int = 0
-    episodes: int = 0
-    successes: int = 0
-    collisions: int = 0
-    gp_updates: int = 0
-    attempted_updates: int = 0
-    successful_updates: int = 0
-    resets: int = 0
-    non_finite: int = 0
-    out_of_bounds: int = 0
-    wall_time: float = 0.0
-    recent_reach_times: list[int] = field(default_factory=list)
-
-    def as_row(self, agent: SPTDGPQ) -> dict[str, float | int]:
-        """A flat record for CSV / TensorBoard logging."""
-        window = self.recent_reach_times[-100:]
-        return {
-            "time/timesteps": self.timesteps,
-            "time/episodes": self.episodes,
-            "time/wall_s": round(self.wall_time, 4),
-            "time/steps_per_s": round(self.timesteps / self.wall_time, 1)
-            if self.wall_time
-            else 0.0,
-            "rollout/success_rate_100": (
-                round(float(np.mean([t >= 0 for t in window])), 4) if window else 0.0
-            ),
-            "train/table_size": agent.table.size,
-            "train/lower_table_size": agent.lower.size,
-            "train/gp_basis_total": sum(g.n_basis for g in agent.gps),
-            "train/gp_updates": self.gp_updates,
-            "train/attempted_updates": self.attempted_updates,
-            "train/successful_updates": self.successful_updates,
-            "train/resets": self.resets,
-            "safety/collisions": self.collisions,
-            "safety/non_finite": self.non_finite,
-            "safety/out_of_bounds": self.out_of_bounds,
-            "rollout/successes": self.successes,
-        }
-
-
 def _env_id(env: gym.Env[Any, Any]) -> tuple[str | None, dict[str, Any]]:
     spec = getattr(env, "spec", None) or getattr(env.unwrapped, "spec", None)
     if spec is None:
         return None, {}
     return spec.id, dict(spec.kwargs or {})
-
-
-def default_obs_scale(env: ReachAvoidEnv) -> tuple[FloatArray, FloatArray]:
-    """Feature scale and offset from the task's characteristic box.
-
-    The box is the hull of the initial set's and the target's bounding boxes; each state
-    component is divided by the box width (components whose width is below 1e-9, e.g. the
-    aircraft's pitch-rate, use the target's width). Reward extra components (``r_prev``) are
-    divided by ``d_max``.
-    """
-    task = env.task
-    lo_i, hi_i = task.initial_set.bounding_box()
-    lo_t, hi_t = task.target.bounding_box()
-    lo = np.minimum(lo_i, lo_t)
-    hi = np.maximum(hi_i, hi_t)
-    width = hi - lo
-    width = np.where(width > 1e-9, width, np.maximum(hi_t - lo_t, 1e-9))
-    extra = int(env.reward_fn.extra_obs_dim)
-    scale = np.concatenate([1.0 / width, np.full(extra, 1.0 / task.distance_bound)])
-    offset = np.concatenate([lo, np.zeros(extra)])
-    return scale, offset
 
 
 class SPTDGPQ:
@@ -157,7 +93,7 @@ class SPTDGPQ:
         gamma, epsilon, sigma_tol, lipschitz, ...: See :class:`DGPQConfig`. Arguments left
             ``None`` take the registered per-benchmark default (``BENCHMARK_DEFAULTS``) and
             then the :class:`DGPQConfig` default.
-        kernel: An :class:`~spt_dgpq.gp.RBFKernel` (overrides ``length_scale`` and
+        kernel: An :class:`~spt_dgpq.learner.gp.RBFKernel` (overrides ``length_scale`` and
             ``amplitude``).
         config: A full :class:`DGPQConfig` (keyword arguments override its fields).
         seed: Seeds the learner's generator (tie-breaking) and the env's first reset.
@@ -226,51 +162,10 @@ class SPTDGPQ:
         self.obs_dim = int(env.observation_space.shape[0])  # type: ignore[index]
         inner = env.unwrapped
         self._ra_env: ReachAvoidEnv | None = inner if isinstance(inner, ReachAvoidEnv) else None
-        scale = np.ones(self.obs_dim)
-        offset = np.zeros(self.obs_dim)
-        if self._ra_env is not None:
-            scale, offset = default_obs_scale(self._ra_env)
-        n_state = self._ra_env.task.dim if self._ra_env is not None else self.obs_dim
-        if cfg.state_scale is not None:
-            if len(cfg.state_scale) != n_state:
-                raise ConfigError(
-                    f"state_scale: needs {n_state} components to match the state "
-                    f"(got {len(cfg.state_scale)})"
-                )
-            scale[:n_state] = cfg.state_scale
-        if cfg.extra_scale is not None:
-            scale[n_state:] = cfg.extra_scale
-        if cfg.obs_scale is not None:
-            scale = np.asarray(cfg.obs_scale, dtype=np.float64)
-        if cfg.obs_offset is not None:
-            offset = np.asarray(cfg.obs_offset, dtype=np.float64)
-        for name, vec in (("obs_scale", scale), ("obs_offset", offset)):
-            if vec.shape != (self.obs_dim,):
-                raise ConfigError(
-                    f"{name}: needs {self.obs_dim} components to match the observation "
-                    f"(got {vec.shape[0]})"
-                )
-        self.obs_scale = scale
-        self.obs_offset = offset
+        self.obs_scale, self.obs_offset = self._feature_scales()
         reward_fn = self._ra_env.reward_fn if self._ra_env is not None else None
         is_spt = isinstance(reward_fn, SPTReward)
-        if cfg.reward_scale is not None:
-            self.reward_scale = float(cfg.reward_scale)
-        elif is_spt:
-            assert isinstance(reward_fn, SPTReward)
-            self.reward_scale = float(reward_fn.r_max)
-        elif self._ra_env is not None:
-            self.reward_scale = float(self._ra_env.task.distance_bound)
-        else:
-            self.reward_scale = 1.0
-        if cfg.v_max is not None:
-            self.v_max = float(cfg.v_max)
-        elif is_spt:
-            self.v_max = 1.0
-        else:
-            upper = getattr(reward_fn, "upper_bound", None)
-            r_up = float(upper()) / self.reward_scale if callable(upper) else 1.0
-            self.v_max = max(r_up, 0.0) / (1.0 - cfg.gamma) if r_up > 0 else 0.0
+        self.reward_scale, self.v_max = self._value_scales(reward_fn)
         self.eps1 = cfg.eps1
         self.var_tol = cfg.sigma_tol**2
         self.kernel = RBFKernel(cfg.length_scale, cfg.amplitude)
@@ -305,6 +200,57 @@ class SPTDGPQ:
         self._step_env: gym.Env[Any, Any] = self.env
         if self._ra_env is not None and _only_passive_wrappers(self.env):
             self._step_env = self._ra_env
+
+    def _feature_scales(self) -> tuple[FloatArray, FloatArray]:
+        """``(obs_scale, obs_offset)``: the task's defaults overridden by the config."""
+        cfg = self.config
+        scale = np.ones(self.obs_dim)
+        offset = np.zeros(self.obs_dim)
+        if self._ra_env is not None:
+            scale, offset = default_obs_scale(self._ra_env)
+        n_state = self._ra_env.task.dim if self._ra_env is not None else self.obs_dim
+        if cfg.state_scale is not None:
+            if len(cfg.state_scale) != n_state:
+                raise ConfigError(
+                    f"state_scale: needs {n_state} components to match the state "
+                    f"(got {len(cfg.state_scale)})"
+                )
+            scale[:n_state] = cfg.state_scale
+        if cfg.extra_scale is not None:
+            scale[n_state:] = cfg.extra_scale
+        if cfg.obs_scale is not None:
+            scale = np.asarray(cfg.obs_scale, dtype=np.float64)
+        if cfg.obs_offset is not None:
+            offset = np.asarray(cfg.obs_offset, dtype=np.float64)
+        for name, vec in (("obs_scale", scale), ("obs_offset", offset)):
+            if vec.shape != (self.obs_dim,):
+                raise ConfigError(
+                    f"{name}: needs {self.obs_dim} components to match the observation "
+                    f"(got {vec.shape[0]})"
+                )
+        return scale, offset
+
+    def _value_scales(self, reward_fn: object) -> tuple[float, float]:
+        """``(reward_scale, v_max)``: derived from the reward unless the config sets them."""
+        cfg = self.config
+        is_spt = isinstance(reward_fn, SPTReward)
+        if cfg.reward_scale is not None:
+            reward_scale = float(cfg.reward_scale)
+        elif isinstance(reward_fn, SPTReward):
+            reward_scale = float(reward_fn.r_max)
+        elif self._ra_env is not None:
+            reward_scale = float(self._ra_env.task.distance_bound)
+        else:
+            reward_scale = 1.0
+        if cfg.v_max is not None:
+            v_max = float(cfg.v_max)
+        elif is_spt:
+            v_max = 1.0
+        else:
+            upper = getattr(reward_fn, "upper_bound", None)
+            r_up = float(upper()) / reward_scale if callable(upper) else 1.0
+            v_max = max(r_up, 0.0) / (1.0 - cfg.gamma) if r_up > 0 else 0.0
+        return reward_scale, v_max
 
     # ------------------------------------------------------------------ features
     def features(self, obs: ArrayLike) -> FloatArray:
@@ -357,8 +303,9 @@ class SPTDGPQ:
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[IntArray, None]:
-        """Greedy action(s) on :meth:`policy_values` (SB3 signature; works with SB3's
-        ``evaluate_policy``).
+        """Greedy action(s) on :meth:`policy_values`.
+
+        The signature is SB3's, so this works with SB3's ``evaluate_policy``.
 
         Args:
             observation: ``(obs_dim,)`` or a batch ``(n, obs_dim)``.
@@ -434,26 +381,11 @@ class SPTDGPQ:
         Raises:
             ConfigError: Invalid arguments (named).
         """
-        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, (int, np.integer)):
-            raise ConfigError(f"total_timesteps: must be an integer (got {total_timesteps!r})")
-        if total_timesteps < 0:
-            raise ConfigError(f"total_timesteps: must be >= 0 (got {total_timesteps})")
-        if (
-            isinstance(log_interval, bool)
-            or not isinstance(log_interval, (int, np.integer))
-            or log_interval < 1
-        ):
-            raise ConfigError(f"log_interval: must be an integer >= 1 (got {log_interval!r})")
+        total = integer(total_timesteps, "total_timesteps", 0)
+        log_every = integer(log_interval, "log_interval", 1)
+        ckpt_every = optional_integer(checkpoint_every, "checkpoint_every", 1)
         ckpt_path: Path | None = None
-        if checkpoint_every is not None:
-            if (
-                isinstance(checkpoint_every, bool)
-                or not isinstance(checkpoint_every, (int, np.integer))
-                or checkpoint_every < 1
-            ):
-                raise ConfigError(
-                    f"checkpoint_every: must be an integer >= 1 steps (got {checkpoint_every!r})"
-                )
+        if ckpt_every is not None:
             if checkpoint_path is None and log_dir is None:
                 raise ConfigError(
                     "checkpoint_path: needed with checkpoint_every (or pass log_dir to use "
@@ -464,24 +396,16 @@ class SPTDGPQ:
             raise ConfigError("checkpoint_path: given without checkpoint_every; pass both")
         if reset_num_timesteps:
             self.num_timesteps = 0
-        self.target_timesteps = self.num_timesteps + int(total_timesteps)
-        self.checkpoint_every = None if checkpoint_every is None else int(checkpoint_every)
+        self.target_timesteps = self.num_timesteps + total
+        self.checkpoint_every = ckpt_every
         logger = Logger(log_dir, self.tensorboard_log, self.verbose, append=not reset_num_timesteps)
         bar = None
         if progress_bar:
-            from tqdm.auto import tqdm
+            from tqdm.auto import tqdm  # imported on demand: it is slow to import
 
-            bar = tqdm(total=int(total_timesteps), unit="step", desc="SPT-DGPQ")
+            bar = tqdm(total=total, unit="step", desc="SPT-DGPQ")
         try:
-            self._run(
-                int(total_timesteps),
-                callback,
-                logger,
-                bar,
-                int(log_interval),
-                ckpt_path,
-                None if checkpoint_every is None else int(checkpoint_every),
-            )
+            self._run(total, callback, logger, bar, log_every, ckpt_path, ckpt_every)
         finally:
             if bar is not None:
                 bar.close()
@@ -529,7 +453,6 @@ class SPTDGPQ:
         insert = table.update_unchecked
         cone = table.cone
         same_action = self.config.bootstrap == "same"
-        lower_insert = self.lower.update_unchecked
         episode = self._episode
         q = values(f)
         done_steps = 0
@@ -570,32 +493,16 @@ class SPTDGPQ:
             self.num_timesteps += 1
             stats.timesteps += 1
             if terminated or truncated:
-                stats.episodes += 1
-                if terminated and info.get("is_success"):  # a demonstrated reach: exact returns
-                    ret = 0.0
-                    for fk, ak, rk in reversed(episode):
-                        ret = rk + gamma * ret
-                        lower_insert(fk, ak, ret)
-                episode.clear()
-                reason = info.get("termination_reason")
-                if reason == "unsafe":
-                    stats.collisions += 1
-                elif reason == "non_finite":
-                    stats.non_finite += 1
-                elif reason == "out_of_bounds":
-                    stats.out_of_bounds += 1
-                if info.get("is_success"):
-                    stats.successes += 1
-                    stats.recent_reach_times.append(int(info.get("reach_time") or 0))
-                else:
-                    stats.recent_reach_times.append(-1)
-                if len(stats.recent_reach_times) > 1000:
-                    del stats.recent_reach_times[:-100]
-                if next_ckpt is not None and ckpt_every is not None and ckpt_path is not None:
-                    if self.num_timesteps >= next_ckpt:
-                        stats.wall_time = wall0 + time.perf_counter() - start
-                        self.save_checkpoint(ckpt_path)
-                        next_ckpt = self.num_timesteps + ckpt_every
+                self._end_episode(terminated, info)
+                if (
+                    next_ckpt is not None
+                    and ckpt_every is not None
+                    and ckpt_path is not None
+                    and self.num_timesteps >= next_ckpt
+                ):
+                    stats.wall_time = wall0 + time.perf_counter() - start
+                    self.save_checkpoint(ckpt_path)
+                    next_ckpt = self.num_timesteps + ckpt_every
                 obs_next = self._reset_env()
                 f = (obs_next - offset) * scale
                 q = values(f)
@@ -614,6 +521,38 @@ class SPTDGPQ:
         stats.wall_time = wall0 + time.perf_counter() - start
         if bar is not None:
             bar.update(done_steps % 500)
+
+    def _end_episode(self, terminated: bool, info: dict[str, Any]) -> None:
+        """Episode-end bookkeeping of :meth:`_run`: the counters and the lower envelope.
+
+        After a demonstrated reach (``terminated`` with success) the exact discounted return
+        of every step of the episode is added to the lower envelope.
+        """
+        stats = self.stats
+        episode = self._episode
+        stats.episodes += 1
+        if terminated and info.get("is_success"):  # a demonstrated reach: exact returns
+            gamma = self.config.gamma
+            lower_insert = self.lower.update_unchecked
+            ret = 0.0
+            for fk, ak, rk in reversed(episode):
+                ret = rk + gamma * ret
+                lower_insert(fk, ak, ret)
+        episode.clear()
+        reason = info.get("termination_reason")
+        if reason == "unsafe":
+            stats.collisions += 1
+        elif reason == "non_finite":
+            stats.non_finite += 1
+        elif reason == "out_of_bounds":
+            stats.out_of_bounds += 1
+        if info.get("is_success"):
+            stats.successes += 1
+            stats.recent_reach_times.append(int(info.get("reach_time") or 0))
+        else:
+            stats.recent_reach_times.append(-1)
+        if len(stats.recent_reach_times) > 1000:
+            del stats.recent_reach_times[:-100]
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -1,9 +1,10 @@
-"""Learner configuration: :class:`DGPQConfig` and the registered per-benchmark defaults.
+"""Learner configuration: :class:`DGPQConfig`, the per-benchmark defaults, the feature scale.
 
 Config is data: a frozen dataclass validated at construction (one-line :class:`ConfigError`
 messages naming the field). :data:`BENCHMARK_DEFAULTS` holds the settings tuned once per
-benchmark (``docs/learner.md``); :class:`~spt_dgpq.agent.SPTDGPQ` applies them by env id or by
-benchmark class, and explicit arguments override them.
+benchmark (``docs/learner.md``); :class:`~spt_dgpq.learner.agent.SPTDGPQ` applies them by env
+id or by benchmark class, and explicit arguments override them. :func:`default_obs_scale` is
+the feature scale used when the config sets none (shared with the DQN peer).
 """
 
 from __future__ import annotations
@@ -15,10 +16,38 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
-from spt_dgpq._checks import as_real_array
+from spt_dgpq._checks import FloatArray, as_real_array, finite_real, integer, is_real, positive_real
 from spt_dgpq._errors import ConfigError
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 
-__all__ = ["BENCHMARK_DEFAULTS", "DGPQConfig", "benchmark_defaults"]
+__all__ = ["BENCHMARK_DEFAULTS", "DGPQConfig", "benchmark_defaults", "default_obs_scale"]
+
+#: The real-valued fields, in checking order: (name, lower bound, strict, upper bound).
+_REAL_FIELDS: tuple[tuple[str, float | None, bool, float | None], ...] = (
+    ("gamma", 0.0, True, 1.0),
+    ("epsilon", 0.0, False, None),
+    ("epsilon1", 0.0, False, None),
+    ("sigma_tol", 0.0, True, None),
+    ("lipschitz", 0.0, True, None),
+    ("amplitude", 0.0, True, None),
+    ("noise_var", 0.0, True, None),
+    ("novelty_tol", 0.0, False, None),
+    ("extra_scale", 0.0, False, None),
+    ("reward_scale", 0.0, True, None),
+    ("v_max", None, True, None),
+    ("lipschitz_lower", 0.0, True, None),
+    ("lower_floor", None, True, None),
+)
+#: The real-valued fields that may be ``None`` (derived).
+_OPTIONAL = frozenset(
+    {"epsilon1", "extra_scale", "reward_scale", "v_max", "lipschitz_lower", "lower_floor"}
+)
+#: The string-valued fields and their allowed values.
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "metric": ("l1", "l2", "linf"),
+    "bootstrap": ("max", "same"),
+    "deploy": ("lower", "optimistic"),
+}
 
 
 @dataclass(frozen=True)
@@ -60,7 +89,7 @@ class DGPQConfig:
             ``upper_bound()`` or 1.
         deploy: The policy :meth:`SPTDGPQ.predict` returns. ``"lower"`` (default): greedy on
             the Lipschitz lower envelope of the returns realised in terminated training
-            episodes (:class:`~spt_dgpq.qtable.LipschitzLowerTable`), falling back to the
+            episodes (:class:`~spt_dgpq.learner.qtable.LipschitzLowerTable`), falling back to the
             optimistic table where no action has data; ``"optimistic"``: greedy on the DGPQ
             table, the paper's output (Algorithm 1 returns ``q_hat``). Training always explores
             with the optimistic table. See ``docs/learner.md``.
@@ -98,72 +127,71 @@ class DGPQConfig:
     lower_floor: float | None = None
 
     def __post_init__(self) -> None:
-        def num(
-            name: str, lo: float | None = None, hi: float | None = None, strict: bool = True
-        ) -> None:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"{name}: must be a finite number (got {v!r})")
-            if lo is not None and (v <= lo if strict else v < lo):
-                raise ConfigError(f"{name}: must be {'>' if strict else '>='} {lo} (got {v})")
-            if hi is not None and v >= hi:
-                raise ConfigError(f"{name}: must be < {hi} (got {v})")
-
-        num("gamma", 0.0, 1.0)
-        num("epsilon", 0.0, strict=False)
-        if self.epsilon1 is not None:
-            num("epsilon1", 0.0, strict=False)
-        num("sigma_tol", 0.0)
-        num("lipschitz", 0.0)
-        num("amplitude", 0.0)
-        num("noise_var", 0.0)
-        num("novelty_tol", 0.0, strict=False)
+        for name, lo, strict, hi in _REAL_FIELDS:
+            if getattr(self, name) is None and name in _OPTIONAL:
+                continue
+            self._check_real(name, lo, strict, hi)
         if self.sigma_tol >= math.sqrt(self.amplitude):
             raise ConfigError(
                 f"sigma_tol: sigma_tol={self.sigma_tol} must be below sqrt(amplitude)="
                 f"{math.sqrt(self.amplitude):.4g}, otherwise no GP update ever happens"
             )
-        if isinstance(self.budget, bool) or not isinstance(self.budget, int) or self.budget < 1:
-            raise ConfigError(f"budget: must be an integer >= 1 (got {self.budget!r})")
-        if not isinstance(self.metric, str) or self.metric not in ("l1", "l2", "linf"):
-            raise ConfigError(f"metric: must be 'l1', 'l2' or 'linf' (got {self.metric!r})")
+        object.__setattr__(self, "budget", integer(self.budget, "budget", 1))
+        for name, choices in _CHOICES.items():
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in choices:
+                allowed = ", ".join(repr(c) for c in choices[:-1]) + f" or {choices[-1]!r}"
+                raise ConfigError(f"{name}: must be {allowed} (got {value!r})")
+        self._check_length_scale()
+        for name in ("obs_scale", "obs_offset", "state_scale"):
+            self._check_vector(name)
+
+    def _check_real(self, name: str, lo: float | None, strict: bool, hi: float | None) -> None:
+        """A finite real field within ``(lo, hi)`` (``[lo, hi)`` if not ``strict``).
+
+        Python numbers are kept as given; numpy scalars are stored as ``float``.
+        """
+        v = getattr(self, name)
+        if not is_real(v):
+            raise ConfigError(f"{name}: must be a finite real number (got {v!r})")
+        x = finite_real(v, name)
+        if lo is not None and (x <= lo if strict else x < lo):
+            raise ConfigError(f"{name}: must be {'>' if strict else '>='} {lo} (got {v})")
+        if hi is not None and x >= hi:
+            raise ConfigError(f"{name}: must be < {hi} (got {v})")
+        if not isinstance(v, (int, float)):
+            object.__setattr__(self, name, x)
+
+    def _check_length_scale(self) -> None:
+        """One positive finite length scale, or a sequence of them.
+
+        A list becomes a tuple of floats; numpy scalars are stored as ``float``.
+        """
         ls = self.length_scale
         ls_t = tuple(ls) if isinstance(ls, (list, tuple)) else (ls,)
         for v in ls_t:
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not (math.isfinite(v) and v > 0)
-            ):
+            if not is_real(v):
                 raise ConfigError(f"length_scale: must be > 0 and finite (got {ls!r})")
-        if isinstance(ls, list):
+            positive_real(v, "length_scale")
+        plain = all(isinstance(v, (int, float)) for v in ls_t)
+        if isinstance(ls, (list, tuple)) and (isinstance(ls, list) or not plain):
             object.__setattr__(self, "length_scale", tuple(float(v) for v in ls))
-        if self.extra_scale is not None:
-            num("extra_scale", 0.0, strict=False)
-        for name in ("obs_scale", "obs_offset", "state_scale"):
-            vec = getattr(self, name)
-            if vec is None:
-                continue
-            arr = as_real_array(vec, name)
-            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
-                raise ConfigError(f"{name}: must be a finite 1-D vector (got {vec!r})")
-            if name in ("obs_scale", "state_scale") and (np.any(arr < 0) or not np.any(arr > 0)):
-                raise ConfigError(
-                    f"{name}: components must be >= 0 (0 ignores one) and not all 0 (got {vec!r})"
-                )
-            object.__setattr__(self, name, tuple(float(v) for v in arr))
-        if self.reward_scale is not None:
-            num("reward_scale", 0.0)
-        if self.v_max is not None:
-            num("v_max")
-        if not isinstance(self.bootstrap, str) or self.bootstrap not in ("max", "same"):
-            raise ConfigError(f"bootstrap: must be 'max' or 'same' (got {self.bootstrap!r})")
-        if not isinstance(self.deploy, str) or self.deploy not in ("lower", "optimistic"):
-            raise ConfigError(f"deploy: must be 'lower' or 'optimistic' (got {self.deploy!r})")
-        if self.lipschitz_lower is not None:
-            num("lipschitz_lower", 0.0)
-        if self.lower_floor is not None:
-            num("lower_floor")
+        elif not plain:
+            object.__setattr__(self, "length_scale", float(ls))  # type: ignore[arg-type]
+
+    def _check_vector(self, name: str) -> None:
+        """An optional finite 1-D vector field, stored as a tuple of floats."""
+        vec = getattr(self, name)
+        if vec is None:
+            return
+        arr = as_real_array(vec, name)
+        if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+            raise ConfigError(f"{name}: must be a finite 1-D vector (got {vec!r})")
+        if name in ("obs_scale", "state_scale") and (np.any(arr < 0) or not np.any(arr > 0)):
+            raise ConfigError(
+                f"{name}: components must be >= 0 (0 ignores one) and not all 0 (got {vec!r})"
+            )
+        object.__setattr__(self, name, tuple(float(v) for v in arr))
 
     @property
     def lipschitz_lower_resolved(self) -> float:
@@ -231,3 +259,24 @@ def benchmark_defaults(env: gym.Env[Any, Any], env_id: str | None) -> dict[str, 
     if type(inner).__module__ == "spt_dgpq.envs.benchmarks":
         return BENCHMARK_DEFAULTS.get(_CLASS_IDS.get(type(inner).__name__, ""), {})
     return {}
+
+
+def default_obs_scale(env: ReachAvoidEnv) -> tuple[FloatArray, FloatArray]:
+    """Feature scale and offset from the task's characteristic box.
+
+    The box is the hull of the initial set's and the target's bounding boxes; each state
+    component is divided by the box width (components whose width is below 1e-9, e.g. the
+    aircraft's pitch-rate, use the target's width). Reward extra components (``r_prev``) are
+    divided by ``d_max``.
+    """
+    task = env.task
+    lo_i, hi_i = task.initial_set.bounding_box()
+    lo_t, hi_t = task.target.bounding_box()
+    lo = np.minimum(lo_i, lo_t)
+    hi = np.maximum(hi_i, hi_t)
+    width = hi - lo
+    width = np.where(width > 1e-9, width, np.maximum(hi_t - lo_t, 1e-9))
+    extra = int(env.reward_fn.extra_obs_dim)
+    scale = np.concatenate([1.0 / width, np.full(extra, 1.0 / task.distance_bound)])
+    offset = np.concatenate([lo, np.zeros(extra)])
+    return scale, offset

@@ -32,17 +32,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from numbers import Integral, Real
 from typing import Literal, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
 
+from spt_dgpq._checks import FloatArray, finite_real, integer, positive_real
 from spt_dgpq._errors import ConfigError
 
 __all__ = ["PriorMean", "RBFKernel", "SparseOnlineGP", "StateDict"]
 
-FloatArray: TypeAlias = npt.NDArray[np.float64]
 PriorMean: TypeAlias = Callable[[FloatArray], npt.ArrayLike]
 """A prior mean: maps a batch of points (n, d) to their prior means (n,)."""
 StateDict: TypeAlias = dict[str, FloatArray | float | int | str | None]
@@ -56,28 +55,6 @@ _GAMMA_FLOOR = 1e-10
 _TINY = 1e-300
 _SQRT_HALF = math.sqrt(0.5)
 _INITIAL_CAPACITY = 64
-
-
-# --------------------------------------------------------------------------------------------
-# validation helpers
-# --------------------------------------------------------------------------------------------
-def _real(name: str, value: object, fix: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real):
-        raise ConfigError(f"{name}: must be a real number (got {value!r}); {fix}")
-    return float(value)
-
-
-def _positive_finite(name: str, value: object, fix: str) -> float:
-    v = _real(name, value, fix)
-    if not (math.isfinite(v) and v > 0.0):
-        raise ConfigError(f"{name}: must be finite and > 0 (got {v!r}); {fix}")
-    return v
-
-
-def _integer(name: str, value: object, fix: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise ConfigError(f"{name}: must be an integer (got {value!r}); {fix}")
-    return int(value)
 
 
 def _sq_dists(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -120,7 +97,7 @@ class RBFKernel:
         ls: object = self.length_scale
         if isinstance(ls, tuple | list | np.ndarray):
             vals = tuple(
-                _positive_finite(f"length_scale[{i}]", v, fix_ls)
+                positive_real(v, f"length_scale[{i}]", fix_ls)
                 for i, v in enumerate(np.asarray(ls, dtype=object).reshape(-1))
             )
             if not vals:
@@ -130,10 +107,10 @@ class RBFKernel:
             object.__setattr__(self, "length_scale", vals)
             inv = np.asarray(vals, dtype=np.float64)
         else:
-            v = _positive_finite("length_scale", ls, "pass a positive length scale")
+            v = positive_real(ls, "length_scale", "pass a positive length scale")
             object.__setattr__(self, "length_scale", v)
             inv = np.asarray([v], dtype=np.float64)
-        amp = _positive_finite("amplitude", self.amplitude, "pass a positive signal variance")
+        amp = positive_real(self.amplitude, "amplitude", "pass a positive signal variance")
         object.__setattr__(self, "amplitude", amp)
         # sqrt(0.5)/l, so that k = amplitude * exp(-|x*s - y*s|^2).
         object.__setattr__(self, "_inv_scaled", _SQRT_HALF / inv)
@@ -282,9 +259,7 @@ class SparseOnlineGP:
         novelty_tol: object,
         deletion: object,
     ) -> None:
-        d = _integer("dim", dim, "pass the input dimension as an int >= 1")
-        if d < 1:
-            raise ConfigError(f"dim: must be >= 1 (got {d}); pass the input dimension")
+        d = integer(dim, "dim", 1, "pass the input dimension as an int >= 1")
         if not isinstance(kernel, RBFKernel):
             raise ConfigError(
                 f"kernel: must be an RBFKernel (got {type(kernel).__name__}); pass RBFKernel(...)"
@@ -296,17 +271,15 @@ class SparseOnlineGP:
                 f"length_scale or one with {d} entries"
             )
         scale = kernel.input_scale(d, "kernel")
-        noise = _positive_finite("noise_var", noise_var, "pass a positive noise variance")
+        noise = positive_real(noise_var, "noise_var", "pass a positive noise variance")
         b: int | None
         if budget is None:
             b = None
         else:
-            b = _integer("budget", budget, "pass an int >= 1, or None for no budget")
-            if b < 1:
-                raise ConfigError(f"budget: must be >= 1 or None (got {b}); pass e.g. 200")
-        tol = _real("novelty_tol", novelty_tol, "pass a finite value >= 0, e.g. 1e-3")
-        if not (math.isfinite(tol) and tol >= 0.0):
-            raise ConfigError(f"novelty_tol: must be finite and >= 0 (got {tol!r}); pass e.g. 1e-3")
+            b = integer(budget, "budget", 1, "pass an int >= 1 (e.g. 200), or None for no budget")
+        tol = finite_real(novelty_tol, "novelty_tol", "pass a finite value >= 0, e.g. 1e-3")
+        if tol < 0.0:
+            raise ConfigError(f"novelty_tol: must be >= 0 (got {tol!r}); pass e.g. 1e-3")
         if deletion not in ("score", "kl"):
             raise ConfigError(f"deletion: must be 'score' or 'kl' (got {deletion!r})")
         self._dim = d
@@ -616,9 +589,7 @@ class SparseOnlineGP:
             ConfigError: If x has the wrong shape, or x, y or the prior mean are not finite.
         """
         xv = self._point(x)
-        yv = _real("y", y, "pass a finite float target")
-        if not math.isfinite(yv):
-            raise ConfigError(f"y: must be finite (got {yv!r}); remove NaN/inf targets")
+        yv = finite_real(y, "y", "pass a finite float target; remove NaN/inf targets")
         return self._update(xv, yv)
 
     def _update(self, xv: FloatArray, yv: float) -> bool:
@@ -895,52 +866,24 @@ class SparseOnlineGP:
         fmt = get("format")
         if fmt != _FORMAT:
             raise ConfigError(f"state_dict['format']: expected {_FORMAT!r} (got {fmt!r}); {fix}")
-        ls_raw = get("length_scale")
-        ls: float | tuple[float, ...]
-        if isinstance(ls_raw, np.ndarray | list | tuple):
-            ls = tuple(float(v) for v in np.asarray(ls_raw, dtype=np.float64).reshape(-1))
-        else:
-            ls = _real("state_dict['length_scale']", ls_raw, fix)
-        kernel = RBFKernel(ls, _real("state_dict['amplitude']", get("amplitude"), fix))
+        kernel = _state_kernel(get, fix)
         probe = SparseOnlineGP.__new__(SparseOnlineGP)
         probe._configure(
             get("dim"), kernel, get("noise_var"), get("budget"), get("novelty_tol"), get("deletion")
         )
         d = probe._dim
-        arrays: dict[str, FloatArray] = {}
-        for key in ("basis_vectors", "alpha", "C", "Q"):
-            try:
-                a = np.array(get(key), dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise ConfigError(
-                    f"state_dict[{key!r}]: not a float array ({exc}); {fix}"
-                ) from None
-            if not np.isfinite(a).all():
-                raise ConfigError(f"state_dict[{key!r}]: contains NaN/inf; {fix}")
-            arrays[key] = a
-        bv = arrays["basis_vectors"]
-        n = 0 if bv.size == 0 else (bv.shape[0] if bv.ndim == 2 else -1)
-        expected = {"basis_vectors": (n, d), "alpha": (n,), "C": (n, n), "Q": (n, n)}
-        for key, shape in expected.items():
-            if n == 0 and arrays[key].size == 0:
-                arrays[key] = arrays[key].reshape(shape)
-            if arrays[key].shape != shape:
-                raise ConfigError(
-                    f"state_dict[{key!r}]: expected shape {shape} (got {arrays[key].shape}); {fix}"
-                )
-        for key in ("C", "Q"):
-            if not np.array_equal(arrays[key], arrays[key].T):
-                raise ConfigError(f"state_dict[{key!r}]: must be symmetric; {fix}")
+        arrays = _state_arrays(get, d, fix)
+        n = arrays["alpha"].shape[0]
         if probe._budget is not None and n > probe._budget:
             raise ConfigError(
                 f"state_dict['basis_vectors']: {n} BVs exceed budget {probe._budget}; {fix}"
             )
-        cap = _integer("state_dict['capacity']", get("capacity"), fix)
+        cap = integer(get("capacity"), "state_dict['capacity']", hint=fix)
         if probe._budget is not None:
             cap = probe._budget + 1
         cap = max(cap, n, 1)
-        n_upd = _integer("state_dict['n_updates']", get("n_updates"), fix)
-        n_del = _integer("state_dict['n_deletions']", get("n_deletions"), fix)
+        n_upd = integer(get("n_updates"), "state_dict['n_updates']", hint=fix)
+        n_del = integer(get("n_deletions"), "state_dict['n_deletions']", hint=fix)
 
         # Validation passed: commit.
         self._configure(d, kernel, probe._noise, probe._budget, probe._tol, probe._deletion)
@@ -956,3 +899,48 @@ class SparseOnlineGP:
         self._Q[...] = arrays["Q"]
         self._n_updates = n_upd
         self._n_deletions = n_del
+
+
+# --------------------------------------------------------------------------------------------
+# state-dict helpers
+# --------------------------------------------------------------------------------------------
+def _state_kernel(get: Callable[[str], object], fix: str) -> RBFKernel:
+    """The kernel of a state dict (``get`` reads one entry)."""
+    ls_raw = get("length_scale")
+    ls: float | tuple[float, ...]
+    if isinstance(ls_raw, np.ndarray | list | tuple):
+        ls = tuple(float(v) for v in np.asarray(ls_raw, dtype=np.float64).reshape(-1))
+    else:
+        ls = finite_real(ls_raw, "state_dict['length_scale']", fix)
+    return RBFKernel(ls, finite_real(get("amplitude"), "state_dict['amplitude']", fix))
+
+
+def _state_arrays(get: Callable[[str], object], d: int, fix: str) -> dict[str, FloatArray]:
+    """The arrays of a state dict (``get`` reads one entry), checked.
+
+    Checks: finite, shapes consistent with ``n`` basis vectors of dimension ``d``, ``C`` and
+    ``Q`` symmetric.
+    """
+    arrays: dict[str, FloatArray] = {}
+    for key in ("basis_vectors", "alpha", "C", "Q"):
+        try:
+            a = np.array(get(key), dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"state_dict[{key!r}]: not a float array ({exc}); {fix}") from None
+        if not np.isfinite(a).all():
+            raise ConfigError(f"state_dict[{key!r}]: contains NaN/inf; {fix}")
+        arrays[key] = a
+    bv = arrays["basis_vectors"]
+    n = 0 if bv.size == 0 else (bv.shape[0] if bv.ndim == 2 else -1)
+    expected = {"basis_vectors": (n, d), "alpha": (n,), "C": (n, n), "Q": (n, n)}
+    for key, shape in expected.items():
+        if n == 0 and arrays[key].size == 0:
+            arrays[key] = arrays[key].reshape(shape)
+        if arrays[key].shape != shape:
+            raise ConfigError(
+                f"state_dict[{key!r}]: expected shape {shape} (got {arrays[key].shape}); {fix}"
+            )
+    for key in ("C", "Q"):
+        if not np.array_equal(arrays[key], arrays[key].T):
+            raise ConfigError(f"state_dict[{key!r}]: must be symmetric; {fix}")
+    return arrays

@@ -8,11 +8,12 @@ the same budget, and is evaluated by the same :func:`~spt_dgpq.evaluation.evalua
 fixed, policy-preserving transformations give it the same inputs SPT-DGPQ sees internally:
 
 * rewards are divided by the env's reward scale (``r_max`` for the SPT reward, ``d_max``
-  otherwise), exactly as :class:`~spt_dgpq.agent.SPTDGPQ` normalises them; a positive
+  otherwise), exactly as :class:`~spt_dgpq.learner.agent.SPTDGPQ` normalises them; a positive
   scaling does not change the optimal policy and keeps the regression targets ``O(1)``
   (Eq. 8's ``r_max`` is in the thousands);
 * observations are mapped to the learner's features ``(obs - offset) * scale`` of
-  :func:`~spt_dgpq.agent.default_obs_scale` (the task's characteristic box to ``[0, 1]``).
+  :func:`~spt_dgpq.learner.config.default_obs_scale` (the task's characteristic box to
+  ``[0, 1]``).
 
 :class:`DQNPolicy` applies the same observation map at prediction time, so it is an ordinary
 policy on the raw environment.
@@ -48,7 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
-from spt_dgpq.learner.agent import default_obs_scale
+from spt_dgpq.learner.config import default_obs_scale
 from spt_dgpq.rewards import SPTReward
 
 __all__ = [
@@ -62,7 +63,6 @@ __all__ = [
     "train_dqn",
 ]
 
-FloatArray = NDArray[np.float64]
 
 #: The one-line error raised when the ``[peers]`` extra is missing.
 PEERS_MISSING_MESSAGE = "dqn: needs stable-baselines3 and torch; pip install 'spt-dgpq[peers]'"
@@ -241,7 +241,7 @@ def train_dqn(
         ConfigError: If the ``[peers]`` extra is missing, or on bad arguments.
     """
     check_peers()
-    try:
+    try:  # the optional [peers] extra: imported only here, so the module imports without it
         import torch
         from stable_baselines3 import DQN
         from stable_baselines3.common.callbacks import BaseCallback

@@ -4,7 +4,8 @@ A saved agent is a zip of ``metadata.json`` (settings, counters, generator state
 scalar entries of the table/GP state dicts) and ``arrays.npz`` (their arrays); no pickle. A
 checkpoint is the same file plus a ``checkpoint`` entry in the metadata holding the
 resumption state (the environment's ``np_random`` state, the step target and interval of the
-interrupted :meth:`~spt_dgpq.learner.agent.SPTDGPQ.learn` call). :class:`Logger` writes the
+interrupted :meth:`~spt_dgpq.learner.agent.SPTDGPQ.learn` call). :class:`TrainingStats`
+holds the training counters that are both saved and logged; :class:`Logger` writes the
 training log (CSV, optional TensorBoard, stdout).
 
 Version history of :data:`SAVE_VERSION`: 1 = optimistic table, GPs, learner state; 2 = adds the
@@ -25,7 +26,7 @@ import os
 import zipfile
 import zlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -46,6 +47,7 @@ __all__ = [
     "SAVE_VERSION",
     "Logger",
     "Resumption",
+    "TrainingStats",
     "agent_metadata",
     "join_state",
     "jsonable",
@@ -74,10 +76,63 @@ _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
 _Agent = TypeVar("_Agent", bound="SPTDGPQ")
 
 
+# ---------------------------------------------------------------------- training counters
+@dataclass
+class TrainingStats:
+    """Counters of a training run (all cumulative).
+
+    ``non_finite`` and ``out_of_bounds`` count the episodes that the environment ended because
+    the dynamics produced NaN/inf or left the task's declared ``state_bounds``; training goes
+    on with a fresh episode after either.
+    """
+
+    timesteps: int = 0
+    episodes: int = 0
+    successes: int = 0
+    collisions: int = 0
+    gp_updates: int = 0
+    attempted_updates: int = 0
+    successful_updates: int = 0
+    resets: int = 0
+    non_finite: int = 0
+    out_of_bounds: int = 0
+    wall_time: float = 0.0
+    recent_reach_times: list[int] = field(default_factory=list)
+
+    def as_row(self, agent: SPTDGPQ) -> dict[str, float | int]:
+        """A flat record for CSV / TensorBoard logging."""
+        window = self.recent_reach_times[-100:]
+        return {
+            "time/timesteps": self.timesteps,
+            "time/episodes": self.episodes,
+            "time/wall_s": round(self.wall_time, 4),
+            "time/steps_per_s": round(self.timesteps / self.wall_time, 1)
+            if self.wall_time
+            else 0.0,
+            "rollout/success_rate_100": (
+                round(float(np.mean([t >= 0 for t in window])), 4) if window else 0.0
+            ),
+            "train/table_size": agent.table.size,
+            "train/lower_table_size": agent.lower.size,
+            "train/gp_basis_total": sum(g.n_basis for g in agent.gps),
+            "train/gp_updates": self.gp_updates,
+            "train/attempted_updates": self.attempted_updates,
+            "train/successful_updates": self.successful_updates,
+            "train/resets": self.resets,
+            "safety/collisions": self.collisions,
+            "safety/non_finite": self.non_finite,
+            "safety/out_of_bounds": self.out_of_bounds,
+            "rollout/successes": self.successes,
+        }
+
+
 # ---------------------------------------------------------------------- state dicts
 def jsonable(value: Any) -> Any:
-    """``value`` if it serialises to JSON, else a JSON-friendly copy (arrays to lists, others
-    to their ``repr``)."""
+    """``value`` if it serialises to JSON, else a JSON-friendly copy.
+
+    Mappings and sequences are converted recursively, arrays to lists, anything else to its
+    ``repr``.
+    """
     try:
         json.dumps(value)
         return value
@@ -94,8 +149,10 @@ def jsonable(value: Any) -> Any:
 def split_state(
     key: str, value: Any, arrays: dict[str, np.ndarray], scalars: dict[str, Any]
 ) -> None:
-    """File one state-dict entry under ``key``: arrays into ``arrays``, the rest into
-    ``scalars`` (numpy scalars as Python ones)."""
+    """File one state-dict entry under ``key``.
+
+    Arrays go into ``arrays``, the rest into ``scalars`` (numpy scalars as Python ones).
+    """
     if isinstance(value, np.ndarray):
         arrays[key] = value
     elif isinstance(value, (np.integer, np.floating)):
@@ -291,8 +348,9 @@ def load_agent(
 def load_agent_checkpoint(
     cls: type[_Agent], path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None
 ) -> tuple[_Agent, Resumption]:
-    """Load a checkpoint: the agent and its resumption state (see
-    :meth:`SPTDGPQ.load_checkpoint`, which applies the latter).
+    """Load a checkpoint: the agent and its resumption state.
+
+    :meth:`SPTDGPQ.load_checkpoint` applies the resumption state to the agent.
 
     Raises:
         SaveFileError: Missing, corrupt, foreign or newer-format file, a plain model file
@@ -421,7 +479,7 @@ def _restore(
             gp.load_state_dict(join_state(f"gp{i}/", arrays, scalars))
         agent.rng.bit_generator.state = meta["rng_state"]
         agent.num_timesteps = int(meta.get("num_timesteps", 0))
-        agent.stats = type(agent.stats)(**dict(meta.get("stats", {})))
+        agent.stats = TrainingStats(**dict(meta.get("stats", {})))
     except (ConfigError, KeyError, TypeError, ValueError) as exc:
         raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None
     return agent

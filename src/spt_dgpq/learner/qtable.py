@@ -1,12 +1,12 @@
-"""DGPQ's optimistic Lipschitz Q table (Grande, Walsh & How 2014, Eq. 7).
+r"""DGPQ's optimistic Lipschitz Q table (Grande, Walsh & How 2014, Eq. 7).
 
 For every action ``a`` the table stores a set of "basis vectors" ``BV_a = {(s_i, mu_i)}`` and
 represents the optimistic upper bound
 
 .. math::
 
-    \\hat Q_a(s) = \\min\\Big(V_{max},\\; \\min_{(s_i, \\mu_i) \\in BV_a}
-        \\mu_i + L \\, d(s, s_i)\\Big)                                   \\qquad (7)
+    \hat Q_a(s) = \min\Big(V_{max},\; \min_{(s_i, \mu_i) \in BV_a}
+        \mu_i + L \, d(s, s_i)\Big)                                   \qquad (7)
 
 where ``L`` is the Lipschitz constant ``L_Q`` of ``Q*`` in the chosen metric ``d`` and only the
 points stored for the *same* action enter the minimum. An empty table is ``V_max`` everywhere.
@@ -27,7 +27,7 @@ Layout (for speed): all actions' points live in one column-major array of shape
 ``(d, capacity)``, one contiguous block of columns per action with spare room (a block doubles
 when full); unused columns hold the value ``+inf``, so they never win the minimum. Eq. 7 for
 every action at once (the learner's hot path: the greedy action and the bootstrap target of
-Algorithm 1, lines 6 and 8) and the insertion with pruning run in :mod:`spt_dgpq._kernels`
+Algorithm 1, lines 6 and 8) and the insertion with pruning run in :mod:`spt_dgpq.learner._kernels`
 (numba when installed, else numpy; both give the same bits).
 """
 
@@ -40,6 +40,7 @@ from typing import Any, Literal, cast, get_args
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spt_dgpq._checks import FloatArray, IntArray, finite_real, integer, positive_real
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq.learner import _kernels as _k
 
@@ -48,8 +49,6 @@ __all__ = ["LipschitzLowerTable", "LipschitzQTable", "Metric", "StateValue"]
 Metric = Literal["l1", "l2", "linf"]
 """Name of the distance used in Eq. 7: ``"l1"`` (paper, §6), ``"l2"`` or ``"linf"``."""
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 StateValue = NDArray[Any] | float | int | str
 """Value type of :meth:`LipschitzQTable.state_dict` entries."""
 
@@ -60,34 +59,6 @@ _FORMAT_VERSION = 1
 _INITIAL_CAPACITY = 64
 _REORDER_MIN = 256  # re-sort a block once it has grown past 2x its sorted part + this
 _TAIL_SORT = 512  # k-d sort the newest slots of a block in chunks of this many
-
-
-def _positive_int(value: object, field: str, minimum: int = 1) -> int:
-    """Validate an integer ``>= minimum`` (bools are rejected)."""
-    if isinstance(value, bool):
-        raise ConfigError(f"{field}: must be an integer >= {minimum} (got {value!r})")
-    try:
-        out = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise ConfigError(
-            f"{field}: must be an integer >= {minimum} (got {value!r}); pass a Python int"
-        ) from None
-    if out < minimum:
-        raise ConfigError(f"{field}: must be an integer >= {minimum} (got {out})")
-    return int(out)
-
-
-def _finite_float(value: object, field: str) -> float:
-    """Validate a finite real scalar."""
-    if isinstance(value, (bool, str, bytes)):
-        raise ConfigError(f"{field}: must be a finite real number (got {value!r})")
-    try:
-        out = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ConfigError(f"{field}: must be a finite real number (got {value!r})") from None
-    if not math.isfinite(out):
-        raise ConfigError(f"{field}: must be finite (got {out}); pass a finite real number")
-    return out
 
 
 def _scale_vector(scale: ArrayLike | None, dim: int) -> FloatArray:
@@ -140,15 +111,12 @@ class LipschitzQTable:
         metric: Metric = "l1",
         scale: ArrayLike | None = None,
     ) -> None:
-        self._n_actions = _positive_int(n_actions, "n_actions")
-        self._dim = _positive_int(dim, "dim")
-        lip = _finite_float(lipschitz, "lipschitz")
-        if lip <= 0:
-            raise ConfigError(
-                f"lipschitz: must be > 0 (got {lip}); pass a positive Lipschitz constant"
-            )
-        self._lipschitz = lip
-        self._v_max = _finite_float(v_max, "v_max")
+        self._n_actions = integer(n_actions, "n_actions", 1)
+        self._dim = integer(dim, "dim", 1)
+        self._lipschitz = positive_real(
+            lipschitz, "lipschitz", "pass a positive Lipschitz constant"
+        )
+        self._v_max = finite_real(v_max, "v_max")
         if metric not in _METRICS:
             raise ConfigError(f"metric: must be one of {list(_METRICS)} (got {metric!r})")
         self._metric: Metric = metric
@@ -231,8 +199,11 @@ class LipschitzQTable:
         self._rebuild(a)
 
     def _sort_tail(self, a: int) -> None:
-        """k-d sort the slots appended since the last sort (bucket-aligned), so that their
-        buckets are spatially compact too (consecutive states of a fast trajectory are not)."""
+        """k-d sort the slots appended since the last sort (bucket-aligned).
+
+        So that their buckets are spatially compact too (consecutive states of a fast
+        trajectory are not).
+        """
         lo = int(self._base[a]) + int(self._tail[a])
         hi = int(self._base[a]) + int(self._slots[a])
         self._gather(lo, _k.kd_order(self._pts[:, lo:hi]) + lo)
@@ -441,7 +412,7 @@ class LipschitzQTable:
         """
         x = self._state(s)
         x_raw = np.array(s, dtype=np.float64)
-        return self.update_unchecked(x, x_raw, self._action(a), _finite_float(mu, "mu"))
+        return self.update_unchecked(x, x_raw, self._action(a), finite_real(mu, "mu"))
 
     def update_unchecked(self, x: FloatArray, x_raw: FloatArray, a: int, mu: float) -> bool:
         """:meth:`update` for a validated *scaled* state ``x`` (``x_raw`` unscaled), no checks."""
@@ -691,13 +662,13 @@ _EMPTY = 1e300  # stand-in for +inf inside the wrapped table (its cap must be fi
 
 
 class LipschitzLowerTable:
-    """Pessimistic counterpart of Eq. 7: a Lipschitz *lower* envelope of observed returns.
+    r"""Pessimistic counterpart of Eq. 7: a Lipschitz *lower* envelope of observed returns.
 
     For every action ``a`` it stores points ``(s_i, G_i)`` and represents
 
     .. math::
 
-        \\check Q_a(s) = \\max_{(s_i, G_i) \\in D_a} G_i - L \\, d(s, s_i)
+        \check Q_a(s) = \max_{(s_i, G_i) \in D_a} G_i - L \, d(s, s_i)
 
     (``-inf`` where ``D_a`` is empty). With deterministic dynamics the discounted return
     ``G_i`` realised after taking ``a`` in ``s_i`` is the value of an action sequence that
@@ -739,7 +710,7 @@ class LipschitzLowerTable:
 
     def update(self, s: ArrayLike, a: int, value: float) -> bool:
         """Add the observed return ``value`` of action ``a`` at ``s``; ``True`` if stored."""
-        return self._t.update(s, a, -_finite_float(value, "value"))
+        return self._t.update(s, a, -finite_real(value, "value"))
 
     def update_unchecked(self, x: FloatArray, a: int, value: float) -> bool:
         """:meth:`update` for a validated float64 state ``x`` ``(d,)`` and finite value."""
@@ -765,8 +736,10 @@ class LipschitzLowerTable:
         return pts, -mu
 
     def state_dict(self) -> dict[str, StateValue]:
-        """Everything needed to rebuild the table (see :meth:`LipschitzQTable.state_dict`;
-        ``mu`` holds ``-G``)."""
+        """Everything needed to rebuild the table (``mu`` holds ``-G``).
+
+        See :meth:`LipschitzQTable.state_dict`.
+        """
         return self._t.state_dict()
 
     def load_state_dict(self, state: dict[str, StateValue]) -> None:
