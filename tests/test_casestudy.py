@@ -22,17 +22,17 @@ from click.testing import CliRunner, Result
 from matplotlib.figure import Figure
 from scipy.stats import binomtest
 
-import spt_dgpq.casestudy as casestudy
+import spt_dgpq.pipeline.casestudy as casestudy
 from spt_dgpq import SPTDGPQ, ConfigError, ReachAvoidEnv, evaluate
-from spt_dgpq.casestudy import (
+from spt_dgpq.analysis.oracle import OracleResult, min_reach_times
+from spt_dgpq.cli import main
+from spt_dgpq.pipeline.casestudy import (
     SETTINGS,
     CaseStudyConfig,
     clopper_pearson,
     run_case_study,
     summary_markdown,
 )
-from spt_dgpq.cli import main
-from spt_dgpq.oracle import OracleResult, min_reach_times
 
 NAME = "case-study"
 STATUSES = {"compared", "learner_failed", "optimal_infeasible", "optimal_undecided"}
@@ -46,7 +46,18 @@ COLUMNS = [
     "status",
     "gap",
 ]
-SETTING_FILES = {
+#: The case study's own files; the rest of the folder is the run directory of
+#: :func:`spt_dgpq.pipeline.experiment.run_experiment` (RUN_FILES).
+RUN_FILES = {
+    ".spt-dgpq-run",
+    "config.json",
+    "versions.json",
+    "progress.csv",
+    "train_stats.json",
+    "episodes.csv",
+    "metrics.json",
+}
+SETTING_FILES = RUN_FILES | {
     "gaps.csv",
     "summary.json",
     "model.zip",
@@ -192,6 +203,7 @@ def test_config_defaults_and_settings_table() -> None:
         "CaseStudyConfig",
         "clopper_pearson",
         "run_case_study",
+        "summary_markdown",
     }
 
 
@@ -258,12 +270,6 @@ def test_config_unknown_setting_lists_choices() -> None:
         tiny(settings=("moon",))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=TypeError,
-    reason="bug: a non-numeric epsilon/delta raises TypeError from the comparison in "
-    "__post_init__, not the documented ConfigError",
-)
 @pytest.mark.parametrize("kw", [{"epsilon": "0.1"}, {"delta": "x"}])
 def test_config_rejects_non_numeric_floats(kw: dict[str, Any]) -> None:
     """Non-numeric epsilon / delta should be a ConfigError naming the field."""
@@ -271,11 +277,6 @@ def test_config_rejects_non_numeric_floats(kw: dict[str, Any]) -> None:
         tiny(**kw)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: seed is not validated; seed=-1 passes the config and crashes later in "
-    "SPTDGPQ (numpy ValueError 'expected non-negative integer')",
-)
 def test_config_rejects_negative_seed() -> None:
     """A negative seed should be rejected up front."""
     with pytest.raises(ConfigError, match=r"^seed: "):
@@ -288,7 +289,7 @@ def test_config_rejects_negative_seed() -> None:
 def test_run_writes_files(study: tuple[CaseStudyConfig, Path, dict[str, Any]]) -> None:
     """Top-level results.json / summary.md plus one folder per setting with all its files."""
     _cfg, out, _payload = study
-    assert {p.name for p in out.iterdir()} == {"results.json", "summary.md", NAME}
+    assert {p.name for p in out.iterdir()} == {".spt-dgpq-run", "results.json", "summary.md", NAME}
     d = out / NAME
     assert {p.name for p in d.iterdir()} == SETTING_FILES  # no temporary files left over
     for stem in ("fig3_gaps", "fig2_trajectories"):
@@ -685,7 +686,7 @@ def test_cli_smoke(tmp_path: Path) -> None:
     assert lines[0].startswith("| setting | T | starts |")
     assert lines[2].startswith(f"| {NAME} | 30 | 5 | ")
     assert lines[-1] == f"wrote {out}"
-    assert {p.name for p in out.iterdir()} == {"results.json", "summary.md", NAME}
+    assert {p.name for p in out.iterdir()} == {".spt-dgpq-run", "results.json", "summary.md", NAME}
     assert {p.name for p in (out / NAME).iterdir()} == SETTING_FILES
     assert len(read_rows(out / NAME)) == 5
     cfg = read_json(out / "results.json")["config"]
@@ -710,8 +711,8 @@ def test_cli_smoke(tmp_path: Path) -> None:
         (["--settings", "moon"], "settings: unknown setting 'moon'"),
         (["--settings", "case-study,moon"], "settings: unknown setting 'moon'"),
         (["--settings", ","], "settings: give at least one setting"),
-        (["--starts", "0"], "starts: must be a positive integer"),
-        (["--jobs", "0"], "jobs: must be a positive integer"),
+        (["--starts", "0"], "starts: must be an integer >= 1"),
+        (["--jobs", "0"], "jobs: must be an integer >= 1"),
         (["--steps", "-1"], "steps:"),
         (["--delta", "1.5"], "delta: must be in (0, 1)"),
         (["--epsilon", "-1"], "epsilon: must be >= 0"),
@@ -730,11 +731,6 @@ def test_cli_user_errors(tmp_path: Path, args: list[str], needle: str) -> None:
     assert not out.exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: --seed -1 is not validated; it crashes in SPTDGPQ with an uncaught numpy "
-    "ValueError (exit 1, traceback) instead of 'error: ...' and exit 2 (train rejects it)",
-)
 def test_cli_negative_seed_is_a_user_error(tmp_path: Path) -> None:
     """A negative seed should be a one-line user error."""
     result = _cli(

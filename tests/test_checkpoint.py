@@ -423,6 +423,8 @@ def test_resume_errors(tmp_path: Path) -> None:
 def test_fresh_train_removes_stale_checkpoint(tmp_path: Path) -> None:
     a = tmp_path / "a"
     ok(run("train", "--env", PITCH, "--steps", "300", "--out", str(a), "--checkpoint-every", "50"))
-    ok(run("train", "--env", PITCH, "--steps", "100", "--out", str(a)))
+    res = run("train", "--env", PITCH, "--steps", "100", "--out", str(a))
+    assert res.exit_code == 2 and "--overwrite" in res.output  # another run: not replaced
+    ok(run("train", "--env", PITCH, "--steps", "100", "--out", str(a), "--overwrite"))
     assert not (a / CHECKPOINT_FILE).exists()
     assert json.loads((a / "config.json").read_text())["checkpoint_every"] is None

@@ -300,7 +300,7 @@ def test_run_experiment_rejects_bad_configs(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"^learner.gamma"):
         run_experiment({**TINY, "learner": {"gamma": 2.0}}, tmp_path / "b")
     (tmp_path / "file").write_text("x")
-    with pytest.raises(ConfigError, match=r"^--out"):
+    with pytest.raises(ConfigError, match=r"^run_dir"):  # names the argument
         run_experiment(TINY, tmp_path / "file")
 
 

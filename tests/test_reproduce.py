@@ -22,6 +22,7 @@ from click.testing import CliRunner, Result
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.cli import main
 from spt_dgpq.envs import BENCHMARK_IDS
+from spt_dgpq.pipeline.lock import LOCK_FILE
 from spt_dgpq.reproduce import (
     EVAL_SEED_OFFSET,
     METHODS,
@@ -139,7 +140,7 @@ def test_benchmark_aliases_and_method_order() -> None:
 
 
 def test_dqn_is_skipped_with_a_warning_unless_requested(monkeypatch: pytest.MonkeyPatch) -> None:
-    import spt_dgpq.peers as peers
+    import spt_dgpq.pipeline.reproduce.config as peers  # where the runner looks it up
 
     monkeypatch.setattr(peers, "peers_available", lambda: False)
     methods, warns = resolve_methods(ReproduceConfig())
@@ -261,19 +262,20 @@ def test_run_directories(first: tuple[Path, dict[str, Any]]) -> None:
     for r in res["runs"]:
         d = out / r["benchmark"].split("/")[-1] / r["method"] / f"seed{r['seed_index']}"
         assert RUN_FILES <= {p.name for p in d.iterdir()}, d
-        metrics = json.loads((d / "metrics.json").read_text())
-        assert metrics == r
-        assert metrics["n_episodes"] == 6 and metrics["train_time_s"] >= 0
-        assert [p["step"] for p in metrics["curve"]] == [0, 60, 120]
-        assert (metrics["stable_rate"] is None) == (r["benchmark"] != PENDULUM)
+        metrics = json.loads((d / "metrics.json").read_text())  # the one run-directory schema
+        assert {k: r[k] for k in metrics["eval"]} == metrics["eval"]
+        assert r["curve"] == metrics["curve"]
+        assert r["n_episodes"] == 6 and r["train_time_s"] >= 0
+        assert [p["step"] for p in r["curve"]] == [0, 60, 120]
+        assert (r["stable_rate"] is None) == (r["benchmark"] != PENDULUM)
         with (d / "episodes.csv").open() as fh:
             assert len(list(csv.DictReader(fh))) == 6
-        spec = json.loads((d / "config.json").read_text())["spec"]
-        assert spec["eval_seed"] == EVAL_SEED_OFFSET + spec["seed"]
+        exp = json.loads((d / "config.json").read_text())["experiment"]
+        assert exp["eval_seed"] == EVAL_SEED_OFFSET + exp["seed"]
         trajs = json.loads((d / "trajectories.json").read_text())["trajectories"]
         assert len(trajs) == 3
-    # no temporary folders are left behind
-    assert not list(out.glob("*/*/.seed*"))
+    # no temporary files are left behind
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
 
 
 def test_same_held_out_starts_for_every_method(first: tuple[Path, dict[str, Any]]) -> None:
@@ -303,13 +305,10 @@ def test_resume_redoes_only_missing_runs(tmp_path: Path) -> None:
     keep = tmp_path / "AircraftPitch-v0" / "phi-reward" / "seed0" / "model.zip"
     stamp = keep.stat().st_mtime_ns
     shutil.rmtree(tmp_path / "AircraftPitch-v0" / "d-reward" / "seed0")
-    stale = tmp_path / "AircraftPitch-v0" / "d-reward" / ".seed0.partial-deadbeef"
-    stale.mkdir(parents=True)
     again = run_reproduction(cfg, tmp_path, progress=False)
     assert again["trained"] == ["AircraftPitch-v0/d-reward/seed0"]
     assert again["skipped"] == ["AircraftPitch-v0/phi-reward/seed0"]
     assert keep.stat().st_mtime_ns == stamp
-    assert not stale.exists()
     # a finished run made with other settings is an error, not silently reused
     with pytest.raises(ConfigError, match=r"^out: .*steps=120.*steps=121"):
         run_reproduction(replace(cfg, steps=121), tmp_path, progress=False)
@@ -326,13 +325,14 @@ def test_jobs_do_not_change_results(first: tuple[Path, dict[str, Any]], tmp_path
 
 def test_lock_refuses_a_live_owner_and_takes_over_a_dead_one(tmp_path: Path) -> None:
     cfg = tiny(benchmarks=("pitch",), methods=("d-reward",), seeds=1, figures=False)
-    lock = tmp_path / ".reproduce.lock"
-    lock.write_text(str(os.getppid()))  # a live process that is not us
+    lock = tmp_path / LOCK_FILE
+    owner = {"pid": os.getppid(), "command": "spt-dgpq reproduce"}  # live, and not us
+    lock.write_text(json.dumps(owner))
     with pytest.raises(ConfigError, match=r"^out: another `spt-dgpq reproduce`"):
         run_reproduction(cfg, tmp_path, progress=False)
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    lock.write_text(str(dead.pid))
+    lock.write_text(json.dumps({"pid": dead.pid, "command": "spt-dgpq reproduce"}))
     res = run_reproduction(cfg, tmp_path, progress=False)
     assert res["trained"] == ["AircraftPitch-v0/d-reward/seed0"]
     assert not lock.exists()
@@ -344,7 +344,7 @@ def test_run_one_in_process(tmp_path: Path) -> None:
     assert spec.curve_every == 0
     metrics = run_one(spec)
     d = Path(spec.run_dir)
-    assert RUN_FILES <= {p.name for p in d.iterdir()}
+    assert RUN_FILES - {"curve.csv"} <= {p.name for p in d.iterdir()}  # no curve asked for
     assert metrics["curve"] == [] and metrics["method"] == "spt-dgpq"
     from spt_dgpq.agent import SPTDGPQ
 
@@ -421,7 +421,7 @@ def test_cli_user_errors(tmp_path: Path, args: list[str], needle: str) -> None:
 
 
 def test_cli_dqn_without_the_extra(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import spt_dgpq.peers as peers
+    import spt_dgpq.pipeline.reproduce.config as peers  # where the runner looks it up
 
     monkeypatch.setattr(peers, "peers_available", lambda: False)
     result = _cli("--methods", "dqn", "--out", str(tmp_path / "x"))

@@ -2,12 +2,21 @@
 
 Importing the package registers the benchmark environments with Gymnasium
 (``spt_dgpq/DCMotor-v0``, ``spt_dgpq/AircraftPitch-v0``, ``spt_dgpq/InvertedPendulum-v0``).
+
+Layers, bottom-up (``docs/architecture.md``): base (``_errors``, ``_io``, ``_checks``,
+``_pool``), the problem (:mod:`~spt_dgpq.sets`, :mod:`~spt_dgpq.tasks`, :mod:`~spt_dgpq.stl`,
+:mod:`~spt_dgpq.bounds`, :mod:`~spt_dgpq.rewards`), :mod:`spt_dgpq.envs`,
+:mod:`spt_dgpq.learner`, :mod:`spt_dgpq.analysis`, :mod:`spt_dgpq.pipeline` and the CLI
+(:mod:`spt_dgpq.cli`). ``Union`` (the set union) is importable by name but left out of
+``__all__`` so that ``from spt_dgpq import *`` does not shadow :data:`typing.Union`; it is also
+exported as ``SetUnion``.
 """
 
 from __future__ import annotations
 
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._version import __version__
+from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate
 from spt_dgpq.bounds import eps_rec, r_max_lower_bound, r_max_monotonicity_bound
 from spt_dgpq.envs import (
     BENCHMARK_IDS,
@@ -19,7 +28,6 @@ from spt_dgpq.envs import (
     PendulumDynamics,
     ReachAvoidEnv,
 )
-from spt_dgpq.evaluation import EvaluationResult, evaluate
 from spt_dgpq.learner import (
     SPTDGPQ,
     DGPQConfig,
@@ -29,7 +37,9 @@ from spt_dgpq.learner import (
     SparseOnlineGP,
 )
 from spt_dgpq.rewards import DistanceReward, PhiReward, Reward, SPTReward
-from spt_dgpq.sets import Ball, Box, StateSet, Union
+from spt_dgpq.sets import Ball, Box, StateSet
+from spt_dgpq.sets import Union as SetUnion
+from spt_dgpq.sets import Union as Union  # importable, not in __all__ (typing.Union)
 from spt_dgpq.tasks import ReachAvoidTask
 
 __all__ = [
@@ -56,9 +66,9 @@ __all__ = [
     "Reward",
     "SPTReward",
     "SaveFileError",
+    "SetUnion",
     "SparseOnlineGP",
     "StateSet",
-    "Union",
     "__version__",
     "eps_rec",
     "evaluate",

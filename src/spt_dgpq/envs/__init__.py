@@ -3,11 +3,15 @@
 Registered ids (namespace ``spt_dgpq``): ``spt_dgpq/DCMotor-v0``,
 ``spt_dgpq/AircraftPitch-v0``, ``spt_dgpq/InvertedPendulum-v0``. The horizon is handled by
 the environment itself (``truncated`` at ``T``), so no ``TimeLimit`` wrapper is added.
+
+Modules: :mod:`~spt_dgpq.envs.dynamics` (the step-function protocol, exact-ZOH linear systems,
+the pendulum), :mod:`~spt_dgpq.envs.reach_avoid` (the generic env),
+:mod:`~spt_dgpq.envs.benchmarks` (the paper's three benchmarks),
+:mod:`~spt_dgpq.envs.registration` (their ids) and :mod:`~spt_dgpq.envs.factory`
+(:func:`make_env`, :func:`env_settings`).
 """
 
 from __future__ import annotations
-
-import gymnasium as gym
 
 from spt_dgpq.envs.benchmarks import (
     AircraftPitchEnv,
@@ -18,10 +22,14 @@ from spt_dgpq.envs.benchmarks import (
     dc_motor_system,
 )
 from spt_dgpq.envs.dynamics import Dynamics, LinearSystem, PendulumDynamics
+from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS, env_settings, make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.envs.registration import BENCHMARK_IDS, register_benchmarks
 
 __all__ = [
     "BENCHMARK_IDS",
+    "DEFAULT_ENV",
+    "REWARDS",
     "AircraftPitchEnv",
     "DCMotorEnv",
     "Dynamics",
@@ -32,27 +40,9 @@ __all__ = [
     "ReachAvoidEnv",
     "aircraft_pitch_system",
     "dc_motor_system",
+    "env_settings",
+    "make_env",
     "register_benchmarks",
 ]
-
-BENCHMARK_IDS: tuple[str, ...] = (
-    "spt_dgpq/DCMotor-v0",
-    "spt_dgpq/AircraftPitch-v0",
-    "spt_dgpq/InvertedPendulum-v0",
-)
-
-_ENTRY_POINTS = {
-    "spt_dgpq/DCMotor-v0": "spt_dgpq.envs.benchmarks:DCMotorEnv",
-    "spt_dgpq/AircraftPitch-v0": "spt_dgpq.envs.benchmarks:AircraftPitchEnv",
-    "spt_dgpq/InvertedPendulum-v0": "spt_dgpq.envs.benchmarks:InvertedPendulumEnv",
-}
-
-
-def register_benchmarks() -> None:
-    """Register the three benchmark ids (idempotent)."""
-    for env_id, entry in _ENTRY_POINTS.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry)
-
 
 register_benchmarks()

@@ -1,0 +1,7 @@
+"""Analysis of policies and tasks: evaluation metrics, rollouts, figures and the exact oracle.
+
+Modules: :mod:`~spt_dgpq.analysis.evaluation` (the paper's four metrics),
+:mod:`~spt_dgpq.analysis.rollouts` (a random policy and full-horizon greedy rollouts),
+:mod:`~spt_dgpq.analysis.plots` (learning curves and trajectories) and
+:mod:`~spt_dgpq.analysis.oracle` (exact minimum reach times).
+"""

@@ -1,0 +1,128 @@
+"""``spt-dgpq bound`` (the paper's PAC bounds) and ``spt-dgpq envs`` (the registered envs)."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import click
+import gymnasium as gym
+
+from spt_dgpq._errors import ConfigError
+from spt_dgpq._pool import one_line
+from spt_dgpq.bounds import eps_rec_report, r_max_lower_bound, r_max_monotonicity_bound
+from spt_dgpq.cli._app import main
+from spt_dgpq.cli._format import settings_lines
+from spt_dgpq.envs.factory import env_settings, make_env
+from spt_dgpq.envs.registration import BENCHMARK_IDS
+
+__all__ = ["bound", "envs"]
+
+
+@main.command(short_help="The Eq. 8 and Lemma 1 bounds on r_max and eps_rec (Eq. 12).")
+@click.option(
+    "--eps",
+    type=click.FloatRange(min=0.0),
+    default=0.1,
+    show_default=True,
+    help="PAC value error (reward units).",
+)
+@click.option("--gamma", type=float, default=0.95, show_default=True, help="Discount factor.")
+@click.option("--horizon", "-T", type=int, default=100, show_default=True, help="T (steps).")
+@click.option(
+    "--d-max", type=float, default=10.0, show_default=True, help="Largest distance to target."
+)
+@click.option(
+    "--r-max", type=float, default=None, help="Terminal reward; enables eps_rec (Eq. 12)."
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the numbers as JSON.")
+def bound(
+    eps: float, gamma: float, horizon: int, d_max: float, r_max: float | None, as_json: bool
+) -> None:
+    """The paper's PAC bounds: Eq. 8, the Lemma 1 bound and eps_rec (Eq. 12).
+
+    Defaults are the paper's worked example (section V-A).
+    """
+    lower = r_max_lower_bound(d_max, gamma, horizon)
+    mono = r_max_monotonicity_bound(d_max, gamma, horizon)
+    out: dict[str, Any] = {
+        "eps": eps,
+        "gamma": gamma,
+        "horizon": horizon,
+        "d_max": d_max,
+        "r_max": r_max,
+        "r_max_lower_bound": lower,
+        "r_max_monotonicity_bound": mono,
+    }
+    report = None if r_max is None else eps_rec_report(eps, gamma, horizon, d_max, r_max)
+    if report is not None:
+        out.update(
+            {
+                "eps_rec": None if report.vacuous else report.eps_rec,
+                "vacuous": report.vacuous,
+                "reason": report.reason,
+            }
+        )
+    if as_json:
+        finite = {
+            k: (None if isinstance(v, float) and math.isinf(v) else v) for k, v in out.items()
+        }
+        click.echo(json.dumps(finite, indent=2))
+        return
+
+    def big(x: float) -> str:
+        return "inf" if math.isinf(x) else (f"{x:.1f}" if abs(x) < 1e12 else f"{x:.6g}")
+
+    click.echo(f"gamma = {gamma:g}, T = {horizon}, d_max = {d_max:g}, eps = {eps:g}")
+    click.echo(f"Eq. 8 lower bound on r_max:       r_max >= {big(lower)}")
+    click.echo(
+        f"Lemma 1 monotonicity bound:       r_max >= {big(mono)} "
+        "(earlier reaching is never worth less)"
+    )
+    if report is None:
+        click.echo("eps_rec (Lemma 2, Eq. 12):        pass --r-max to evaluate it")
+        return
+    if report.vacuous:
+        click.echo(f"eps_rec (Lemma 2, Eq. 12):        vacuous (inf) at r_max = {r_max:g}")
+        click.echo(f"  reason: {report.reason}")
+        return
+    click.echo(
+        f"eps_rec (Lemma 2, Eq. 12):        {report.eps_rec:.2f} steps "
+        f"({report.eps_rec:.6g}) at r_max = {r_max:g}"
+    )
+    assert r_max is not None
+    if report.eps_rec >= horizon:
+        click.echo(f"  note: eps_rec >= T = {horizon}, so the bound says nothing")
+    if r_max < lower:
+        click.echo(f"  note: r_max = {r_max:g} is below the Eq. 8 bound {big(lower)}")
+    if r_max < mono:
+        click.echo(
+            f"  note: r_max = {r_max:g} is below the Lemma 1 bound {big(mono)}: the "
+            "value-optimal policy need not be time-optimal"
+        )
+
+
+@main.command()
+@click.option("--json", "as_json", is_flag=True, help="Print the settings as JSON.")
+def envs(as_json: bool) -> None:
+    """List the registered benchmark ids with their default settings."""
+    ids = list(BENCHMARK_IDS)
+    ids += sorted(k for k in gym.registry if k.startswith("spt_dgpq/") and k not in ids)
+    table: dict[str, Any] = {}
+    for env_id in ids:
+        try:
+            env = make_env(env_id)
+        except ConfigError as exc:
+            if env_id in BENCHMARK_IDS:
+                raise
+            click.echo(f"note: skipping {env_id} ({one_line(exc)})", err=True)
+            continue
+        table[env_id] = env_settings(env)
+        env.close()
+    if as_json:
+        click.echo(json.dumps(table, indent=2))
+        return
+    for env_id, s in table.items():
+        for line in settings_lines(env_id, s):
+            click.echo(line)

@@ -1,0 +1,264 @@
+"""``spt-dgpq train`` (and ``--resume``) and ``spt-dgpq evaluate``."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import click
+from click.core import ParameterSource
+
+from spt_dgpq._errors import ConfigError
+from spt_dgpq._io import atomic_write_json
+from spt_dgpq.analysis.evaluation import evaluate
+from spt_dgpq.cli._app import main, parse_env_kwargs, parse_overrides
+from spt_dgpq.cli._format import metric_lines, train_summary_lines
+from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS, make_env
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.pipeline.config import ExperimentConfig
+from spt_dgpq.pipeline.experiment import (
+    check_same_experiment,
+    config_from_record,
+    is_finished,
+    resume_experiment,
+    run_experiment,
+)
+from spt_dgpq.pipeline.lock import writer_lock
+from spt_dgpq.pipeline.rundir import (
+    EPISODES_FILE,
+    EVAL_DIR,
+    EVAL_SEED_OFFSET,
+    METRICS_FILE,
+    MODEL_FILE,
+    claim_dir,
+    clear_run_files,
+    eval_seed,
+    held_out_starts,
+    make_run_dir,
+    read_run_config,
+)
+
+__all__ = ["evaluate_cmd", "train"]
+
+_FIXED_BY_RUN = (
+    ("env_id", "--env"),
+    ("seed", "--seed"),
+    ("out", "--out"),
+    ("reward", "--reward"),
+    ("settings", "--set"),
+    ("env_kwargs", "--env-kwargs"),
+    ("log_interval", "--log-interval"),
+    ("overwrite", "--overwrite"),
+)
+
+
+def _explicit(name: str) -> bool:
+    source = click.get_current_context().get_parameter_source(name)
+    return source not in (ParameterSource.DEFAULT, None)
+
+
+def _resume(run_dir: Path, steps: int, checkpoint_every: int | None, show: bool) -> None:
+    for name, flag in _FIXED_BY_RUN:
+        if _explicit(name):
+            raise ConfigError(
+                f"{flag}: cannot be combined with --resume (the run's config.json fixes it); "
+                "drop the option or start a new run"
+            )
+    metrics, message = resume_experiment(
+        run_dir, steps if _explicit("steps") else None, checkpoint_every, show
+    )
+    click.echo(message)
+    if metrics is not None:
+        for line in train_summary_lines(metrics, run_dir):
+            click.echo(line)
+
+
+def _prepare_out(cfg: ExperimentConfig, out: Path | None, overwrite: bool) -> Path:
+    """The run directory: claimed as ours; another run there needs ``--overwrite``."""
+    run_dir = make_run_dir(out, cfg.env_id, cfg.algo, cfg.reward, cfg.seed)
+    with writer_lock(run_dir, "spt-dgpq train"):
+        if overwrite:
+            clear_run_files(run_dir)
+        else:
+            hint = "pass --overwrite to replace it, or another --out"
+            check_same_experiment(run_dir, cfg, "--out", hint)
+    return run_dir
+
+
+@main.command()
+@click.option("--env", "env_id", default=DEFAULT_ENV, show_default=True, help="Env id.")
+@click.option(
+    "--steps",
+    type=click.IntRange(min=0),
+    default=40_000,
+    show_default=True,
+    help="Environment steps.",
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Run directory [default: runs/<env>__spt-dgpq__<reward>__seed<k>__<time>]; must be "
+    "new, empty or one of ours.",
+)
+@click.option("--reward", type=click.Choice(REWARDS), default="spt", show_default=True)
+@click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a learner setting (a DGPQConfig field; VALUE is JSON or a string). "
+    "With the spt reward, gamma also sets the reward's gamma (Eq. 8 must use the same).",
+)
+@click.option("--env-kwargs", metavar="JSON", default=None, help="JSON object for gym.make.")
+@click.option(
+    "--progress/--no-progress",
+    default=None,
+    help="Progress bar [default: when stderr is a terminal].",
+)
+@click.option(
+    "--log-interval",
+    type=click.IntRange(min=1),
+    default=1000,
+    show_default=True,
+    help="Steps between progress.csv rows.",
+)
+@click.option(
+    "--checkpoint-every",
+    type=click.IntRange(min=1),
+    default=None,
+    metavar="N",
+    help="Write RUN_DIR/checkpoint.zip (atomically) at the first episode end after every N "
+    "steps, so that --resume can continue the run.",
+)
+@click.option(
+    "--resume",
+    "resume_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    metavar="RUN_DIR",
+    help="Continue an interrupted run from RUN_DIR/checkpoint.zip to its total steps (the "
+    "settings come from RUN_DIR/config.json; --steps may raise the total). The result equals "
+    "the uninterrupted run's.",
+)
+@click.option(
+    "--overwrite",
+    is_flag=True,
+    help="Replace another run of ours in --out (its run files are removed first).",
+)
+def train(
+    env_id: str,
+    steps: int,
+    seed: int,
+    out: Path | None,
+    reward: str,
+    settings: tuple[str, ...],
+    env_kwargs: str | None,
+    progress: bool | None,
+    log_interval: int,
+    checkpoint_every: int | None = None,
+    resume_dir: Path | None = None,
+    overwrite: bool = False,
+) -> None:
+    """Train SPT-DGPQ and write a run directory.
+
+    The directory gets model.zip, config.json, versions.json, progress.csv, train_stats.json
+    and metrics.json (and checkpoint.zip with --checkpoint-every). Training the same settings
+    into a finished run directory does nothing.
+    """
+    show = sys.stderr.isatty() if progress is None else progress
+    if resume_dir is not None:
+        _resume(resume_dir, steps, checkpoint_every, show)
+        return
+    cfg = ExperimentConfig(
+        env_id=env_id,
+        reward=reward,
+        env_kwargs=parse_env_kwargs(env_kwargs),
+        learner=parse_overrides(settings),
+        seed=seed,
+        steps=steps,
+        log_interval=log_interval,
+        checkpoint_every=checkpoint_every,
+    )
+    cfg.validate()  # before any directory is made
+    run_dir = _prepare_out(cfg, out, overwrite)
+    if is_finished(run_dir, cfg, evaluated=False):
+        click.echo(f"{run_dir} already holds this finished run; nothing to do")
+        return
+    metrics = run_experiment(
+        cfg, run_dir, evaluate_policy=False, command="train", progress_bar=show, dir_field="--out"
+    )
+    for line in train_summary_lines(metrics, run_dir):
+        click.echo(line)
+
+
+@main.command("evaluate")
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.option("--episodes", type=click.IntRange(min=1), default=1000, show_default=True)
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=None,
+    help=f"Evaluation seed [default: {EVAL_SEED_OFFSET:_} + the training seed, disjoint "
+    "from training seeds].",
+)
+@click.option(
+    "--stability/--no-stability",
+    default=None,
+    help="Also measure the stable rate [default: only for the inverted pendulum].",
+)
+@click.option(
+    "--deploy",
+    type=click.Choice(["lower", "optimistic"]),
+    default=None,
+    help="Policy to evaluate: the lower envelope of demonstrated returns or the optimistic "
+    "DGPQ table (the paper's output) [default: the model's setting].",
+)
+def evaluate_cmd(
+    run_dir: Path, episodes: int, seed: int | None, stability: bool | None, deploy: str | None
+) -> None:
+    """Evaluate the model of RUN_DIR (written by `spt-dgpq train`).
+
+    Writes RUN_DIR/eval/metrics.json and RUN_DIR/eval/episodes.csv (with --deploy,
+    RUN_DIR/eval-<deploy>/). The held-out starts are those of the run's own evaluation.
+    """
+    cfg = config_from_record(read_run_config(run_dir))
+    seed = eval_seed(cfg.seed) if seed is None else seed
+    model_path = run_dir / MODEL_FILE
+    if not model_path.is_file():
+        raise ConfigError(
+            f"RUN_DIR: no {MODEL_FILE} in {run_dir}; the training did not finish, re-run it"
+        )
+    claim_dir(run_dir, "RUN_DIR")
+    env = make_env(cfg.env_id, cfg.reward, cfg.resolved_env_kwargs)
+    try:
+        agent = SPTDGPQ.load(model_path, env=env)
+        out_dir = run_dir / EVAL_DIR
+        if deploy is not None:
+            agent.config = replace(agent.config, deploy=deploy)  # type: ignore[arg-type]
+            out_dir = run_dir / f"{EVAL_DIR}-{deploy}"
+        inner = env.unwrapped
+        assert isinstance(inner, ReachAvoidEnv)
+        starts = held_out_starts(inner.task, seed, episodes)
+        with writer_lock(run_dir, "spt-dgpq evaluate", "RUN_DIR"):
+            res = evaluate(agent, env, seed=seed, stability=stability, starts=starts)
+            metrics = res.summary()
+            metrics.update(
+                {
+                    "env_id": cfg.env_id,
+                    "seed": seed,
+                    "model": str(model_path),
+                    "deploy": agent.config.deploy,
+                }
+            )
+            atomic_write_json(out_dir / METRICS_FILE, metrics)
+            res.save_records(out_dir / EPISODES_FILE)
+    finally:
+        env.close()
+    click.echo(f"evaluated {model_path} on {cfg.env_id}: {res.n_episodes} episodes, seed {seed}")
+    for line in metric_lines(res):
+        click.echo(line)
+    click.echo(f"wrote {out_dir / METRICS_FILE} and {out_dir / EPISODES_FILE}")

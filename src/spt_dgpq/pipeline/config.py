@@ -1,0 +1,242 @@
+"""What one run depends on: :class:`ExperimentConfig`, its hash and its directory name.
+
+Config is data: a frozen dataclass validated at construction (one-line
+:class:`~spt_dgpq.ConfigError` messages naming the field), serialised as plain JSON.
+:func:`config_hash` identifies a run across resumes and processes; fields added after 0.1.0
+(``algo``, ``curve_every``, ``curve_episodes``, ``curve_seed``, ``trajectories``,
+``stability``) enter the
+hash only when they differ from their defaults, so the hashes (and the run names) of 0.1.0
+configs are unchanged.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from spt_dgpq._checks import check_json, integer, optional_integer, plain_json
+from spt_dgpq._errors import ConfigError
+from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS, make_env
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.config import DGPQConfig
+from spt_dgpq.pipeline.rundir import curve_seed, eval_seed
+
+__all__ = ["ALGOS", "ExperimentConfig", "as_config", "config_hash", "hash_fields", "run_name"]
+
+#: Learners a run can train: SPT-DGPQ (:class:`~spt_dgpq.learner.agent.SPTDGPQ`) or the SB3
+#: DQN peer (:mod:`spt_dgpq.learner.peers`, needs the ``[peers]`` extra).
+ALGOS = ("spt-dgpq", "dqn")
+
+# fields added after 0.1.0 and their defaults (left out of the hash while at the default)
+_LATER_FIELDS: dict[str, Any] = {
+    "algo": "spt-dgpq",
+    "curve_every": 0,
+    "curve_episodes": 20,
+    "curve_seed": None,
+    "trajectories": 0,
+    "stability": None,
+}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything that determines one experiment (validated at construction).
+
+    Attributes:
+        env_id: A registered reach-avoid env id (``spt-dgpq envs`` lists them).
+        reward: ``"spt"``, ``"phi"`` or ``"distance"``.
+        env_kwargs: Further ``gymnasium.make`` arguments (not ``reward``). With the SPT reward
+            and a ``gamma`` learner override, ``reward_kwargs.gamma`` defaults to it (as
+            ``spt-dgpq train`` does), so Eq. 8 uses the learner's discount.
+        learner: Learner settings: :class:`~spt_dgpq.learner.config.DGPQConfig` overrides for
+            ``algo="spt-dgpq"`` (unset fields take the per-benchmark default, then the
+            DGPQConfig default), DQN hyperparameter overrides for ``algo="dqn"``.
+        seed: Training seed (learner generator and the env's first reset), ``>= 0``.
+        steps: Training steps, ``>= 0``.
+        eval_episodes: Held-out evaluation episodes, ``>= 1``.
+        eval_seed: Evaluation seed; ``None`` = ``1_000_000 + seed`` (disjoint from training).
+        checkpoint_every: Checkpoint interval in steps (``None``: no checkpoints, a killed run
+            is redone from the start; with it, from the last checkpoint). SPT-DGPQ only.
+        log_interval: Steps between ``progress.csv`` rows.
+        algo: ``"spt-dgpq"`` or ``"dqn"`` (:data:`ALGOS`).
+        curve_every: Steps between learning-curve checkpoints (the greedy policy is evaluated
+            on ``curve_episodes`` fixed starts at step 0, every ``curve_every`` steps and at
+            the end); 0: no curve.
+        curve_episodes: Starts per learning-curve checkpoint, ``>= 1``.
+        curve_seed: Seed of the learning-curve starts; ``None`` = ``2_000_000 + seed``.
+        trajectories: Full-horizon trajectories to record from the first held-out starts.
+        stability: Also measure the stable rate; ``None``: only for the inverted pendulum.
+
+    Raises:
+        ConfigError: One line naming the field (wrong type, out of range, NaN/inf, unknown
+            learner key, ``reward`` in ``env_kwargs``).
+    """
+
+    env_id: str = DEFAULT_ENV
+    reward: str = "spt"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    learner: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    steps: int = 2000
+    eval_episodes: int = 100
+    eval_seed: int | None = None
+    checkpoint_every: int | None = None
+    log_interval: int = 1000
+    algo: str = "spt-dgpq"
+    curve_every: int = 0
+    curve_episodes: int = 20
+    curve_seed: int | None = None
+    trajectories: int = 0
+    stability: bool | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.env_id, str) or not self.env_id.strip():
+            raise ConfigError(f"env_id: must be a registered env id (got {self.env_id!r})")
+        if self.reward not in REWARDS:
+            raise ConfigError(f"reward: must be one of {list(REWARDS)} (got {self.reward!r})")
+        if self.algo not in ALGOS:
+            raise ConfigError(f"algo: must be one of {list(ALGOS)} (got {self.algo!r})")
+        for name in ("env_kwargs", "learner"):
+            value = getattr(self, name)
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{name}: must be a table/dict (got {type(value).__name__})")
+            check_json(value, name)
+            object.__setattr__(self, name, plain_json(value))
+        if "reward" in self.env_kwargs:
+            raise ConfigError("env_kwargs: 'reward' is chosen with the reward field")
+        if self.algo == "spt-dgpq":
+            allowed = sorted(f.name for f in fields(DGPQConfig))
+            unknown = sorted(set(self.learner) - set(allowed))
+            if unknown:
+                raise ConfigError(
+                    f"learner: unknown settings {unknown}; allowed: {', '.join(allowed)}"
+                )
+        elif self.checkpoint_every is not None:
+            raise ConfigError("checkpoint_every: only supported for algo 'spt-dgpq'")
+        self._check_numbers()
+
+    def _check_numbers(self) -> None:
+        integer(self.seed, "seed", 0)
+        integer(self.steps, "steps", 0)
+        integer(self.eval_episodes, "eval_episodes", 1)
+        optional_integer(self.eval_seed, "eval_seed", 0)
+        optional_integer(self.checkpoint_every, "checkpoint_every", 1)
+        integer(self.log_interval, "log_interval", 1)
+        integer(self.curve_every, "curve_every", 0)
+        integer(self.curve_episodes, "curve_episodes", 1)
+        optional_integer(self.curve_seed, "curve_seed", 0)
+        integer(self.trajectories, "trajectories", 0)
+        if self.stability is not None and not isinstance(self.stability, bool):
+            raise ConfigError(f"stability: must be true, false or null (got {self.stability!r})")
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def resolved_eval_seed(self) -> int:
+        """``eval_seed``, or ``1_000_000 + seed`` when unset (:func:`~.rundir.eval_seed`)."""
+        return self.eval_seed if self.eval_seed is not None else eval_seed(self.seed)
+
+    @property
+    def resolved_curve_seed(self) -> int:
+        """``curve_seed``, or ``2_000_000 + seed`` when unset (:func:`~.rundir.curve_seed`)."""
+        return self.curve_seed if self.curve_seed is not None else curve_seed(self.seed)
+
+    @property
+    def resolved_env_kwargs(self) -> dict[str, Any]:
+        """``env_kwargs`` with the SPT reward's ``gamma`` tied to the learner's (if set)."""
+        kwargs: dict[str, Any] = json.loads(json.dumps(self.env_kwargs))
+        if self.reward == "spt" and self.algo == "spt-dgpq" and "gamma" in self.learner:
+            rk = kwargs.get("reward_kwargs")
+            if rk is None or isinstance(rk, dict):
+                rk = dict(rk or {})
+                rk.setdefault("gamma", self.learner["gamma"])
+                kwargs["reward_kwargs"] = rk
+        return kwargs
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a JSON-serialisable dict (inverse of :meth:`from_dict`)."""
+        out: dict[str, Any] = plain_json(asdict(self))
+        return out
+
+    @classmethod
+    def from_dict(cls, spec: Mapping[str, Any]) -> ExperimentConfig:
+        """Build from a mapping, rejecting unknown keys.
+
+        Raises:
+            ConfigError: Not a mapping, unknown keys, or invalid values (named).
+        """
+        if not isinstance(spec, Mapping):
+            raise ConfigError(f"config: must be a table/dict (got {type(spec).__name__})")
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(str(k) for k in set(spec) - set(known))
+        if unknown:
+            raise ConfigError(f"config: unknown keys {unknown}; allowed: {', '.join(known)}")
+        return cls(**{str(k): v for k, v in spec.items()})
+
+    def build(self) -> tuple[Any, Any]:
+        """Make the env and an untrained SPT-DGPQ agent (full validation of both settings).
+
+        Returns:
+            ``(env, agent)``; ``agent`` is ``None`` for ``algo="dqn"`` (its hyperparameters
+            are checked by :func:`~spt_dgpq.learner.peers.resolve_dqn_hyperparams`).
+
+        Raises:
+            ConfigError: Unknown env, bad env kwargs or learner settings (named).
+        """
+        if self.algo == "spt-dgpq" and "gamma" in self.learner:
+            try:  # checked first: the SPT reward's gamma is tied to it
+                DGPQConfig(gamma=self.learner["gamma"])
+            except ConfigError as exc:
+                raise ConfigError(f"learner.{exc}") from None
+        env = make_env(self.env_id, self.reward, self.resolved_env_kwargs)
+        if self.algo == "dqn":
+            return env, None
+        try:
+            agent = SPTDGPQ(env, seed=self.seed, **self.learner)
+        except ConfigError as exc:
+            env.close()
+            raise ConfigError(f"learner.{exc}") from None
+        except (TypeError, ValueError) as exc:
+            env.close()
+            raise ConfigError(f"learner: invalid setting ({exc})") from None
+        return env, agent
+
+    def validate(self) -> None:
+        """Check that the env can be made and the learner built (then discard both).
+
+        Raises:
+            ConfigError: As :meth:`build`.
+        """
+        env, _ = self.build()
+        env.close()
+
+
+def as_config(config: ExperimentConfig | Mapping[str, Any]) -> ExperimentConfig:
+    """``config`` itself, or :meth:`ExperimentConfig.from_dict` of a mapping."""
+    if isinstance(config, ExperimentConfig):
+        return config
+    return ExperimentConfig.from_dict(config)
+
+
+def hash_fields(config: ExperimentConfig | Mapping[str, Any]) -> dict[str, Any]:
+    """The fields that identify a run (later fields only when not at their defaults)."""
+    d = as_config(config).to_dict()
+    for key, default in _LATER_FIELDS.items():
+        if d.get(key) == default:
+            d.pop(key, None)
+    return d
+
+
+def config_hash(config: ExperimentConfig | Mapping[str, Any]) -> str:
+    """SHA-256 (hex) of the canonical JSON of the config; identifies a run across resumes."""
+    text = json.dumps(hash_fields(config), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def run_name(config: ExperimentConfig | Mapping[str, Any]) -> str:
+    """A readable, unique directory name: ``<env>__<reward>__seed<k>__<hash[:12]>``."""
+    cfg = as_config(config)
+    env = cfg.env_id.split("/")[-1].replace("\\", "_").strip(". ") or "env"
+    return f"{env}__{cfg.reward}__seed{cfg.seed}__{config_hash(cfg)[:12]}"

@@ -1,0 +1,635 @@
+"""One experiment = train one learner on one env with one seed, then evaluate: a pure function.
+
+:func:`run_experiment` is the single run path of the project: ``spt-dgpq train`` (and
+``--resume``), ``sweep``, ``reproduce`` and ``case-study`` all call it. It maps an
+:class:`~spt_dgpq.pipeline.config.ExperimentConfig` to its metrics and writes its own run
+directory (the schema of :mod:`spt_dgpq.pipeline.rundir`), every file atomically.
+
+A run directory whose ``metrics.json`` carries the config's hash is *finished*: calling
+:func:`run_experiment` on it again returns the stored metrics without redoing anything. An
+unfinished one (a crash or a kill) is redone, continuing from ``checkpoint.zip`` when there is
+one; the checkpoint contract of :meth:`~spt_dgpq.learner.agent.SPTDGPQ.learn` makes the result
+identical to an uninterrupted run.
+
+Everything except ``metrics["run_info"]`` and the wall-clock fields of ``train_stats.json``
+and ``progress.csv`` is a deterministic function of the config: the same config gives
+bit-identical model arrays, ``episodes.csv`` and metrics in any process, on any backend.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from spt_dgpq._checks import FloatArray
+from spt_dgpq._errors import ConfigError, SaveFileError
+from spt_dgpq._io import atomic_write_json, atomic_write_text
+from spt_dgpq._version import __version__
+from spt_dgpq.analysis.evaluation import EvaluationResult, Policy, evaluate
+from spt_dgpq.analysis.rollouts import rollout_trajectories
+from spt_dgpq.envs.factory import env_settings, make_env
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.peers import resolve_dqn_hyperparams, train_dqn
+from spt_dgpq.pipeline.config import ExperimentConfig, as_config, config_hash, hash_fields
+from spt_dgpq.pipeline.lock import writer_lock
+from spt_dgpq.pipeline.rundir import (
+    CHECKPOINT_FILE,
+    CONFIG_FILE,
+    CURVE_FILE,
+    EPISODES_FILE,
+    METRICS_FILE,
+    MODEL_FILE,
+    PROGRESS_FILE,
+    STATS_FILE,
+    TRAJECTORIES_FILE,
+    held_out_starts,
+    make_run_dir,
+    package_versions,
+    read_json_object,
+    read_metrics,
+    read_run_config,
+    trim_progress,
+    write_run_metadata,
+)
+
+__all__ = [
+    "EPISODES_FILE",
+    "METRICS_FILE",
+    "ExperimentConfig",
+    "check_same_experiment",
+    "config_from_record",
+    "config_hash",
+    "is_finished",
+    "read_metrics",
+    "resume_experiment",
+    "run_experiment",
+    "trim_progress",
+]
+
+_CURVE_COLUMNS = ("step", "success_rate", "collision_rate", "mean_reach_time", "stable_rate")
+
+
+def is_finished(
+    run_dir: str | os.PathLike[str],
+    config: ExperimentConfig | Mapping[str, Any],
+    evaluated: bool = True,
+) -> bool:
+    """Whether ``run_dir`` holds the finished run of ``config`` (metrics with its hash).
+
+    Args:
+        run_dir: The run directory.
+        config: The experiment.
+        evaluated: Also require the held-out evaluation (``episodes.csv``).
+    """
+    d = Path(run_dir)
+    metrics = read_metrics(d)
+    if metrics is None or metrics.get("config_hash") != config_hash(config):
+        return False
+    if evaluated and (metrics.get("eval") is None or not (d / EPISODES_FILE).is_file()):
+        return False
+    return (d / MODEL_FILE).is_file()
+
+
+def config_from_record(record: Mapping[str, Any], where: str = "RUN_DIR") -> ExperimentConfig:
+    """The :class:`ExperimentConfig` stored in a run directory's ``config.json``.
+
+    Reads the ``experiment`` entry, or for run directories of 0.1.0's ``spt-dgpq train`` the
+    top-level ``env_id``, ``reward``, ``env_kwargs``, ``seed``, ``steps``, ``overrides``,
+    ``log_interval`` and ``checkpoint_every`` keys.
+
+    Raises:
+        ConfigError: The record holds no valid experiment (naming ``where``).
+    """
+    hint = "it was not written by `spt-dgpq train`"
+    exp = record.get("experiment")
+    if isinstance(exp, Mapping):
+        try:
+            return ExperimentConfig.from_dict(exp)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: config.json holds an invalid experiment ({exc})") from None
+    legacy = {
+        "env_id": record.get("env_id"),
+        "reward": record.get("reward", "spt"),
+        "env_kwargs": record.get("env_kwargs") or {},
+        "learner": record.get("overrides") or {},
+        "seed": record.get("seed", 0),
+        "steps": record.get("steps"),
+        "log_interval": record.get("log_interval", 1000),
+        "checkpoint_every": record.get("checkpoint_every"),
+    }
+    try:
+        return ExperimentConfig.from_dict(legacy)
+    except ConfigError:
+        raise ConfigError(
+            f"{where}: config.json lacks valid env_id, reward, env_kwargs, seed, steps or "
+            f"overrides; {hint}"
+        ) from None
+
+
+def _difference(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:
+    """``key=old there, key=new here`` for the first differing field (nested in learner)."""
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key), new.get(key)
+        if a == b:
+            continue
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            for sub in sorted(set(a) | set(b)):
+                if a.get(sub) != b.get(sub):
+                    return f"{key}.{sub}={a.get(sub)!r} there, {sub}={b.get(sub)!r} here"
+        return f"{key}={a!r} there, {key}={b!r} here"
+    return "same settings, different hash"
+
+
+@dataclass
+class _Curve:
+    """Learning-curve checkpoints: greedy evaluation on fixed starts, timed apart."""
+
+    env: Any
+    starts: FloatArray
+    seed: int
+    path: Path
+    points: list[dict[str, Any]] = field(default_factory=list)
+    excluded_wall: float = 0.0
+    excluded_cpu: float = 0.0
+
+    def add(self, step: int, policy: Policy) -> None:
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = evaluate(policy, self.env, seed=self.seed, starts=self.starts)
+        self.points.append(
+            {
+                "step": int(step),
+                "success_rate": res.success_rate,
+                "collision_rate": res.collision_rate,
+                "mean_reach_time": res.mean_reach_time,
+                "stable_rate": res.stable_rate,
+            }
+        )
+        atomic_write_text(self.path, _curve_csv(self.points))
+        self.excluded_wall += time.perf_counter() - t0
+        self.excluded_cpu += time.process_time() - c0
+
+    def restore(self, upto: int) -> None:
+        """Reload the points up to step ``upto`` (resume from a checkpoint)."""
+        self.points = [p for p in _read_curve(self.path) if p["step"] <= upto]
+
+
+def _curve_csv(points: list[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(_CURVE_COLUMNS)
+    for p in points:
+        w.writerow(["" if p[c] is None else p[c] for c in _CURVE_COLUMNS])
+    return buf.getvalue()
+
+
+def _read_curve(path: Path) -> list[dict[str, Any]]:
+    try:
+        rows = list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return []
+    out = []
+    for r in rows:
+        try:
+            out.append(
+                {
+                    "step": int(r["step"]),
+                    **{c: None if r[c] == "" else float(r[c]) for c in _CURVE_COLUMNS[1:]},
+                }
+            )
+        except (KeyError, ValueError):
+            return []
+    return out
+
+
+@dataclass
+class _Trained:
+    """What training produced."""
+
+    policy: Policy
+    model_path: Path
+    learner: dict[str, Any]
+    train: dict[str, Any]
+    wall: float
+    cpu: float
+    resumed_from: int | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def _train_spt_dgpq(
+    cfg: ExperimentConfig,
+    env: Any,
+    agent: SPTDGPQ,
+    d: Path,
+    h: str,
+    record: dict[str, Any],
+    curve: _Curve | None,
+    progress_bar: bool,
+) -> _Trained:
+    resumed_from: int | None = None
+    ckpt = d / CHECKPOINT_FILE
+    if read_json_object(d / CONFIG_FILE) is not None and _stored_hash(d) == h and ckpt.is_file():
+        try:
+            loaded = SPTDGPQ.load_checkpoint(ckpt, env=env)
+        except SaveFileError:
+            loaded = None  # unusable checkpoint: redo from the start
+        if loaded is not None and loaded.num_timesteps <= cfg.steps:
+            agent = loaded
+            resumed_from = agent.num_timesteps
+    if resumed_from is None:
+        write_run_metadata(d, record)
+        ckpt.unlink(missing_ok=True)
+        (d / CURVE_FILE).unlink(missing_ok=True)
+    else:
+        trim_progress(d / PROGRESS_FILE, resumed_from)
+        if curve is not None:
+            curve.restore(resumed_from)
+    every = cfg.curve_every
+
+    def on_step(a: SPTDGPQ) -> None:
+        if curve is not None and a.num_timesteps % every == 0:
+            curve.add(a.num_timesteps, a)
+
+    if curve is not None and resumed_from is None:
+        curve.add(0, agent)
+    t0, c0 = time.perf_counter(), time.process_time()
+    agent.learn(
+        cfg.steps - (resumed_from or 0),
+        callback=on_step if curve is not None else None,
+        progress_bar=progress_bar,
+        log_dir=d,
+        log_interval=cfg.log_interval,
+        reset_num_timesteps=resumed_from is None,
+        checkpoint_every=cfg.checkpoint_every,
+        checkpoint_path=ckpt if cfg.checkpoint_every is not None else None,
+    )
+    wall = time.perf_counter() - t0 - (curve.excluded_wall if curve else 0.0)
+    cpu = time.process_time() - c0 - (curve.excluded_cpu if curve else 0.0)
+    model_path = agent.save(d / MODEL_FILE)
+    stats = agent.get_stats()
+    atomic_write_json(d / STATS_FILE, stats)
+    train = asdict(agent.stats)
+    train.pop("wall_time", None)
+    train.pop("recent_reach_times", None)
+    learner = {
+        "name": "SPTDGPQ",
+        "config": asdict(agent.config),
+        "resolved": agent.resolved_settings(),
+    }
+    extra = {
+        "table_size": int(agent.table.size),
+        "gp_basis_total": int(sum(g.n_basis for g in agent.gps)),
+    }
+    return _Trained(
+        agent, model_path, learner, train, max(wall, 0.0), max(cpu, 0.0), resumed_from, extra, stats
+    )
+
+
+def _train_dqn(
+    cfg: ExperimentConfig, env: Any, d: Path, record: dict[str, Any], curve: _Curve | None
+) -> _Trained:
+    write_run_metadata(d, record)
+    (d / CURVE_FILE).unlink(missing_ok=True)
+    peer = train_dqn(
+        env,
+        cfg.steps,
+        cfg.seed,
+        log_dir=d,
+        on_checkpoint=(lambda step, policy: curve.add(step, policy)) if curve else None,
+        checkpoint_every=cfg.curve_every,
+        hyperparams=dict(cfg.learner) or None,
+    )
+    model_path = peer.save(d / MODEL_FILE)
+    learner = {
+        "name": "stable_baselines3.DQN",
+        "hyperparams": peer.hyperparams,
+        "reward_scale": peer.reward_scale,
+        "obs_scale": peer.policy.obs_scale.tolist(),
+        "obs_offset": peer.policy.obs_offset.tolist(),
+    }
+    return _Trained(peer.policy, model_path, learner, {}, peer.train_time_s, peer.train_cpu_s)
+
+
+def _stored_hash(run_dir: Path) -> str | None:
+    data = read_json_object(run_dir / CONFIG_FILE)
+    h = data.get("config_hash") if data is not None else None
+    return h if isinstance(h, str) else None
+
+
+def _run_record(
+    cfg: ExperimentConfig, env: Any, agent: SPTDGPQ | None, h: str, command: str
+) -> dict[str, Any]:
+    learner: dict[str, Any]
+    if agent is not None:
+        learner = {
+            "name": "SPTDGPQ",
+            "config": asdict(agent.config),
+            "resolved": agent.resolved_settings(),
+        }
+    else:
+        hp = resolve_dqn_hyperparams(cfg.steps, dict(cfg.learner) or None)
+        learner = {"name": "stable_baselines3.DQN", "hyperparams": hp}
+    return {
+        "command": command,
+        "algo": cfg.algo,
+        "experiment": cfg.to_dict(),
+        "config_hash": h,
+        # the keys `spt-dgpq evaluate` / `spt-dgpq train --resume` of 0.1.0 read
+        "env_id": cfg.env_id,
+        "reward": cfg.reward,
+        "env_kwargs": cfg.resolved_env_kwargs,
+        "seed": cfg.seed,
+        "steps": cfg.steps,
+        "log_interval": cfg.log_interval,
+        "checkpoint_every": cfg.checkpoint_every,
+        "overrides": cfg.learner,
+        "eval_seed_default": cfg.resolved_eval_seed,
+        "learner": learner,
+        "env": env_settings(env),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "spt_dgpq_version": __version__,
+    }
+
+
+def _evaluate_run(
+    cfg: ExperimentConfig, trained: _Trained, d: Path
+) -> tuple[EvaluationResult, float]:
+    """Evaluate the saved policy on the held-out starts; write episodes and trajectories."""
+    t0 = time.perf_counter()
+    eval_env = make_env(cfg.env_id, cfg.reward, cfg.resolved_env_kwargs)
+    try:
+        inner = eval_env.unwrapped
+        assert isinstance(inner, ReachAvoidEnv)
+        starts = held_out_starts(inner.task, cfg.resolved_eval_seed, cfg.eval_episodes)
+        policy = trained.policy
+        if cfg.algo == "spt-dgpq":  # evaluate what was saved: the file is the product
+            policy = SPTDGPQ.load(trained.model_path, env=eval_env)
+        res = evaluate(
+            policy, eval_env, seed=cfg.resolved_eval_seed, stability=cfg.stability, starts=starts
+        )
+        res.save_records(d / EPISODES_FILE)
+        if cfg.trajectories > 0:
+            settings = env_settings(eval_env)
+            atomic_write_json(
+                d / TRAJECTORIES_FILE,
+                {
+                    "benchmark": cfg.env_id,
+                    "algo": cfg.algo,
+                    "reward": cfg.reward,
+                    "env_class": settings["class"],
+                    "horizon": settings["horizon"],
+                    "trajectories": rollout_trajectories(
+                        policy, eval_env, starts[: cfg.trajectories]
+                    ),
+                },
+            )
+    finally:
+        eval_env.close()
+    return res, time.perf_counter() - t0
+
+
+def _make_curve(cfg: ExperimentConfig, d: Path) -> _Curve | None:
+    if cfg.curve_every == 0:
+        return None
+    env = make_env(cfg.env_id, cfg.reward, cfg.resolved_env_kwargs)
+    inner = env.unwrapped
+    assert isinstance(inner, ReachAvoidEnv)
+    seed = cfg.resolved_curve_seed
+    return _Curve(env, held_out_starts(inner.task, seed, cfg.curve_episodes), seed, d / CURVE_FILE)
+
+
+def check_same_experiment(
+    run_dir: str | os.PathLike[str],
+    config: ExperimentConfig | Mapping[str, Any],
+    field_name: str = "run_dir",
+    hint: str = "use another directory",
+) -> None:
+    """Refuse a run directory that holds a different experiment.
+
+    Raises:
+        ConfigError: ``run_dir/config.json`` carries another config hash (the message names
+            the first differing setting).
+    """
+    d = Path(run_dir)
+    cfg = as_config(config)
+    h = config_hash(cfg)
+    stored_hash = _stored_hash(d)
+    if stored_hash is None or stored_hash == h:
+        return
+    try:
+        other = hash_fields(config_from_record(read_json_object(d / CONFIG_FILE) or {}))
+        why = _difference(other, hash_fields(cfg))
+    except ConfigError:
+        why = f"config hash {stored_hash[:12]} != {h[:12]}"
+    raise ConfigError(f"{field_name}: {d} holds a different experiment ({why}); {hint}")
+
+
+def _prepare_dir(
+    cfg: ExperimentConfig, run_dir: str | os.PathLike[str] | None, field_name: str
+) -> Path:
+    if run_dir is None:
+        d = make_run_dir(None, cfg.env_id, cfg.algo, cfg.reward, cfg.seed, field=field_name)
+    else:
+        d = make_run_dir(run_dir, cfg.env_id, field=field_name)
+    check_same_experiment(d, cfg, field_name)
+    return d
+
+
+def run_experiment(
+    config: ExperimentConfig | Mapping[str, Any],
+    run_dir: str | os.PathLike[str] | None = None,
+    *,
+    evaluate_policy: bool = True,
+    command: str = "experiment",
+    progress_bar: bool = False,
+    dir_field: str = "run_dir",
+) -> dict[str, Any]:
+    """Train, save and evaluate one config, writing its run directory; return the metrics.
+
+    Args:
+        config: An :class:`ExperimentConfig` or a mapping for :meth:`ExperimentConfig.from_dict`.
+        run_dir: The run directory; ``None`` names one under ``runs/`` automatically. A
+            finished run there (same config hash) is returned as is; an unfinished one of the
+            same config is continued from its checkpoint (or redone).
+        evaluate_policy: Evaluate on the held-out starts (``spt-dgpq train`` only trains).
+        command: The entry point, recorded in ``config.json``.
+        progress_bar: Show a tqdm bar while training (SPT-DGPQ).
+        dir_field: Name of the directory argument in error messages (``--out`` for the CLI).
+
+    Returns:
+        The contents of ``metrics.json``: ``config_hash``, ``config``, ``command``,
+        ``eval_seed``, ``eval`` (the :meth:`~spt_dgpq.analysis.evaluation.EvaluationResult.
+        summary`, ``None`` without evaluation), ``outcomes`` (episode count per outcome),
+        ``train`` (the training counters, without wall time; empty for DQN), ``table_size``
+        and ``gp_basis_total`` (SPT-DGPQ), ``learner`` (name and resolved settings),
+        ``curve`` (learning-curve points), ``versions`` and ``run_info`` (timings, worker pid,
+        ``resumed_from``, the checkpoint step continued from or ``None``, and
+        ``learner_stats``, the ``progress.csv`` counters with wall times: the only
+        non-deterministic part).
+
+    Raises:
+        ConfigError: Invalid config (named field), or ``run_dir`` holds a different
+            experiment.
+    """
+    cfg = as_config(config)
+    h = config_hash(cfg)
+    t0 = time.perf_counter()
+    d = _prepare_dir(cfg, run_dir, dir_field)
+    with writer_lock(d, f"spt-dgpq {command}", dir_field):
+        return _run_locked(cfg, d, h, t0, evaluate_policy, command, progress_bar)
+
+
+def _run_locked(
+    cfg: ExperimentConfig,
+    d: Path,
+    h: str,
+    t0: float,
+    evaluate_policy: bool,
+    command: str,
+    progress_bar: bool,
+) -> dict[str, Any]:
+    if is_finished(d, cfg, evaluated=evaluate_policy):
+        stored = read_metrics(d)
+        assert stored is not None
+        return stored
+    check_same_experiment(d, cfg)  # re-checked under the lock
+    env, agent = cfg.build()
+    curve = _make_curve(cfg, d)
+    try:
+        record = _run_record(cfg, env, agent, h, command)
+        if cfg.algo == "dqn":
+            trained = _train_dqn(cfg, env, d, record, curve)
+        else:
+            trained = _train_spt_dgpq(cfg, env, agent, d, h, record, curve, progress_bar)
+        if curve is not None and (not curve.points or curve.points[-1]["step"] != cfg.steps):
+            curve.add(cfg.steps, trained.policy)
+    finally:
+        env.close()
+        if curve is not None:
+            curve.env.close()
+    res, eval_s = (None, 0.0)
+    if evaluate_policy:
+        res, eval_s = _evaluate_run(cfg, trained, d)
+    metrics: dict[str, Any] = {
+        "config_hash": h,
+        "config": cfg.to_dict(),
+        "command": command,
+        "eval_seed": cfg.resolved_eval_seed,
+        "eval": None if res is None else res.summary(),
+        "outcomes": {}
+        if res is None
+        else dict(sorted(Counter(r.outcome for r in res.records).items())),
+        "train": trained.train,
+        **trained.extra,
+        "learner": trained.learner,
+        "curve": [] if curve is None else curve.points,
+        "versions": package_versions(),
+        "run_info": {
+            "train_s": round(trained.wall, 4),
+            "train_cpu_s": round(trained.cpu, 4),
+            "eval_s": round(eval_s, 4),
+            "total_s": round(time.perf_counter() - t0, 4),
+            "pid": os.getpid(),
+            "resumed_from": trained.resumed_from,
+            "learner_stats": trained.stats,
+        },
+    }
+    metrics = json.loads(json.dumps(metrics))  # what the file holds (tuples become lists)
+    atomic_write_json(d / METRICS_FILE, metrics)
+    return metrics
+
+
+def resume_experiment(
+    run_dir: str | os.PathLike[str],
+    steps: int | None = None,
+    checkpoint_every: int | None = None,
+    progress_bar: bool = False,
+) -> tuple[dict[str, Any] | None, str]:
+    """Continue an interrupted ``spt-dgpq train`` run to its (possibly raised) total.
+
+    Args:
+        run_dir: A run directory written by ``spt-dgpq train``.
+        steps: New total of training steps (``None``: the stored one).
+        checkpoint_every: New checkpoint interval (``None``: the stored one).
+        progress_bar: Show a tqdm bar while training.
+
+    Returns:
+        ``(metrics, message)``: the metrics of the finished run (``None`` if it was already
+        complete) and a one-line description of what was done.
+
+    Raises:
+        ConfigError: The directory holds no valid run, or its checkpoint is past ``steps``.
+    """
+    d = Path(run_dir)
+    stored = read_run_config(d)
+    cfg = config_from_record(stored)
+    changes: dict[str, Any] = {}
+    if steps is not None:
+        changes["steps"] = steps
+    if checkpoint_every is not None:
+        changes["checkpoint_every"] = checkpoint_every
+    new = replace(cfg, **changes)
+    model_path = d / MODEL_FILE
+    if model_path.is_file():
+        env = make_env(new.env_id, new.reward, new.resolved_env_kwargs)
+        try:
+            done = SPTDGPQ.load(model_path, env=env)
+        finally:
+            env.close()
+        if done.num_timesteps >= new.steps:
+            return (
+                None,
+                f"{d} is complete ({done.num_timesteps} of {new.steps} steps); nothing to do",
+            )
+    ckpt = d / CHECKPOINT_FILE
+    start = 0
+    if ckpt.is_file():
+        env = make_env(new.env_id, new.reward, new.resolved_env_kwargs)
+        try:
+            start = SPTDGPQ.load_checkpoint(ckpt, env=env).num_timesteps
+        finally:
+            env.close()
+        if start > new.steps:
+            raise ConfigError(
+                f"--steps: the checkpoint is at step {start}, beyond the requested total "
+                f"{new.steps}; pass a larger --steps"
+            )
+    if new != cfg:
+        # the run's identity moves to the new total: re-key config.json, keep the checkpoint
+        record = dict(stored)
+        record.update(
+            {
+                "experiment": new.to_dict(),
+                "config_hash": config_hash(new),
+                "steps": new.steps,
+                "checkpoint_every": new.checkpoint_every,
+            }
+        )
+        write_run_metadata(d, record)
+    elif _stored_hash(d) is None:  # a 0.1.0 train directory: adopt it
+        write_run_metadata(
+            d, {**stored, "experiment": new.to_dict(), "config_hash": config_hash(new)}
+        )
+    message = (
+        f"resuming {d} from the checkpoint at step {start} of {new.steps}"
+        if start
+        else f"no checkpoint in {d}; training from the start ({new.steps} steps)"
+    )
+    metrics = run_experiment(
+        new,
+        d,
+        evaluate_policy=False,
+        command="train",
+        progress_bar=progress_bar,
+        dir_field="RUN_DIR",
+    )
+    return metrics, message

@@ -1,0 +1,116 @@
+"""One writer per directory: the lock every writing entry point takes.
+
+``spt-dgpq train`` (and ``--resume``), :func:`~spt_dgpq.pipeline.experiment.run_experiment`,
+``sweep``, ``reproduce`` and ``case-study`` hold :func:`writer_lock` on the directory they
+write. The lock is a file (:data:`LOCK_FILE`) created with ``O_CREAT | O_EXCL`` that holds the
+owner's pid and command; a second writer finds it and stops with a one-line error naming the
+owner. A lock whose owner is dead (killed, crashed) is stale: it is detected (the pid no longer
+exists) and taken over. The lock is re-entrant within one process (a sweep that also runs
+experiments in-process does not lock itself out).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from spt_dgpq._errors import ConfigError
+
+__all__ = ["LOCK_FILE", "lock_owner", "pid_alive", "writer_lock"]
+
+#: Name of the lock file inside a locked directory.
+LOCK_FILE = ".spt-dgpq.lock"
+
+_HELD: dict[Path, int] = {}
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this pid exists (on this machine)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)  # signal 0: existence check only
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def lock_owner(directory: str | os.PathLike[str]) -> tuple[int, str] | None:
+    """``(pid, command)`` of the lock in ``directory``, or ``None`` when unlocked or unreadable.
+
+    Accepts the JSON lock written here and a bare pid (the lock format of 0.1.0's reproduce).
+    """
+    path = Path(directory) / LOCK_FILE
+    try:
+        text = path.read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    try:
+        data = json.loads(text or "0")
+    except json.JSONDecodeError:
+        return 0, "?"
+    if isinstance(data, int) and not isinstance(data, bool):
+        return data, "?"
+    if isinstance(data, dict) and isinstance(data.get("pid"), int):
+        return int(data["pid"]), str(data.get("command", "?"))
+    return 0, "?"
+
+
+def _try_create(lock: Path, command: str) -> bool:
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY | os.O_NOFOLLOW, 0o644)
+    except FileExistsError:
+        return False
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        json.dump({"pid": os.getpid(), "command": command}, fh)
+    return True
+
+
+@contextmanager
+def writer_lock(
+    directory: str | os.PathLike[str], command: str, field: str = "--out"
+) -> Iterator[None]:
+    """Hold the writer lock of ``directory`` for the duration of the block.
+
+    Args:
+        directory: An existing directory.
+        command: What is writing (``"spt-dgpq train"``), shown to a second writer.
+        field: The argument that named ``directory``, used in the error message.
+
+    Raises:
+        ConfigError: Another live process holds the lock.
+    """
+    d = Path(directory).resolve()
+    lock = d / LOCK_FILE
+    if d in _HELD:  # re-entrant within this process
+        _HELD[d] += 1
+        try:
+            yield
+        finally:
+            _HELD[d] -= 1
+        return
+    for _ in range(3):
+        if _try_create(lock, command):
+            break
+        owner = lock_owner(d)
+        pid, other = owner if owner is not None else (0, "?")
+        if pid != os.getpid() and pid_alive(pid):
+            what = f"`{other}`" if other != "?" else "process"
+            raise ConfigError(
+                f"{field}: another {what} (pid {pid}) is writing to {d}; wait for it or pass "
+                f"another {field}"
+            )
+        lock.unlink(missing_ok=True)  # stale: its owner is dead
+    else:  # pragma: no cover - lost a race three times
+        raise ConfigError(f"{field}: cannot lock {d}; is another process writing to it?")
+    _HELD[d] = 1
+    try:
+        yield
+    finally:
+        del _HELD[d]
+        lock.unlink(missing_ok=True)
