@@ -14,22 +14,21 @@ import pytest
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmarks)
 from spt_dgpq._errors import ConfigError
+from spt_dgpq.analysis.evaluation import evaluate
 from spt_dgpq.envs import BENCHMARK_IDS
-from spt_dgpq.evaluation import evaluate
 from spt_dgpq.learner import peers
 
 MOTOR, PITCH, PENDULUM = BENCHMARK_IDS
 
 
-def test_importing_the_learner_does_not_import_the_peer() -> None:
-    """torch and SB3 stay out of ``import spt_dgpq.learner`` (the peer is imported on demand)."""
+def test_importing_the_learner_does_not_import_the_extra() -> None:
+    """torch and SB3 stay out of ``import spt_dgpq.learner`` and of the peer module itself."""
     code = (
-        "import sys, spt_dgpq.learner; "
-        "print('spt_dgpq.learner.peers' in sys.modules, 'torch' in sys.modules, "
-        "'stable_baselines3' in sys.modules)"
+        "import sys, spt_dgpq.learner, spt_dgpq.learner.peers; "
+        "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "False", "False"]
+    assert out.stdout.split() == ["False", "False"]
 
 
 def test_missing_extra_is_a_one_line_config_error(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -109,7 +108,7 @@ def test_dqn_is_deterministic_for_a_seed() -> None:
 def test_dqn_through_the_reproduction_pipeline(tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("torch")
-    from spt_dgpq.reproduce import ReproduceConfig, make_run_specs, run_one
+    from spt_dgpq.pipeline.reproduce import ReproduceConfig, make_run_specs, run_one
 
     cfg = ReproduceConfig(
         benchmarks=("pendulum",),

@@ -201,7 +201,7 @@ class LipschitzQTable:
     def _sort_tail(self, a: int) -> None:
         """k-d sort the slots appended since the last sort (bucket-aligned).
 
-        So that their buckets are spatially compact too (consecutive states of a fast
+        This keeps their buckets spatially compact too (consecutive states of a fast
         trajectory are not).
         """
         lo = int(self._base[a]) + int(self._tail[a])
