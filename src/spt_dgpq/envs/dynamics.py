@@ -15,7 +15,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from spt_dgpq._errors import ConfigError
 
-__all__ = ["Dynamics", "LinearSystem", "PendulumDynamics", "as_control"]
+__all__ = [
+    "Dynamics",
+    "LinearSystem",
+    "MaxStepDynamics",
+    "PendulumDynamics",
+    "StepBoxDynamics",
+    "as_control",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -27,6 +34,33 @@ class Dynamics(Protocol):
     Implementations provide ``state_dim``, ``control_dim``, ``dt`` (seconds per step) and
     ``step`` for one state; ``step_batch`` maps ``(n, d)`` states and ``(n, m)`` controls to
     ``(n, d)`` next states (used by the oracle).
+
+    Optional step-bound declarations (not part of this protocol: a class without them is
+    still a ``Dynamics``). The exact oracle (:mod:`spt_dgpq.analysis.oracle`) turns them into
+    an admissible reach-time lower bound and then *proves* minimum reach times for the
+    system; without them its answers for a user system are upper bounds (``proved=False``)
+    unless the search is exhaustive. Both must be *sound* for every state and every control
+    of the action set, including the rounding of ``step`` (pad outward); the oracle
+    spot-checks them on sample states and rejects a violated declaration with a
+    :class:`~spt_dgpq.ConfigError`, but cannot verify them everywhere.
+
+    * ``max_step`` (attribute or property): ``(d,)`` non-negative numbers (``inf`` allowed)
+      with ``|step(x, u)[i] - x[i]| <= max_step[i]`` for all ``x`` and ``u``
+      (:class:`MaxStepDynamics`).
+    * ``max_step_norms`` (attribute or property): pairs ``(coordinates, bound)`` with
+      ``|step(x, u)[coordinates] - x[coordinates]|_2 <= bound``, e.g. ``[((0, 1), v * dt)]``
+      for a vehicle of speed ``v`` whose position is ``x[0:2]``. For a group of two
+      coordinates the oracle also bounds the length of a path around box obstacles (and,
+      for a 2-D state, ball obstacles) in that plane.
+    * ``step_box(low, high, u) -> (low2, high2)``: an interval enclosure of the step, batched
+      like ``step_batch``. For ``(n, d)`` arrays ``low <= high`` and ``(n, m)`` controls ``u``
+      (rows of the action set), it returns two ``(n, d)`` arrays with
+      ``low2[r] <= step(x, u[r]) <= high2[r]`` for every ``x`` in the box
+      ``[low[r], high[r]]`` (:class:`StepBoxDynamics`). A Lipschitz constant ``L`` of the step
+      in the max-norm gives one: ``step(c, u) +- (L * max(high - low) / 2 + pad)`` around
+      the box centre ``c``.
+
+    The oracle combines every declaration it finds (the largest of their bounds).
     """
 
     @property
@@ -50,6 +84,44 @@ class Dynamics(Protocol):
 
     def step_batch(self, x: FloatArray, u: FloatArray) -> FloatArray:
         """Vectorised step: ``(n, d)`` states, ``(n, m)`` controls -> ``(n, d)``."""
+        ...
+
+
+@runtime_checkable
+class MaxStepDynamics(Dynamics, Protocol):
+    """A :class:`Dynamics` declaring a per-coordinate bound on the change in one step.
+
+    ``|step(x, u)[i] - x[i]| <= max_step[i]`` for every state ``x`` and every control ``u`` of
+    the action set (``inf``: no bound for that coordinate). Optional; see :class:`Dynamics`.
+    """
+
+    @property
+    def max_step(self) -> ArrayLike:
+        """``(d,)`` non-negative bounds on ``|x' - x|`` per coordinate."""
+        ...
+
+
+@runtime_checkable
+class StepBoxDynamics(Dynamics, Protocol):
+    """A :class:`Dynamics` declaring an interval enclosure of its step.
+
+    Optional; see :class:`Dynamics`.
+    """
+
+    def step_box(
+        self, low: FloatArray, high: FloatArray, u: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Bounds ``(low2, high2)`` ``(n, d)`` of ``step(x, u[r])`` over the boxes ``[low, high]``.
+
+        Args:
+            low: ``(n, d)`` lower corners.
+            high: ``(n, d)`` upper corners (``>= low``).
+            u: ``(n, m)`` controls, each a row of the action set.
+
+        Returns:
+            ``(low2, high2)`` with ``low2[r] <= step(x, u[r]) <= high2[r]`` for every ``x`` in
+            ``[low[r], high[r]]``.
+        """
         ...
 
 

@@ -32,6 +32,7 @@ from spt_dgpq.analysis.oracle._common import (
     is_pendulum,
     target_members,
 )
+from spt_dgpq.analysis.oracle.declared import declared_bound
 from spt_dgpq.analysis.oracle.linear import ZonotopeBound
 from spt_dgpq.analysis.oracle.pendulum import PendulumBound
 from spt_dgpq.envs.dynamics import Dynamics, LinearSystem, PendulumDynamics
@@ -47,8 +48,10 @@ def make_bound(task: ReachAvoidTask, dyn: Dynamics, ctrl: FloatArray, horizon: i
     """The strongest available bound for the problem (cached: precomputation is O(T^2)).
 
     Linear systems get :class:`~spt_dgpq.analysis.oracle.linear.ZonotopeBound`, the
-    pendulum :class:`~spt_dgpq.analysis.oracle.pendulum.PendulumBound`; targets other than
-    balls, boxes and unions of them, and other dynamics, get no bound.
+    pendulum :class:`~spt_dgpq.analysis.oracle.pendulum.PendulumBound`, other systems the
+    bound of their declared ``step_box`` / ``max_step``
+    (:func:`~spt_dgpq.analysis.oracle.declared.declared_bound`); targets other than balls,
+    boxes and unions of them, and systems without a declaration, get no bound.
     """
     key: tuple[Any, ...] = (id(task), id(dyn), ctrl.tobytes(), ctrl.shape, horizon)
     if is_linear(dyn):
@@ -68,7 +71,7 @@ def make_bound(task: ReachAvoidTask, dyn: Dynamics, ctrl: FloatArray, horizon: i
         assert isinstance(dyn, PendulumDynamics)
         bound = PendulumBound(dyn, ctrl, members)
     else:
-        bound = NullBound()
+        bound = declared_bound(task, dyn, ctrl, members) or NullBound()
     if len(_BOUND_CACHE) >= _BOUND_CACHE_SIZE:
         _BOUND_CACHE.pop(next(iter(_BOUND_CACHE)))
     _BOUND_CACHE[key] = (task, dyn, bound)
@@ -190,7 +193,10 @@ class Solver:
         self._margin = task.safety_margin
         self._linear = is_linear(dyn)
         self.dedup = auto_dedup(dyn, ctrl) if dedup is None else bool(dedup)
-        self.bound: LowerBound = NullBound() if not prune else make_bound(task, dyn, ctrl, horizon)
+        self._base_bound: LowerBound = (
+            NullBound() if not prune else make_bound(task, dyn, ctrl, horizon)
+        )
+        self.bound = self._base_bound
         if self._linear:
             assert isinstance(dyn, LinearSystem)
             self._adt = np.ascontiguousarray(dyn.Ad.T)
@@ -343,10 +349,23 @@ class Solver:
             if hit is not None:
                 return self._found_path(chunk, hit), exhaustive
             if child is not None and len(child) > self.beam_width:
-                child = child.take(slice(0, self.beam_width))
+                child = child.take(self._diverse(child.xs, self.beam_width))
                 exhaustive = False
             chunk = child
         return None, exhaustive
+
+    def _diverse(self, xs: FloatArray, width: int) -> IntArray:
+        """``width`` rows of ``xs`` (sorted best first): best per grid cell first, in order."""
+        span = xs.max(axis=0) - xs.min(axis=0)
+        cell = np.where(span > 0, span / 16.0, 1.0)
+        keys = np.floor((xs - xs.min(axis=0)) / cell).astype(np.int64)
+        rows = np.ascontiguousarray(keys).view(np.dtype((np.void, 8 * keys.shape[1]))).ravel()
+        _, first = np.unique(rows, return_index=True)
+        first = np.sort(first)
+        if first.size >= width:
+            return first[:width]
+        rest = np.setdiff1d(np.arange(xs.shape[0]), first, assume_unique=True)
+        return np.sort(np.concatenate([first, rest[: width - first.size]]))
 
     def dfs(self, x0: FloatArray, h0: int, bound_n: int) -> list[int] | None:
         """Depth-first search over chunks: any sequence of length ``<= bound_n``."""
@@ -377,6 +396,8 @@ class Solver:
             return OracleResult(0, (), trivial, True, 0, "start is in the target", 0)
         if cap == 0:
             return OracleResult(None, (), trivial, True, 0, "horizon 0", 1)
+        for_start = getattr(self._base_bound, "for_start", None)
+        self.bound = self._base_bound if for_start is None else for_start(x0, cap)
         h0 = int(self.bound.lower_bound(x0[None, :], np.ones(1, dtype=np.int64), cap)[0][0])
         name = f"IDA* with {self.bound.name} bound"
         if cap < hz:
