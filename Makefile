@@ -1,4 +1,4 @@
-# Two commands on a fresh machine with Python >= 3.10 and pip:
+# Two commands on a fresh machine with Python >= 3.11 and pip:
 #   make demo   set up .venv and run the main job on a small default
 #   make test   set up .venv (with the dev/test extras) and run lint, format check, mypy, tests
 PYTHON ?= python3
@@ -30,6 +30,7 @@ test: $(DEV)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy src
+	$(BIN)/lint-imports
 	$(BIN)/pytest -q -n 2
 
 clean:

@@ -21,8 +21,8 @@ import gymnasium as gym
 import numpy as np
 
 import spt_dgpq.envs  # noqa: F401
+from spt_dgpq.analysis.evaluation import evaluate
 from spt_dgpq.envs import BENCHMARK_IDS
-from spt_dgpq.evaluation import evaluate
 from spt_dgpq.learner.agent import SPTDGPQ
 
 PAPER = {

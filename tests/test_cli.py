@@ -21,7 +21,6 @@ from click.testing import CliRunner, Result
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._version import __version__
-from spt_dgpq.agent import SPTDGPQ
 from spt_dgpq.cli import (
     EVAL_SEED_OFFSET,
     UniformRandomPolicy,
@@ -31,7 +30,8 @@ from spt_dgpq.cli import (
     parse_overrides,
 )
 from spt_dgpq.envs import BENCHMARK_IDS, ReachAvoidEnv
-from spt_dgpq.runs import make_run_dir, read_run_config, write_run_metadata
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.pipeline.rundir import make_run_dir, read_run_config, write_run_metadata
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
 
@@ -293,8 +293,15 @@ def test_train_default_out_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_train_with_progress_bar(tmp_path: Path) -> None:
-    ok(run("train", "--env", PITCH, "--steps", "30", "--progress", "--out", str(tmp_path / "p")))
+    res = ok(
+        run("train", "--env", PITCH, "--steps", "30", "--progress", "--out", str(tmp_path / "p"))
+    )
     assert (tmp_path / "p" / "model.zip").is_file()
+    assert "30/30" in res.stderr and "100%" in res.stderr  # tqdm's bar, on stderr
+    quiet = ok(
+        run("train", "--env", PITCH, "--steps", "30", "--no-progress", "--out", str(tmp_path / "q"))
+    )
+    assert "30/30" not in quiet.stderr
 
 
 def test_train_unknown_set_key(tmp_path: Path) -> None:

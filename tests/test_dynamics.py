@@ -3,20 +3,15 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
-from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.benchmarks import aircraft_pitch_system, dc_motor_system
 from spt_dgpq.envs.dynamics import Dynamics, LinearSystem, PendulumDynamics, as_control
-
-
-def config_error(field: str):
-    """``pytest.raises(ConfigError)`` whose message starts with ``field``."""
-    return pytest.raises(ConfigError, match=rf"^{field}")
 
 
 def random_system(rng, stable):
@@ -256,7 +251,7 @@ def test_pendulum_step_batch_equals_step():
         ([[0.0, 1.0], [0.0, 0.0]], [0.0, 1.0], "0.1", "dt"),
     ],
 )
-def test_linear_system_validation(a, b, dt, field):
+def test_linear_system_validation(config_error: Any, a, b, dt, field):
     with config_error(field):
         LinearSystem(a, b, dt)
 
@@ -272,7 +267,7 @@ def test_linear_system_validation(a, b, dt, field):
         ({"max_torque": -1.0}, "max_speed"),
     ],
 )
-def test_pendulum_validation(kwargs, field):
+def test_pendulum_validation(config_error: Any, kwargs, field):
     with config_error(field):
         PendulumDynamics(**kwargs)
 
@@ -280,7 +275,7 @@ def test_pendulum_validation(kwargs, field):
 @pytest.mark.parametrize(
     ("kwargs", "field"), [({"J": 0.0}, "J"), ({"L": -1.0}, "L"), ({"R": math.nan}, "R")]
 )
-def test_dc_motor_parameter_validation(kwargs, field):
+def test_dc_motor_parameter_validation(config_error: Any, kwargs, field):
     with config_error(field):
         dc_motor_system(**kwargs)
 
@@ -320,6 +315,6 @@ def test_as_control_normalises_shapes():
         "3d",
     ],
 )
-def test_as_control_errors(actions, dim):
+def test_as_control_errors(config_error: Any, actions, dim):
     with config_error("actions"):
         as_control(actions, dim)

@@ -31,11 +31,6 @@ DCMOTOR = "spt_dgpq/DCMotor-v0"
 PENDULUM = "spt_dgpq/InvertedPendulum-v0"
 
 
-def config_error(field: str):
-    """``pytest.raises(ConfigError)`` whose message starts with ``field``."""
-    return pytest.raises(ConfigError, match=rf"^{field}")
-
-
 def make(env_id, **kwargs):
     return gym.make(env_id, **kwargs).unwrapped
 
@@ -192,7 +187,7 @@ def test_reset_initial_state(env_id):
     assert env.state[0] != x0[0]
 
 
-def test_reset_option_errors():
+def test_reset_option_errors(config_error: Any):
     env = make(DCMOTOR)
     with config_error("options"):
         env.reset(options={"init_state": [0.0, 0.0, 0.0]})
@@ -346,7 +341,7 @@ def test_out_of_bounds_ends_episode():
     assert info["cost"] == 0.0
 
 
-def test_step_before_reset_and_bad_action():
+def test_step_before_reset_and_bad_action(config_error: Any):
     env = double_integrator_env()
     with pytest.raises(RuntimeError):
         env.step(0)
@@ -587,12 +582,12 @@ def test_gym_make_overrides_change_behaviour():
         (PENDULUM, {"g": 0.0}, "g"),
     ],
 )
-def test_gym_make_bad_overrides(env_id, kwargs, field):
+def test_gym_make_bad_overrides(config_error: Any, env_id, kwargs, field):
     with config_error(field):
         gym.make(env_id, **kwargs)
 
 
-def test_env_constructor_validation():
+def test_env_constructor_validation(config_error: Any):
     task = ReachAvoidTask(
         initial_set=Box([-2.0, 0.0], [-1.0, 0.0]),
         target=Ball([0.0, 0.0], 0.2),

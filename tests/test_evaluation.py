@@ -21,8 +21,8 @@ import pytest
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import ConfigError
+from spt_dgpq.analysis.evaluation import EpisodeRecord, EvaluationResult, evaluate
 from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
-from spt_dgpq.evaluation import EpisodeRecord, EvaluationResult, evaluate
 from spt_dgpq.sets import Ball, Box
 from spt_dgpq.tasks import ReachAvoidTask
 

@@ -21,20 +21,12 @@ from numpy.typing import NDArray
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._version import __version__
-from spt_dgpq.agent import SPTDGPQ
+from spt_dgpq.analysis.evaluation import evaluate
 from spt_dgpq.cli import main
 from spt_dgpq.envs import ReachAvoidEnv
-from spt_dgpq.evaluation import evaluate
-from spt_dgpq.experiment import (
-    EPISODES_FILE,
-    METRICS_FILE,
-    ExperimentConfig,
-    config_hash,
-    is_finished,
-    read_metrics,
-    run_experiment,
-    run_name,
-)
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.pipeline import ExperimentConfig, config_hash, is_finished, run_experiment, run_name
+from spt_dgpq.pipeline.rundir import EPISODES_FILE, METRICS_FILE, read_metrics
 from spt_dgpq.sets import Ball, Box
 from spt_dgpq.tasks import ReachAvoidTask
 

@@ -11,15 +11,10 @@ The number of inputs tried is printed at the end of the module (run with ``-s`` 
 or set ``SPT_DGPQ_FUZZ_REPORT`` to a file; ``SPT_DGPQ_FUZZ_EXAMPLES`` sets the examples per
 test).
 
-Known bugs in modules this suite does not own are tolerated *only* for the input class that
-triggers them, and counted under ``KNOWN`` (see :data:`KNOWN_BUGS`): ``TypeError`` /
-``ValueError`` escape from ``Ball.distance`` / ``Box.contains`` (``sets.as_state_batch``),
-``SPTDGPQ.predict`` and ``ReachAvoidEnv.reset`` for non-numeric states or a non-mapping
-``options``, from ``DGPQConfig`` for a numpy array as ``metric`` or a huge ``sigma_tol``
-(``OverflowError`` in ``sigma_tol**2``), and from
-``ReachAvoidTask`` (construction or ``sample_initial``) for a ``state_bounds`` that is not a set
-or a non-integer ``max_sample_tries``. Remove an entry once it is
-fixed and the suite then guards the fix.
+No exception other than the documented ones is tolerated: every bug this suite has found
+(``TypeError`` / ``ValueError`` from non-numeric states, non-mapping ``options``, a numpy
+array as ``metric``, an overflowing ``sigma_tol``, a ``state_bounds`` that is not a set) is
+fixed and now guarded here.
 """
 
 from __future__ import annotations
@@ -43,12 +38,12 @@ from hypothesis.extra import numpy as hnp
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.agent import SPTDGPQ, DGPQConfig
 from spt_dgpq.cli import main
-from spt_dgpq.experiment import ExperimentConfig
+from spt_dgpq.learner import SPTDGPQ, DGPQConfig
+from spt_dgpq.pipeline import ExperimentConfig
 from spt_dgpq.pipeline.sweep import parse_spec
 from spt_dgpq.pipeline.sweep.spec import _TOP_KEYS
-from spt_dgpq.sets import Ball, Box, StateSet
+from spt_dgpq.sets import Ball, Box
 from spt_dgpq.tasks import ReachAvoidTask
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
@@ -56,10 +51,6 @@ PITCH = "spt_dgpq/AircraftPitch-v0"
 TRIED: Counter[str] = Counter()
 REJECTED: Counter[str] = Counter()
 MULTILINE: Counter[str] = Counter()
-KNOWN: Counter[str] = Counter()
-KNOWN_EXAMPLES: dict[str, str] = {}
-#: entry point -> exception types tolerated for its known-bad input class (see the docstring)
-KNOWN_BUGS: dict[str, tuple[type[BaseException], ...]] = {}
 
 FUZZ = settings(
     max_examples=int(os.environ.get("SPT_DGPQ_FUZZ_EXAMPLES", "150")),
@@ -78,7 +69,6 @@ def report_counts() -> Iterator[None]:
     lines += [
         f"  {k}: {TRIED[k]} tried, {REJECTED[k]} rejected"
         + (f", {MULTILINE[k]} multi-line messages" if MULTILINE[k] else "")
-        + (f", {KNOWN[k]} known-bug escapes ({KNOWN_EXAMPLES[k]})" if KNOWN[k] else "")
         for k in sorted(TRIED)
     ]
     print("\n" + "\n".join(lines))
@@ -89,7 +79,6 @@ def report_counts() -> Iterator[None]:
                 "tried": dict(TRIED),
                 "rejected": dict(REJECTED),
                 "multi": dict(MULTILINE),
-                "known": dict(KNOWN),
             }
             fh.write(json.dumps(record) + "\n")
 
@@ -103,24 +92,11 @@ def numeric(value: Any) -> bool:
     return True
 
 
-def attempt(name: str, fn: Callable[[], Any], known_input: bool = False) -> Any:
-    """Call ``fn``; the documented errors are fine, anything else fails the test.
-
-    ``known_input`` marks an input of a known-bug class (:data:`KNOWN_BUGS`): the listed
-    exception types are then counted instead of failing.
-    """
+def attempt(name: str, fn: Callable[[], Any]) -> Any:
+    """Call ``fn``; the documented errors are fine, anything else fails the test."""
     TRIED[name] += 1
     try:
         return fn()
-    except KNOWN_BUGS.get(name, ()) as exc:
-        if not known_input or isinstance(exc, ConfigError):
-            if isinstance(exc, ConfigError):
-                REJECTED[name] += 1
-                return None
-            raise
-        KNOWN[name] += 1
-        KNOWN_EXAMPLES.setdefault(name, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
-        return None
     except ConfigError as exc:  # includes SaveFileError
         REJECTED[name] += 1
         msg = str(exc)
@@ -188,7 +164,7 @@ def sets(draw: st.DrawFn) -> Any:
 def test_ball(center: Any, radius: Any, x: Any) -> None:
     ball = attempt("Ball", lambda: Ball(center, radius))
     if ball is not None:
-        attempt("Ball.distance", lambda: ball.distance(x), known_input=not numeric(x))
+        attempt("Ball.distance", lambda: ball.distance(x))
 
 
 @FUZZ
@@ -196,7 +172,7 @@ def test_ball(center: Any, radius: Any, x: Any) -> None:
 def test_box(low: Any, high: Any, x: Any) -> None:
     box = attempt("Box", lambda: Box(low, high))
     if box is not None:
-        attempt("Box.contains", lambda: box.contains(x), known_input=not numeric(x))
+        attempt("Box.contains", lambda: box.contains(x))
 
 
 @FUZZ
@@ -228,9 +204,6 @@ def test_reach_avoid_task(
     initial, target, unsafe = made
     if isinstance(bounds, tuple) and bounds[:1] == ("box",):  # a box of the task's dimension
         bounds = Box(np.full(dim, -bounds[1]), np.full(dim, bounds[1]))
-    known = (bounds is not None and not isinstance(bounds, StateSet)) or (
-        isinstance(tries, bool) or not isinstance(tries, int)
-    )
     task = attempt(
         "ReachAvoidTask",
         lambda: ReachAvoidTask(
@@ -243,13 +216,11 @@ def test_reach_avoid_task(
             state_bounds=bounds,
             max_sample_tries=tries,
         ),
-        known_input=known,
     )
     if task is not None:
         attempt(
             "ReachAvoidTask.sample_initial",
             lambda: task.sample_initial(np.random.default_rng(0)),
-            known_input=known,
         )
         attempt("ReachAvoidTask.to_dict", lambda: ReachAvoidTask.from_dict(task.to_dict()))
 
@@ -290,30 +261,21 @@ config_value = st.one_of(
 )
 
 
-def known_config_bug(spec: dict[str, Any]) -> bool:
-    """A numpy array as ``metric`` or a ``sigma_tol`` whose square overflows (KNOWN_BUGS)."""
-    sigma = spec.get("sigma_tol")
-    huge = isinstance(sigma, float) and math.isfinite(sigma) and abs(sigma) > 1e154
-    return isinstance(spec.get("metric"), np.ndarray) or huge
-
-
 config_dict = st.dictionaries(st.sampled_from([*_FIELDS, "not_a_field"]), config_value, max_size=6)
 
 
 @FUZZ
 @given(spec=config_dict)
 def test_dgpq_config(spec: dict[str, Any]) -> None:
-    bug = known_config_bug(spec) and "not_a_field" not in spec
-    attempt("DGPQConfig.from_dict", lambda: DGPQConfig.from_dict(spec), known_input=bug)
-    known = {k: v for k, v in spec.items() if k != "not_a_field"}
-    attempt("DGPQConfig", lambda: DGPQConfig(**known), known_input=known_config_bug(known))
+    attempt("DGPQConfig.from_dict", lambda: DGPQConfig.from_dict(spec))
+    fields_only = {k: v for k, v in spec.items() if k != "not_a_field"}
+    attempt("DGPQConfig", lambda: DGPQConfig(**fields_only))
 
 
 @FUZZ
 @given(spec=config_dict)
 def test_agent_construction(spec: dict[str, Any]) -> None:
-    bug = known_config_bug(spec) and "not_a_field" not in spec
-    attempt("SPTDGPQ()", lambda: SPTDGPQ(gym.make(PITCH), seed=0, **spec), known_input=bug)
+    attempt("SPTDGPQ()", lambda: SPTDGPQ(gym.make(PITCH), seed=0, **spec))
 
 
 @pytest.fixture(scope="module")
@@ -334,7 +296,6 @@ def test_predict(agent: SPTDGPQ, obs: Any, deterministic: bool) -> None:
     out = attempt(
         "SPTDGPQ.predict",
         lambda: agent.predict(obs, deterministic=deterministic),
-        known_input=not numeric(obs),
     )
     if out is not None:
         actions = np.asarray(out[0])
@@ -351,10 +312,7 @@ def test_predict(agent: SPTDGPQ, obs: Any, deterministic: bool) -> None:
 )
 def test_env_reset_options(options: Any, seed: int | None) -> None:
     env = gym.make(PITCH).unwrapped
-    bad_class = options is not None and (
-        not isinstance(options, dict) or not numeric(options.get("initial_state", 0.0))
-    )
-    out = attempt("ReachAvoidEnv.reset", lambda: env.reset(seed=seed, options=options), bad_class)
+    out = attempt("ReachAvoidEnv.reset", lambda: env.reset(seed=seed, options=options))
     if out is not None:
         obs, _info = out
         assert obs.shape == env.observation_space.shape

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from spt_dgpq import plots
+from spt_dgpq.analysis import plots
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -119,7 +119,7 @@ def test_plots_do_not_touch_pyplot(tmp_path: Path) -> None:
     """Figures use the object-oriented API only: pyplot (and its global state) stays unloaded."""
     code = (
         "import sys\n"
-        "from spt_dgpq import plots\n"
+        "from spt_dgpq.analysis import plots\n"
         "t = {'states': [[0, 0, 0], [1, 1, 1]], 'd_target': [1.0, -0.1], 'reach_time': 1}\n"
         f"plots.plot_trajectories([t], {str(tmp_path / 'x')!r}, ('a', 'b', 'c'))\n"
         "assert 'matplotlib.pyplot' not in sys.modules\n"

@@ -23,7 +23,7 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq.cli import main
 from spt_dgpq.envs import BENCHMARK_IDS
 from spt_dgpq.pipeline.lock import LOCK_FILE
-from spt_dgpq.reproduce import (
+from spt_dgpq.pipeline.reproduce import (
     EVAL_SEED_OFFSET,
     METHODS,
     PAPER_TABLE2,
@@ -346,7 +346,7 @@ def test_run_one_in_process(tmp_path: Path) -> None:
     d = Path(spec.run_dir)
     assert RUN_FILES - {"curve.csv"} <= {p.name for p in d.iterdir()}  # no curve asked for
     assert metrics["curve"] == [] and metrics["method"] == "spt-dgpq"
-    from spt_dgpq.agent import SPTDGPQ
+    from spt_dgpq.learner.agent import SPTDGPQ
 
     agent = SPTDGPQ.load(d / "model.zip")
     assert agent.num_timesteps == 120

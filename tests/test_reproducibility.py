@@ -26,10 +26,10 @@ from click.testing import CliRunner
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._version import __version__
-from spt_dgpq.agent import SPTDGPQ
 from spt_dgpq.cli import main
-from spt_dgpq.experiment import ExperimentConfig, run_experiment, run_name
-from spt_dgpq.sweep import parse_spec, run_sweep
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.pipeline import ExperimentConfig, run_experiment, run_name
+from spt_dgpq.pipeline.sweep import parse_spec, run_sweep
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
 MOTOR = "spt_dgpq/DCMotor-v0"
@@ -99,7 +99,7 @@ def test_same_seed_twice_in_one_process(tmp_path: Path) -> None:
 def test_same_seed_across_processes(tmp_path: Path) -> None:
     run_experiment(CFG, tmp_path / "here")
     code = (
-        "import json, sys; from spt_dgpq.experiment import run_experiment; "
+        "import json, sys; from spt_dgpq.pipeline import run_experiment; "
         "run_experiment(json.loads(sys.argv[1]), sys.argv[2])"
     )
     for name in ("p1", "p2"):
@@ -190,7 +190,7 @@ def ray_cluster() -> Iterator[Any]:
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # loopback only
     ray = pytest.importorskip("ray")
-    from spt_dgpq.sweep import start_local_ray
+    from spt_dgpq.pipeline.sweep import start_local_ray
 
     if not ray.is_initialized():
         start_local_ray(num_cpus=2)

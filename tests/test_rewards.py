@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import inspect
 import math
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from spt_dgpq._errors import ConfigError
 from spt_dgpq.bounds import r_max_lower_bound, r_max_monotonicity_bound
 from spt_dgpq.envs import ReachAvoidEnv
 from spt_dgpq.envs.dynamics import LinearSystem
@@ -21,11 +21,6 @@ from spt_dgpq.stl import (
     windowed_reach_avoid_robustness,
 )
 from spt_dgpq.tasks import ReachAvoidTask
-
-
-def config_error(field: str):
-    """``pytest.raises(ConfigError)`` whose message starts with ``field``."""
-    return pytest.raises(ConfigError, match=rf"^{field}")
 
 
 def make_task(horizon=25, safety_margin=0.0):
@@ -171,7 +166,7 @@ def test_spt_rewards_in_env_follow_eq9():
         ({"r_max_rule": "eq9"}, "r_max_rule"),
     ],
 )
-def test_spt_validation(kwargs, field):
+def test_spt_validation(config_error: Any, kwargs, field):
     with config_error(field):
         SPTReward(**kwargs)
 
@@ -216,7 +211,7 @@ def test_phi_hand_values():
 
 
 @pytest.mark.parametrize("window", [0, -1, 2.5, True])
-def test_phi_validation(window):
+def test_phi_validation(config_error: Any, window):
     with config_error("window"):
         PhiReward(window=window)
 
@@ -232,7 +227,7 @@ def test_phi_validation(window):
     ],
     ids=["phi_str", "phi_list", "spt_r_max_str", "spt_penalty_none", "make_reward_phi_str"],
 )
-def test_non_numeric_reward_arguments_are_config_errors(call, field):
+def test_non_numeric_reward_arguments_are_config_errors(config_error: Any, call, field):
     with config_error(field):
         call()
 
@@ -262,7 +257,7 @@ def test_distance_reward():
         ({"w_target": "1"}, "w_target"),
     ],
 )
-def test_distance_validation(kwargs, field):
+def test_distance_validation(config_error: Any, kwargs, field):
     with config_error(field):
         DistanceReward(**kwargs)
 
@@ -314,7 +309,7 @@ def test_make_reward_by_name_dict_instance():
         (("phi",), {"window": 0}, "window"),
     ],
 )
-def test_make_reward_errors(args, kwargs, field):
+def test_make_reward_errors(config_error: Any, args, kwargs, field):
     with config_error(field):
         make_reward(*args, **kwargs)
 
@@ -353,7 +348,7 @@ class ProgressReward:
         return {"name": self.name}
 
 
-def test_user_defined_reward_in_env():
+def test_user_defined_reward_in_env(config_error: Any):
     task = ReachAvoidTask(
         initial_set=Box([-1.0, 0.0], [-0.5, 0.0]),
         target=Ball([0.0, 0.0], 0.1),

@@ -178,7 +178,7 @@ def test_unbound_reward_raises() -> None:
 
 @pytest.mark.parametrize("reward", ["phi", "distance"])
 def test_env_binds_and_learner_uses_the_bound(reward: str) -> None:
-    from spt_dgpq.agent import SPTDGPQ
+    from spt_dgpq.learner.agent import SPTDGPQ
 
     env = gym.make(PITCH, reward=reward)
     inner = env.unwrapped

@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,11 +24,6 @@ from spt_dgpq.sets import Ball, Box, StateSet, Union, as_state_batch, set_from_d
 from spt_dgpq.tasks import ReachAvoidTask
 
 SLACK = 1e-12
-
-
-def config_error(field: str):
-    """``pytest.raises(ConfigError)`` whose message starts with ``field``."""
-    return pytest.raises(ConfigError, match=rf"^{field}")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -452,7 +448,7 @@ def test_max_distance_over_box_union_and_pendulum_are_upper_bounds():
             assert bound >= np.max(s.distance(pts)) - SLACK
 
 
-def test_max_distance_over_box_shape_error():
+def test_max_distance_over_box_shape_error(config_error: Any):
     with config_error("box"):
         Ball([0.0, 0.0], 1.0).max_distance_over_box(np.zeros(3), np.ones(3))
     with config_error("box"):
@@ -468,14 +464,14 @@ def test_max_distance_over_box_shape_error():
     ids=["ball", "box", "union"],
 )
 @pytest.mark.parametrize("bad", [[1.0, 2.0, 3.0], [1.0], np.zeros((4, 3)), np.zeros((2, 2, 2))])
-def test_dimension_mismatch_is_config_error_naming_x(s, bad):
+def test_dimension_mismatch_is_config_error_naming_x(config_error: Any, s, bad):
     with config_error("x"):
         s.distance(bad)
     with config_error("x"):
         s.contains(bad)
 
 
-def test_as_state_batch():
+def test_as_state_batch(config_error: Any):
     batch, single = as_state_batch([1.0, 2.0], 2)
     assert single and batch.shape == (1, 2) and batch.dtype == np.float64
     batch, single = as_state_batch(np.zeros((5, 2)), 2, field="state")
@@ -499,7 +495,7 @@ def test_as_state_batch():
         ({"center": ["a", "b"], "radius": 1.0}, "center"),
     ],
 )
-def test_ball_validation(kwargs, field):
+def test_ball_validation(config_error: Any, kwargs, field):
     with config_error(field):
         Ball(**kwargs)
 
@@ -514,7 +510,7 @@ def test_ball_validation(kwargs, field):
         ([], [], "low"),
     ],
 )
-def test_box_validation(low, high, field):
+def test_box_validation(config_error: Any, low, high, field):
     with config_error(field):
         Box(low, high)
 
@@ -524,7 +520,7 @@ def test_box_error_names_offending_index():
         Box([0.0, 2.0, 0.0], [1.0, 1.0, 1.0])
 
 
-def test_union_validation():
+def test_union_validation(config_error: Any):
     with config_error("members"):
         Union([])
     with config_error("members"):
@@ -566,17 +562,17 @@ def test_set_from_dict_round_trip(s):
         ({"type": "ball", "center": [0.0], "radius": -1.0}, "radius"),
     ],
 )
-def test_set_from_dict_errors(spec, field):
+def test_set_from_dict_errors(config_error: Any, spec, field):
     with config_error(field):
         set_from_dict(spec)
 
 
-def test_set_from_dict_union_without_members_is_config_error():
+def test_set_from_dict_union_without_members_is_config_error(config_error: Any):
     with config_error("set"):
         set_from_dict({"type": "union"})
 
 
-def test_set_from_dict_pendulum_start_bad_fields_is_config_error():
+def test_set_from_dict_pendulum_start_bad_fields_is_config_error(config_error: Any):
     with config_error("set"):
         set_from_dict({"type": "pendulum_start", "theta": [0.0, 1.0]})
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,11 +13,6 @@ import pytest
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.sets import Ball, Box, Union
 from spt_dgpq.tasks import ReachAvoidTask
-
-
-def config_error(field: str):
-    """``pytest.raises(ConfigError)`` whose message starts with ``field``."""
-    return pytest.raises(ConfigError, match=rf"^{field}")
 
 
 def make_task(**overrides):
@@ -83,12 +79,12 @@ def test_valid_task_properties():
         ({"max_sample_tries": 0}, "max_sample_tries"),
     ],
 )
-def test_validation_errors_name_the_field(overrides, field):
+def test_validation_errors_name_the_field(config_error: Any, overrides, field):
     with config_error(field):
         make_task(**overrides)
 
 
-def test_target_inside_unsafe_set():
+def test_target_inside_unsafe_set(config_error: Any):
     with config_error("target"):
         make_task(target=Ball([1.0, 1.0], 0.2), unsafe=Ball([1.0, 1.0], 0.3), safety_margin=0.0)
     # the same target clears the unsafe ball but not the inflated one
@@ -100,7 +96,7 @@ def test_target_inside_unsafe_set():
     make_task(target=Ball([0.0, 0.0], 0.2), unsafe=Ball([0.0, 0.0], 0.1), safety_margin=0.05)
 
 
-def test_initial_set_inside_target():
+def test_initial_set_inside_target(config_error: Any):
     # a box inside the target ball: the derived d_max is <= 0
     with pytest.raises(ConfigError, match=r"^(initial_set|d_max).*initial set"):
         make_task(initial_set=Box([-0.2, -0.2], [0.2, 0.2]), target=Ball([0.0, 0.0], 0.5))
@@ -114,7 +110,7 @@ def test_initial_set_inside_target():
         )
 
 
-def test_initial_set_inside_unsafe_or_margin():
+def test_initial_set_inside_unsafe_or_margin(config_error: Any):
     with config_error("initial_set"):
         make_task(initial_set=Box([0.9, 0.9], [1.1, 1.1]), safety_margin=0.0)
     # outside the unsafe ball but entirely within the margin
@@ -179,7 +175,7 @@ def test_construction_does_not_touch_global_numpy_random():
     np.testing.assert_array_equal(np.random.get_state()[1], before)  # noqa: NPY002
 
 
-def test_sample_initial_raises_when_too_few_admissible_starts():
+def test_sample_initial_raises_when_too_few_admissible_starts(config_error: Any):
     # about 1.3 % of the initial box lies outside the target: validation (4096 samples) passes
     task = make_task(
         initial_set=Box([-1.0, -1.0], [1.0, 1.0]),
@@ -296,7 +292,7 @@ def test_from_dict_rejects_unknown_keys():
         ReachAvoidTask.from_dict(spec)
 
 
-def test_from_dict_validates_fields():
+def test_from_dict_validates_fields(config_error: Any):
     spec = make_task().to_dict()
     spec["horizon"] = 0
     with config_error("horizon"):
@@ -307,7 +303,7 @@ def test_from_dict_validates_fields():
         ReachAvoidTask.from_dict(spec)
 
 
-def test_from_dict_missing_required_key_is_config_error():
+def test_from_dict_missing_required_key_is_config_error(config_error: Any):
     spec = make_task().to_dict()
     del spec["horizon"]
     with config_error("task"):

@@ -1,4 +1,4 @@
-"""Reach-avoid tasks: initial set, target set, unsafe set (+ safety margin) and horizon.
+r"""Reach-avoid tasks: initial set, target set, unsafe set (+ safety margin) and horizon.
 
 This is the problem data of Definition 2 of the paper: start in ``S_safe \\ S_target``, reach
 ``S_target`` within ``T`` steps, never come within ``safety_margin`` (``d_safe``) of
@@ -169,7 +169,7 @@ class ReachAvoidTask:
         return out
 
     def sample_initial(self, rng: np.random.Generator, n: int | None = None) -> FloatArray:
-        """Draw initial states uniformly from ``initial_set \\ (target ∪ inflated unsafe)``.
+        r"""Draw initial states uniformly from ``initial_set \\ (target ∪ inflated unsafe)``.
 
         Args:
             rng: The caller's generator (e.g. an env's ``np_random``).

@@ -242,7 +242,7 @@ class DCMotorEnv(ReachAvoidEnv):
 
 
 class AircraftPitchEnv(ReachAvoidEnv):
-    """Aircraft pitch (``spt_dgpq/AircraftPitch-v0``): bring ``[alpha, q, theta]`` to 0.
+    r"""Aircraft pitch (``spt_dgpq/AircraftPitch-v0``): bring ``[alpha, q, theta]`` to 0.
 
     ## Dynamics
     :func:`aircraft_pitch_system` (CTMS, exact ZOH at ``dt``), input elevator deflection.

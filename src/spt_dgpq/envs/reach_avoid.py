@@ -23,7 +23,7 @@ FloatArray = NDArray[np.float64]
 
 
 class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
-    """Reach a target set within ``T`` steps while keeping ``d_safe`` away from an unsafe set.
+    r"""Reach a target set within ``T`` steps while keeping ``d_safe`` away from an unsafe set.
 
     ## Action Space
     ``Discrete(k)``: action ``i`` holds the control value ``actions[i]`` for one step.

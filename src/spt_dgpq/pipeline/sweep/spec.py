@@ -43,13 +43,13 @@ import itertools
 import json
 import math
 import os
+import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from spt_dgpq._checks import integer, is_real
 from spt_dgpq._errors import ConfigError
