@@ -452,7 +452,10 @@ class SPTDGPQ:
         values = table.values_unchecked
         insert = table.update_unchecked
         cone = table.cone
-        same_action = self.config.bootstrap == "same"
+        printed = self.config.algorithm == "printed"  # the SPT paper's Algorithm 1 as printed
+        same_action = printed or self.config.bootstrap == "same"
+        margin = self.config.epsilon if printed else two_eps1
+        bonus = 0.5 * self.config.epsilon if printed else eps1
         episode = self._episode
         q = values(f)
         done_steps = 0
@@ -480,12 +483,12 @@ class SPTDGPQ:
                 resid, var2 = gp._predict_point(f)
                 if var2 <= var_tol:
                     stats.attempted_updates += 1
-                    if -resid > two_eps1:
-                        mu_new = qa + resid + eps1
+                    if -resid > margin:
+                        mu_new = qa + resid + bonus
                         if insert(f, f, a, mu_new) and q2 is not None:
                             # only Q_a changed, by the new cone: no second table pass
                             q2[a] = min(q2[a], cone(f, f2, mu_new))
-                        for g in gps:
+                        for g in (gp,) if printed else gps:
                             g.reset()
                         stats.successful_updates += 1
                         stats.resets += 1

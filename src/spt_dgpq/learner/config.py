@@ -47,6 +47,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "metric": ("l1", "l2", "linf"),
     "bootstrap": ("max", "same"),
     "deploy": ("lower", "optimistic"),
+    "algorithm": ("dgpq", "printed"),
 }
 
 
@@ -102,6 +103,13 @@ class DGPQConfig:
         bootstrap: ``"max"`` (DGPQ Algorithm 1 line 8, the default): targets
             ``r + gamma max_a Q_hat(s', a)``; ``"same"``: ``r + gamma Q_hat(s', a_t)``, the
             paper's Algorithm 1 line 14 as printed (see ``docs/deviations.md``).
+        algorithm: The update rules. ``"dgpq"``: DGPQ's (Grande et al. 2014, Algorithm 1):
+            an update succeeds when ``Q_hat(s, a) - mean > 2 eps1``, writes ``mean + eps1``
+            and resets every action's GP; the bootstrap is ``bootstrap``. ``"printed"``: the
+            SPT paper's Algorithm 1 exactly as printed: same-action bootstrap (line 14,
+            whatever ``bootstrap`` says), threshold ``eps`` (line 17), written value
+            ``mean + eps / 2`` (line 18) and a reset of ``GP_{a_t}`` only (line 19), with
+            ``eps = epsilon`` in normalised value units.
     """
 
     gamma: float = 0.95
@@ -125,6 +133,7 @@ class DGPQConfig:
     deploy: Literal["lower", "optimistic"] = "lower"
     lipschitz_lower: float | None = None
     lower_floor: float | None = None
+    algorithm: Literal["dgpq", "printed"] = "dgpq"
 
     def __post_init__(self) -> None:
         for name, lo, strict, hi in _REAL_FIELDS:
