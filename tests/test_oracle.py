@@ -27,6 +27,7 @@ from spt_dgpq.analysis.oracle import (
     min_reach_time,
     min_reach_times,
 )
+from spt_dgpq.analysis.oracle.pendulum import PendulumBound
 from spt_dgpq.envs import (
     AircraftPitchEnv,
     DCMotorEnv,
@@ -494,3 +495,21 @@ def test_deprecated_module_path_reexports_the_package() -> None:
     assert old_oracle.__all__ == new_oracle.__all__
     for name in new_oracle.__all__:
         assert getattr(old_oracle, name) is getattr(new_oracle, name)
+
+
+@pytest.mark.parametrize("kind", ["paper", "box_and_ball", "wide_ball"])
+def test_pendulum_compiled_bound_equals_numpy_path(kind: str) -> None:
+    dyn = PendulumDynamics()
+    members: list[Any] = {
+        "paper": [InvertedPendulumEnv().task.target],
+        "box_and_ball": [Box([0.5, -0.5, -1.0], [1.0, 0.5, 1.0]), Ball([0.9, 0.3, 0.5], 0.3)],
+        "wide_ball": [Ball([0.0, 1.0, 0.0], 2.0)],
+    }[kind]
+    bound = PendulumBound(dyn, np.array([[-2.0], [2.0]]), members)
+    rng = np.random.default_rng(6)
+    xs = pendulum_obs(rng.uniform(-math.pi, math.pi, 400), rng.uniform(-8.0, 8.0, 400))
+    start = rng.integers(1, 20, 400)
+    h_fast, s_fast = bound.lower_bound(xs, start, 30)
+    h_ref, s_ref = bound._lower_bound_numpy(xs, start, 30)
+    np.testing.assert_array_equal(h_fast, h_ref)
+    np.testing.assert_allclose(s_fast, s_ref, rtol=0, atol=1e-12)

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -12,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from spt_dgpq._checks import BoolArray, FloatArray, as_real_array, integer, optional_integer
 from spt_dgpq._errors import ConfigError
+from spt_dgpq._pool import process_pool
 from spt_dgpq.analysis.oracle._common import (
     OracleResult,
     Problem,
@@ -146,8 +145,8 @@ def min_reach_times(
     n_parts = min(n, jobs * 8)
     parts = [np.arange(i, n, n_parts) for i in range(n_parts)]  # interleaved for balance
     out: list[OracleResult | None] = [None] * n
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, os.cpu_count() or jobs), mp_context=ctx) as ex:
+    # workers exit with this process (a killed parent leaves no orphans)
+    with process_pool(min(jobs, os.cpu_count() or jobs)) as ex:
         futs = [ex.submit(_solve_many, problem, arr[p], horizon, options) for p in parts]
         for p, fut in zip(parts, futs, strict=True):
             for i, res in zip(p, fut.result(), strict=True):

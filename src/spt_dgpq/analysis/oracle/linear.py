@@ -24,6 +24,7 @@ import numpy as np
 
 from spt_dgpq._checks import BoolArray, FloatArray, IntArray
 from spt_dgpq.analysis.oracle._common import EPS, INF_H, REL
+from spt_dgpq.analysis.oracle.milp import RootMilp
 from spt_dgpq.sets import Ball, Box
 
 __all__ = ["ZonotopeBound", "sphere_directions"]
@@ -114,7 +115,7 @@ class ZonotopeBound:
         members: list[Ball | Box],
         horizon: int,
         n_dirs: int = 256,
-        fw_iters: int = 4,
+        fw_iters: int = 16,
     ) -> None:
         """Precompute the matrix powers, generators and threshold tables (args above)."""
         d = ad.shape[0]
@@ -157,9 +158,19 @@ class ZonotopeBound:
         self._m = m
         self._n_mem = n_mem
         self._n_dir = n_dir
-        self._balls = [(i, mem) for i, mem in enumerate(members) if isinstance(mem, Ball)]
+        self._fw_members = [
+            (mem.center, mem.radius + EPS, None)
+            if isinstance(mem, Ball)
+            else (0.5 * (mem.low + mem.high), EPS, np.diag(0.5 * (mem.high - mem.low)))
+            for mem in members
+        ]
         self._fw_iters = fw_iters
         self.horizon = hmax
+        self._milp = RootMilp(apow, bd, controls, members)
+
+    def refutes_root(self, x0: FloatArray, n: int) -> bool:
+        """Whether no sequence reaches the target at exactly step ``n`` (MILP, see .milp)."""
+        return self._milp.refutes(x0, n)
 
     def _test(self, xs: FloatArray, j: int) -> tuple[BoolArray, FloatArray]:
         """Separation test of ``Z_j(x)`` for all rows at one ``j``.
@@ -175,27 +186,30 @@ class ZonotopeBound:
         best = np.take_along_axis(vals, arg[:, :, None], axis=2)[:, :, 0]
         # relative margin for the round-off in x_j and in A^j x (both ~ eps_mach |x_j|)
         sep = best > REL * np.abs(zc).sum(axis=1)[:, None]
-        if self._balls and self._fw_iters > 0:
-            for i, ball in self._balls:
+        if self._fw_iters > 0:
+            g_j = self._gens[: j * self._m]
+            for i, (centre, radius, extra) in enumerate(self._fw_members):
                 rows = np.flatnonzero(~sep[:, i])
                 if rows.size:
                     w0 = self._dirs_t[j][:, arg[rows, i]].T
-                    sep[rows, i] = self._fw_miss(zc[rows], w0, j, ball)
+                    g = g_j if extra is None else np.concatenate([g_j, extra], axis=0)
+                    sep[rows, i] = self._fw_miss(zc[rows], w0, g, centre, radius)
         miss: BoolArray = np.all(sep, axis=1)
         score: FloatArray = best.min(axis=1)
         return miss, score
 
-    def _fw_miss(self, zc: FloatArray, w0: FloatArray, j: int, ball: Ball) -> BoolArray:
+    def _fw_miss(
+        self, zc: FloatArray, w0: FloatArray, g: FloatArray, c: FloatArray, r: float
+    ) -> BoolArray:
         """Frank-Wolfe on ``min_{p in Z} |p - c|``; ``True`` where a separation is certified.
 
-        Iterates ``p`` stay in ``Z`` (so ``|p - c| <= r`` proves an intersection and stops),
-        and every direction ``w = (p - c) / |p - c|`` certifies
-        ``dist(c, Z) >= w.(zc - c) - sum_i |w.g_i|``.
+        ``Z = zc + g [-1, 1]^G``. Iterates ``p`` stay in ``Z`` (so ``|p - c| <= r`` proves an
+        intersection and stops), and every direction ``w = (p - c) / |p - c|`` certifies
+        ``dist(c, Z) >= w.(zc - c) - sum_i |w.g_i|``. A box target ``c + diag(h) [-1, 1]^d``
+        is the point ``c`` (``r = 1e-9``) against ``Z`` with the box's half-widths appended
+        to ``g`` (``Z`` meets the box iff ``Z - box`` contains ``c``).
         """
         n = zc.shape[0]
-        g = self._gens[: j * self._m]
-        c = ball.center
-        r = ball.radius + EPS
         # start at the vertex of Z nearest to c in the best template direction
         p = zc - np.sign(w0 @ g.T) @ g
         miss = np.zeros(n, dtype=bool)

@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from spt_dgpq._checks import BoolArray, FloatArray, IntArray
+from spt_dgpq.analysis.oracle import _pendulum_nb as _nb
 from spt_dgpq.analysis.oracle._common import EPS, INF_H
 from spt_dgpq.envs.dynamics import PendulumDynamics
 from spt_dgpq.sets import Ball, Box
@@ -124,7 +125,6 @@ class PendulumBound:
         # ball members as (phi, c2, r', a_max, kappa); a_max = None: no angle constraint
         self._ellipses: list[tuple[float, float, float, float | None, float]] = []
         self._boxes = [mem for mem in members if isinstance(mem, Box)]
-        self._never = False
         for mem in members:
             if not isinstance(mem, Ball):
                 continue
@@ -141,6 +141,15 @@ class PendulumBound:
                 a_max = 2.0 * math.asin(half)
                 kappa = (rp / a_max) ** 2 * (1.0 - 1e-9)
                 self._ellipses.append((math.atan2(c1, c0), c2, rp, a_max, kappa))
+        # the same data as arrays, for the compiled path
+        self.compiled = True
+        self._par = np.array([self._dt, self._ka, self._kb, self._vmax, self._u_c, self._u_r, EPS])
+        self._ell = np.array(
+            [(p, c, r, -1.0 if a is None else a, k) for p, c, r, a, k in self._ellipses],
+            dtype=np.float64,
+        ).reshape(-1, 5)
+        self._blo = np.array([b.low - EPS for b in self._boxes]).reshape(-1, 3)
+        self._bhi = np.array([b.high + EPS for b in self._boxes]).reshape(-1, 3)
 
     def _may_hit(
         self, ct: FloatArray, cw: FloatArray, g: FloatArray
@@ -194,6 +203,15 @@ class PendulumBound:
         self, xs: FloatArray, start: IntArray, limit: int
     ) -> tuple[IntArray, FloatArray]:
         """Smallest ``j`` in ``[start, limit]`` whose zonotope may meet the target."""
+        if self.compiled and _nb.available and xs.shape[0] > 0:
+            return _nb.lower_bound(
+                xs, start, limit, self._par, self._ell, self._blo, self._bhi, INF_H
+            )
+        return self._lower_bound_numpy(xs, start, limit)
+
+    def _lower_bound_numpy(
+        self, xs: FloatArray, start: IntArray, limit: int
+    ) -> tuple[IntArray, FloatArray]:
         n = xs.shape[0]
         h = np.full(n, INF_H, dtype=np.int64)
         score = np.zeros(n)

@@ -409,6 +409,7 @@ class Solver:
     def _deepen(self, x0: FloatArray, h0: int, cap: int, name: str) -> OracleResult:
         """The IDA* rounds ``N = h0 .. cap`` (then the budget fallback, if needed)."""
         lb = h0
+        refute_root = getattr(self.bound, "refutes_root", None)
         try:
             for n_bound in range(h0, cap + 1):
                 # cheap beam first (it usually finds the optimum), then the exhaustive
@@ -416,6 +417,8 @@ class Solver:
                 found, refuted = None, False
                 if self.beam_width > 0:
                     found, refuted = self.beam(x0, h0, n_bound)
+                if found is None and not refuted and refute_root is not None:
+                    refuted = refute_root(x0, n_bound)  # rounds below are refuted already
                 if found is None and not refuted:
                     found = self.dfs(x0, h0, n_bound)
                 if found is not None:
