@@ -74,6 +74,7 @@ class Row:
     brute_s: float | None = None
 
     def markdown(self) -> str:
+        """The row as a Markdown table line."""
         mean = f"{self.mean_steps:.2f}" if np.isfinite(self.mean_steps) else "-"
         ratio = None if self.brute_s is None else self.brute_s / max(self.wall_s, 1e-9)
         speed = "-" if ratio is None else (f"{ratio:.0f}x" if ratio >= 10 else f"{ratio:.1f}x")
