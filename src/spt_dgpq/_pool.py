@@ -37,7 +37,9 @@ __all__ = [
     "blas_capped",
     "call_task",
     "one_line",
+    "process_pool",
     "run_tasks",
+    "watch_parent",
 ]
 
 #: Environment variables that cap BLAS/OpenMP threads in worker processes.
@@ -48,7 +50,10 @@ BLAS_VARS = (
     "VECLIB_MAXIMUM_THREADS",
     "NUMEXPR_NUM_THREADS",
 )
-_WATCH_PERIOD_S = 0.2
+_WATCH_PERIOD_S = 0.05
+#: Set in each worker to ``"<worker pid>:<parent pid>"``; :mod:`spt_dgpq._io` reads it and
+#: refuses to write once the parent is gone (the base layer's modules do not import each other).
+PARENT_ENV = "SPT_DGPQ_POOL_PARENT"
 
 #: ``on_event(kind, task)`` with kind ``"ok"``, ``"retry"`` or ``"failed"``.
 EventHook = Callable[[str, "PoolTask"], None]
@@ -83,8 +88,31 @@ def _watch_parent(parent: int) -> None:
         time.sleep(_WATCH_PERIOD_S)
 
 
-def _worker_init(parent: int) -> None:
+def watch_parent(parent: int) -> None:
+    """Worker initializer: exit this process as soon as process ``parent`` is gone.
+
+    A daemon thread polls the parent pid every 50 ms and ends the worker with
+    ``os._exit`` (no cleanup, no further writes) when it changed; until then the atomic writers
+    of :mod:`spt_dgpq._io` check the parent before every write too. Pass it (with
+    ``initargs=(os.getpid(),)``) to any ``ProcessPoolExecutor``, or use :func:`process_pool`.
+    """
+    os.environ[PARENT_ENV] = f"{os.getpid()}:{parent}"
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def process_pool(jobs: int) -> ProcessPoolExecutor:
+    """A ``spawn`` process pool of ``jobs`` workers that exit when this process dies.
+
+    For parallel code that manages its own futures (the oracle); :func:`run_tasks` adds
+    retries and BLAS limits on top of the same pool.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(
+        max_workers=max(1, int(jobs)),
+        mp_context=ctx,
+        initializer=watch_parent,
+        initargs=(os.getpid(),),
+    )
 
 
 def call_task(fn: Callable[..., Any], args: Sequence[Any]) -> dict[str, Any]:
@@ -198,10 +226,7 @@ _BROKE = {"status": "error", "retry": True, "error": "worker pool broke (another
 
 
 def _new_pool(jobs: int) -> ProcessPoolExecutor:
-    ctx = multiprocessing.get_context("spawn")
-    return ProcessPoolExecutor(
-        max_workers=jobs, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
-    )
+    return process_pool(jobs)
 
 
 def _collect(driver: Driver, inflight: dict[Future[dict[str, Any]], PoolTask]) -> bool:
