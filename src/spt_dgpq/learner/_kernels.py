@@ -22,6 +22,10 @@ a *bucket index*:
 * an insertion looks for a dominating point only in buckets whose lower bound is ``<= mu`` and
   for dominated points only in buckets with ``max_mu >= mu + L dist(x, box)``.
 
+Compiled kernels are cached on disk (numba ``cache=True``); when no cache location is writable
+(read-only install, unwritable ``HOME`` and ``NUMBA_CACHE_DIR``) they are compiled without a
+cache, with one ``RuntimeWarning``, and everything else is the same.
+
 The numpy fallback (no numba, or ``SPT_DGPQ_NUMBA=0``) does brute-force scans over the same
 layout and ignores the index; both paths use the same elementwise formula in the same order
 (differences, absolute values or squares summed over the dimensions in index order, then
@@ -32,6 +36,7 @@ layout and ignores the index; both paths use the same elementwise formula in the
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
@@ -46,6 +51,7 @@ __all__ = [
     "dist_columns",
     "insert_point",
     "kd_order",
+    "njit_kernel",
     "rebuild_buckets",
     "values_many",
     "values_one",
@@ -210,16 +216,42 @@ NUMBA_ENABLED = False
 # ---------------------------------------------------------------------- numba kernels
 
 _nb: Any = None
+_F = TypeVar("_F", bound=Callable[..., Any])
+_CACHE = [True]  # on-disk cache until a decoration finds no usable cache location
+
+
+def njit_kernel(fn: _F) -> _F:
+    """``numba.njit(cache=True, nogil=True)(fn)``; uncached (one warning) without a cache dir.
+
+    numba raises ``RuntimeError`` at decoration when no cache location is writable (read-only
+    install, unwritable ``HOME`` and ``NUMBA_CACHE_DIR``); every kernel of the package is then
+    compiled without a cache, and a single ``RuntimeWarning`` says so. Needs numba (callers
+    check :data:`NUMBA_ENABLED` or import numba first).
+    """
+    import numba  # cached in sys.modules; callers have imported it already
+
+    if _CACHE[0]:
+        try:
+            return cast(_F, numba.njit(cache=True, nogil=True)(fn))
+        except RuntimeError as exc:  # no writable cache (HOME, __pycache__, ...)
+            _CACHE[0] = False
+            warnings.warn(
+                f"spt_dgpq: numba cannot cache compiled kernels ({' '.join(str(exc).split())}); "
+                "compiling them without a cache (set NUMBA_CACHE_DIR to a writable folder to "
+                "keep them between runs)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+    return cast(_F, numba.njit(cache=False, nogil=True)(fn))
+
+
 if _numba_requested():  # pragma: no branch
     try:
         import numba as _nb
     except ImportError:  # pragma: no cover - depends on the install
         _nb = None
     if _nb is not None:
-        _F = TypeVar("_F", bound=Callable[..., Any])
-
-        def _jit(fn: _F) -> _F:
-            return cast(_F, _nb.njit(cache=True, nogil=True)(fn))
+        _jit = njit_kernel
 
         @_jit
         def _dist_nb(pts: FloatArray, j: int, x: FloatArray, code: int) -> float:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from spt_dgpq._checks import FloatArray, IntArray
+from spt_dgpq.learner._kernels import njit_kernel
 
 __all__ = ["available", "lower_bound"]
 
@@ -29,10 +30,11 @@ def _njit(fn: Callable[..., Any]) -> Callable[..., Any]:
 available = False
 if os.environ.get("SPT_DGPQ_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off"):
     try:
-        import numba  # optional at import time: the numpy path is the fallback
+        import numba  # noqa: F401  (optional at import time: the numpy path is the fallback)
 
         def _njit(fn: Callable[..., Any]) -> Callable[..., Any]:
-            out: Callable[..., Any] = numba.njit(cache=True, nogil=True)(fn)
+            # cached on disk when a cache location is writable, else uncached (one warning)
+            out: Callable[..., Any] = njit_kernel(fn)
             return out
 
         available = True
