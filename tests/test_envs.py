@@ -573,7 +573,7 @@ def test_gym_make_overrides_change_behaviour():
         (DCMOTOR, {"motor": {"J": -1.0}}, "J"),
         (DCMOTOR, {"reward": "sparse"}, "reward"),
         (DCMOTOR, {"reward_kwargs": {"gama": 0.9}}, "reward_kwargs"),
-        (DCMOTOR, {"render_mode": "human"}, "render_mode"),
+        (DCMOTOR, {"render_mode": "ascii"}, "render_mode"),
         (AIRCRAFT, {"safety_margin": -0.1}, "safety_margin"),
         (AIRCRAFT, {"initial_low": [1.5, 0.0, 0.0]}, "low"),
         (PENDULUM, {"variant": "easy"}, "variant"),

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from spt_dgpq.drawing import STATE_LABELS, state_labels
+
 __all__ = [
     "FIGURE_FORMATS",
     "STATE_LABELS",
@@ -33,22 +35,7 @@ __all__ = [
 #: Formats every figure is saved in.
 FIGURE_FORMATS: tuple[str, ...] = ("png", "svg")
 
-#: State-component names per environment class (observation order).
-STATE_LABELS: dict[str, tuple[str, ...]] = {
-    "DCMotorEnv": ("angle θ (rad)", "angular velocity θ̇ (rad/s)", "current i (A)"),
-    "AircraftPitchEnv": ("angle of attack α (rad)", "pitch rate q", "pitch angle θ (rad)"),
-    "InvertedPendulumEnv": ("cos θ", "sin θ", "angular velocity θ̇ (rad/s)"),
-}
-
 CurvePoint = Mapping[str, Any]
-
-
-def state_labels(env_class: str, dim: int) -> tuple[str, ...]:
-    """Labels of the ``dim`` state components of an env class (``x0, x1, ...`` if unknown)."""
-    labels = STATE_LABELS.get(env_class)
-    if labels is not None and len(labels) == dim:
-        return labels
-    return tuple(f"x{i}" for i in range(dim))
 
 
 def save_figure(fig: Any, stem: str | os.PathLike[str]) -> list[Path]:

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spt_dgpq._errors import ConfigError
+from spt_dgpq.drawing import AxesPair, Polyline, Rect, Shape, register_projection
 from spt_dgpq.envs.dynamics import LinearSystem, PendulumDynamics
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.rewards import Reward
@@ -177,6 +178,31 @@ class PendulumStartSet(SetBase):
 
     def __repr__(self) -> str:
         return f"PendulumStartSet(theta={self.theta}, theta_dot={self.theta_dot})"
+
+
+def _pendulum_projection(
+    region: PendulumStartSet, axes: AxesPair, margin: float
+) -> list[Shape] | None:
+    """Exact projections of the pendulum's start set (for :mod:`spt_dgpq.drawing`).
+
+    An arc of the unit circle on ``(cos, sin)``; a rectangle (the ``cos`` or ``sin`` range
+    times the speed range) on a plane with ``theta_dot``. The set inflated by a margin is
+    sampled instead (``None``).
+    """
+    if margin > 0.0:
+        return None
+    th = np.linspace(region.theta[0], region.theta[1], 361)
+    coords = np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=1)
+    i, j = axes
+    if 2 not in axes:
+        return [Polyline(coords[:, [i, j]] if th[0] < th[-1] else coords[:1, [i, j]])]
+    c = i if j == 2 else j
+    lo, hi = region.bounding_box()
+    ranges = {c: (float(lo[c]), float(hi[c])), 2: region.theta_dot}
+    return [Rect((ranges[i][0], ranges[j][0]), (ranges[i][1], ranges[j][1]))]
+
+
+register_projection(PendulumStartSet, _pendulum_projection)
 
 
 BoundsArg = tuple[ArrayLike, ArrayLike] | None

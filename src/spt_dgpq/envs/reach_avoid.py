@@ -12,6 +12,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from spt_dgpq._errors import ConfigError
+from spt_dgpq.drawing import TaskCanvas, TaskWindow, state_labels
 from spt_dgpq.envs.dynamics import Dynamics, as_control
 from spt_dgpq.rewards import Reward, make_reward
 from spt_dgpq.sets import SetBase, as_real_array
@@ -50,6 +51,16 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
     Uniform over ``initial_set \\ (target ∪ inflated unsafe)`` drawn with ``self.np_random``;
     ``reset(options={"initial_state": x0})`` starts at ``x0`` instead.
 
+    ## Rendering
+    ``render_mode="rgb_array"``: :meth:`render` returns an RGB frame ``(480, 480, 3)`` (uint8)
+    of the projection of the state space onto :attr:`render_axes` (default the first two
+    coordinates) with the sets drawn to scale and the trajectory so far (the current state a
+    filled dot), coloured by the outcome once the episode ends (:mod:`spt_dgpq.drawing`).
+    ``"human"``: the same picture in a matplotlib window, updated at every reset and step;
+    without a display it warns once and shows nothing. ``metadata["render_fps"]`` is
+    ``1 / dt`` (real time, within 1 .. 120). With ``render_mode=None`` (default) nothing is
+    recorded or drawn.
+
     Args:
         dynamics: The simulated (for the learner: unknown) system.
         task: The reach-avoid task; its sets live in the dynamics' state space.
@@ -59,9 +70,15 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         reward_kwargs: Constructor arguments for a reward given by name.
         terminate_on_target: End the episode at the first target entry (the paper's
             setting). ``False`` lets the episode run to ``T`` (for the pendulum's stable rate).
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (see Rendering).
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
+    metadata: dict[str, Any] = {  # noqa: RUF012
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 20,
+    }
+    #: State coordinates ``(i, j)`` that :meth:`render` shows (set before the first render).
+    render_axes: tuple[int, int] = (0, 1)
 
     def __init__(
         self,
@@ -85,8 +102,10 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
                 f"task: state dimension {task.dim} differs from the dynamics' "
                 f"{dynamics.state_dim}; define the sets in the system's state space"
             )
-        if render_mode is not None:
-            raise ConfigError(f"render_mode: rendering is not supported (got {render_mode!r})")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(
+                f"render_mode: must be None, 'rgb_array' or 'human' (got {render_mode!r})"
+            )
         self.dynamics = dynamics
         self.task = task
         self.controls = as_control(actions, dynamics.control_dim)
@@ -94,6 +113,11 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         self.reward_fn.bind(task)
         self.terminate_on_target = bool(terminate_on_target)
         self.render_mode = render_mode
+        fps = 1.0 / dynamics.dt if dynamics.dt > 0 else 20.0
+        self.metadata = {**type(self).metadata, "render_fps": int(min(max(round(fps), 1), 120))}
+        self._render_states: list[FloatArray] = []
+        self._renderer: TaskCanvas | TaskWindow | None = None
+        self._render_end: str | None = None
         d = task.dim
         self._obs_dim = d + int(self.reward_fn.extra_obs_dim)
         self.action_space = spaces.Discrete(self.controls.shape[0])
@@ -186,6 +210,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             "reach_time": self._reach_time,
             "termination_reason": None,
         }
+        if self.render_mode is not None:
+            self._render_track(None, reset=True)
         return self._obs(), info
 
     def step(
@@ -242,7 +268,60 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             "reach_time": self._reach_time,
             "termination_reason": reason,
         }
+        if self.render_mode is not None:
+            self._render_track(reason)
         return self._obs(), float(reward), terminated, truncated, info
+
+    # ------------------------------------------------------------------ rendering
+    def _render_track(self, reason: str | None, reset: bool = False) -> None:
+        """Record the state for the picture (only with a render mode); draw in human mode."""
+        if reset:
+            self._render_states = []
+        self._render_states.append(self._state.copy())
+        outcome = None
+        if reason is not None:
+            outcome = {"target": "success", "unsafe": "collision", "horizon": "timeout"}.get(
+                reason, reason
+            )
+            if reason == "horizon" and self._reach_time is not None:
+                outcome = "success"
+        self._render_end = outcome
+        if self.render_mode == "human":
+            self.render()
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """The picture of the episode so far (see Rendering in the class docstring).
+
+        Returns:
+            ``"rgb_array"``: an RGB frame ``(H, W, 3)`` (uint8); ``"human"`` and ``None``:
+            ``None``.
+        """
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or "
+                "'human' to the constructor or gymnasium.make"
+            )
+            return None
+        states = self._render_states or [self._state.copy()]
+        if self._renderer is None:
+            labels = state_labels(type(self).__name__, self.task.dim)
+            name = type(self).__name__
+            if self.render_mode == "rgb_array":
+                self._renderer = TaskCanvas(self.task, self.render_axes, labels=labels, title=name)
+            else:
+                fps = float(self.metadata["render_fps"])
+                self._renderer = TaskWindow(self.task, self.render_axes, labels, name, fps)
+        if isinstance(self._renderer, TaskCanvas):
+            return self._renderer.frame(np.asarray(states), self._t, self._render_end)
+        self._renderer.show(np.asarray(states), self._t, self._render_end)
+        return None
+
+    def close(self) -> None:
+        """Release the picture (closes the window in human mode)."""
+        if isinstance(self._renderer, TaskWindow):
+            self._renderer.close()
+        self._renderer = None
+        super().close()
 
     def state_from_obs(self, obs: ArrayLike) -> FloatArray:
         """The state part ``(d,)`` of an observation (drops the reward's extra components)."""
