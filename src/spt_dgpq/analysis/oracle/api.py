@@ -51,7 +51,7 @@ def min_reach_time(
     upper_bound: int | None = None,
     *,
     dedup: bool | None = None,
-    chunk_size: int = 8192,
+    chunk_size: int = 256,
     beam_width: int = 64,
     max_nodes: int = 20_000_000,
 ) -> OracleResult:
@@ -100,7 +100,7 @@ def min_reach_times(
     jobs: int = 1,
     *,
     dedup: bool | None = None,
-    chunk_size: int = 8192,
+    chunk_size: int = 256,
     beam_width: int = 64,
     max_nodes: int = 20_000_000,
 ) -> list[OracleResult]:
