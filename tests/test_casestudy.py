@@ -126,7 +126,7 @@ def fast_figures(monkeypatch: pytest.MonkeyPatch) -> None:
     """Skip figure rendering (most of a tiny run's time): savefig writes a stub file."""
 
     def savefig(self: Figure, fname: Any, *args: Any, **kwargs: Any) -> None:
-        Path(fname).write_bytes(b"stub")
+        fname.write(b"stub")  # save_figure renders into memory, then writes atomically
 
     monkeypatch.setattr(Figure, "savefig", savefig)
 

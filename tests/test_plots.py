@@ -105,7 +105,7 @@ def test_failed_save_keeps_the_old_file(tmp_path: Path, monkeypatch: pytest.Monk
     before = {p: p.read_bytes() for p in paths}
 
     def boom(*args: Any, **kwargs: Any) -> None:
-        Path(args[0]).write_bytes(b"partial")
+        args[0].write(b"partial")  # the figure is rendered into memory first
         raise RuntimeError("disk full")
 
     monkeypatch.setattr(fig, "savefig", boom)

@@ -241,6 +241,7 @@ def test_outputs(first: tuple[Path, dict[str, Any]]) -> None:
     figs = {p.name for p in (out / "figures").iterdir()}
     assert {"learning_curves.png", "learning_curves.svg"} <= figs
     assert {"trajectories_AircraftPitch-v0.png", "trajectories_InvertedPendulum-v0.svg"} <= figs
+    assert {"state_space_AircraftPitch-v0.png", "state_space_InvertedPendulum-v0.svg"} <= figs
     assert len(res["trained"]) == 12 and res["skipped"] == []
     table = (out / "table2.md").read_text()
     assert "SPT-DGPQ (paper)" in table and "Stable %" in table

@@ -2,6 +2,8 @@
 
 Modules: :mod:`~spt_dgpq.analysis.evaluation` (the paper's four metrics),
 :mod:`~spt_dgpq.analysis.rollouts` (a random policy and full-horizon greedy rollouts),
-:mod:`~spt_dgpq.analysis.plots` (learning curves and trajectories) and
+:mod:`~spt_dgpq.analysis.plots` (learning curves and trajectories),
+:mod:`~spt_dgpq.analysis.taskplots` (state-space figures: trajectories by outcome, optimal vs
+learned, gap maps; :mod:`~spt_dgpq.analysis.gapmap`) and
 :mod:`~spt_dgpq.analysis.oracle` (exact minimum reach times).
 """

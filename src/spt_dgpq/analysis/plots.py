@@ -3,8 +3,8 @@
 Matplotlib is imported lazily inside the functions and used through its object-oriented API
 (:class:`matplotlib.figure.Figure`, rendered by the Agg / SVG backends at save time), so the
 functions never touch ``pyplot``'s global state or the user's interactive backend. Every
-figure is saved as PNG and SVG, each written atomically (a temporary file in the same folder,
-then :func:`os.replace`); SVGs carry no date and a fixed hash salt, so they are reproducible.
+figure is saved as PNG and SVG, each written atomically (:func:`save_figure`); SVGs carry no
+date and a fixed hash salt, so they are reproducible.
 
 Inputs are plain JSON-like data (the ``curve`` and ``trajectories`` records that
 :mod:`spt_dgpq.reproduce` writes), so figures can be redrawn from a finished run directory.
@@ -12,15 +12,16 @@ Inputs are plain JSON-like data (the ``curve`` and ``trajectories`` records that
 
 from __future__ import annotations
 
+import io
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from spt_dgpq._io import atomic_write_bytes
 from spt_dgpq.drawing import STATE_LABELS, state_labels
 
 __all__ = [
@@ -41,6 +42,10 @@ CurvePoint = Mapping[str, Any]
 def save_figure(fig: Any, stem: str | os.PathLike[str]) -> list[Path]:
     """Save ``fig`` as ``<stem>.png`` and ``<stem>.svg``, each atomically.
 
+    Each format is rendered into memory, then written by
+    :func:`~spt_dgpq._io.atomic_write_bytes` (a temporary file renamed over the target, the
+    umask honoured), so a failure leaves the old file intact.
+
     Args:
         fig: A :class:`matplotlib.figure.Figure`.
         stem: Output path without suffix; its folder is created if needed.
@@ -51,22 +56,13 @@ def save_figure(fig: Any, stem: str | os.PathLike[str]) -> list[Path]:
     import matplotlib
 
     base = Path(stem)
-    base.parent.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for fmt in FIGURE_FORMATS:
-        target = base.with_name(f"{base.name}.{fmt}")
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        os.close(fd)
-        try:
-            metadata = {"Date": None} if fmt == "svg" else {"Software": None}
-            with matplotlib.rc_context({"svg.hashsalt": "spt-dgpq", "svg.fonttype": "path"}):
-                fig.savefig(tmp, format=fmt, dpi=120, metadata=metadata)
-            os.replace(tmp, target)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        written.append(target)
+        buf = io.BytesIO()
+        metadata = {"Date": None} if fmt == "svg" else {"Software": None}
+        with matplotlib.rc_context({"svg.hashsalt": "spt-dgpq", "svg.fonttype": "path"}):
+            fig.savefig(buf, format=fmt, dpi=120, metadata=metadata)
+        written.append(atomic_write_bytes(base.with_name(f"{base.name}.{fmt}"), buf.getvalue()))
     return written
 
 

@@ -12,6 +12,7 @@ from click.core import ParameterSource
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_json
 from spt_dgpq.analysis.evaluation import evaluate
+from spt_dgpq.analysis.taskplots import FIGURES_DIR, draw_evaluation_figures
 from spt_dgpq.cli._app import main, parse_env_kwargs, parse_overrides
 from spt_dgpq.cli._format import metric_lines, train_summary_lines
 from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS, make_env
@@ -217,13 +218,26 @@ def train(
     help="Policy to evaluate: the lower envelope of demonstrated returns or the optimistic "
     "DGPQ table (the paper's output) [default: the model's setting].",
 )
+@click.option(
+    "--plots",
+    is_flag=True,
+    help="Also draw state-space figures (PNG + SVG) into RUN_DIR/eval/figures/: greedy "
+    "trajectories from the first 50 starts by outcome, exact optimal vs learned for 4 starts "
+    "and, for a 2-D task, the gap to the exact optimum over a 15 x 15 grid of starts.",
+)
 def evaluate_cmd(
-    run_dir: Path, episodes: int, seed: int | None, stability: bool | None, deploy: str | None
+    run_dir: Path,
+    episodes: int,
+    seed: int | None,
+    stability: bool | None,
+    deploy: str | None,
+    plots: bool = False,
 ) -> None:
     """Evaluate the model of RUN_DIR (written by `spt-dgpq train`).
 
     Writes RUN_DIR/eval/metrics.json and RUN_DIR/eval/episodes.csv (with --deploy,
-    RUN_DIR/eval-<deploy>/). The held-out starts are those of the run's own evaluation.
+    RUN_DIR/eval-<deploy>/), with --plots also the figures in RUN_DIR/eval/figures/. The
+    held-out starts are those of the run's own evaluation.
     """
     cfg = config_from_record(read_run_config(run_dir))
     seed = eval_seed(cfg.seed) if seed is None else seed
@@ -256,9 +270,15 @@ def evaluate_cmd(
             )
             atomic_write_json(out_dir / METRICS_FILE, metrics)
             res.save_records(out_dir / EPISODES_FILE)
+            figures = []
+            if plots:
+                fig_dir = out_dir / FIGURES_DIR
+                figures = draw_evaluation_figures(env, agent, starts, fig_dir, title=cfg.env_id)
     finally:
         env.close()
     click.echo(f"evaluated {model_path} on {cfg.env_id}: {res.n_episodes} episodes, seed {seed}")
     for line in metric_lines(res):
         click.echo(line)
     click.echo(f"wrote {out_dir / METRICS_FILE} and {out_dir / EPISODES_FILE}")
+    if figures:
+        click.echo(f"wrote {len(figures)} figures (PNG + SVG) to {out_dir / FIGURES_DIR}")

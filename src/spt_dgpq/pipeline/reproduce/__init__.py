@@ -7,7 +7,8 @@ evaluates each run on held-out starts and writes one output directory::
       config.json            resolved configuration (+ package versions)
       table2.md, table2.csv  Table II layout: mean ± std over seeds, paper reference rows
       results.json           every run's row and learning curve, the aggregate, the paper
-      figures/               learning_curves.{png,svg}, trajectories_<benchmark>.{png,svg}
+      figures/               learning_curves.{png,svg}, trajectories_<benchmark>.{png,svg},
+                             state_space_<benchmark>.{png,svg}
       <benchmark>/<method>/seed<k>/   one run directory (spt_dgpq.pipeline.rundir), with
                                       curve.csv and trajectories.json
 

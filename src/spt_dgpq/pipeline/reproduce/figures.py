@@ -1,4 +1,4 @@
-"""Figures of a reproduction: learning curves and Fig. 2-style trajectories."""
+"""Figures of a reproduction: learning curves, Fig. 2-style trajectories, state-space pictures."""
 
 from __future__ import annotations
 
@@ -7,10 +7,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from spt_dgpq.analysis import plots
+from spt_dgpq.analysis import plots, taskplots
+from spt_dgpq.envs.factory import make_env
+from spt_dgpq.pipeline.experiment import config_from_record
 from spt_dgpq.pipeline.reproduce.config import ReproduceConfig, short_name
 from spt_dgpq.pipeline.reproduce.paper import BENCHMARK_TITLES, METHODS
-from spt_dgpq.pipeline.rundir import TRAJECTORIES_FILE
+from spt_dgpq.pipeline.rundir import TRAJECTORIES_FILE, read_run_config
 
 __all__ = ["draw_figures"]
 
@@ -18,7 +20,11 @@ __all__ = ["draw_figures"]
 def draw_figures(
     out: Path, runs: Sequence[dict[str, Any]], config: ReproduceConfig, methods: Sequence[str]
 ) -> list[Path]:
-    """Draw ``figures/learning_curves`` and ``figures/trajectories_<benchmark>`` (PNG + SVG).
+    """Draw the figures of a reproduction into ``out/figures/`` (PNG + SVG each).
+
+    ``learning_curves``; per benchmark ``trajectories_<benchmark>`` (state components vs time)
+    and ``state_space_<benchmark>`` (the same trajectories in the state space over the task's
+    sets, coloured by outcome, one panel per pair of state coordinates).
 
     Returns:
         The written files.
@@ -53,11 +59,24 @@ def draw_figures(
         if not trajs:
             continue
         dim = len(trajs[0]["states"][0])
+        title = f"{METHODS[traj_method].label} on {BENCHMARK_TITLES.get(b, b)} (seed 0)"
         written += plots.plot_trajectories(
             trajs,
             fig_dir / f"trajectories_{short_name(b)}",
             plots.state_labels(str(data.get("env_class", "")), dim),
-            title=f"{METHODS[traj_method].label} on {BENCHMARK_TITLES.get(b, b)} (seed 0)",
+            title=title,
             horizon=data.get("horizon"),
         )
+        written += _state_space(path.parent, trajs, fig_dir / f"state_space_{short_name(b)}", title)
     return written
+
+
+def _state_space(run_dir: Path, trajs: list[dict[str, Any]], stem: Path, title: str) -> list[Path]:
+    """The run's trajectories in the state space of its own env (every coordinate pair)."""
+    cfg = config_from_record(read_run_config(run_dir))
+    env = make_env(cfg.env_id, cfg.reward, cfg.resolved_env_kwargs)
+    try:
+        pairs = taskplots.axes_pairs(len(trajs[0]["states"][0]), every=True)
+        return taskplots.plot_state_space(env, trajs, stem, axes=pairs, title=title)
+    finally:
+        env.close()
