@@ -202,10 +202,10 @@ def test_reset_option_errors(config_error: Any):
     env.reset(options={})
 
 
-def test_reset_in_target_counts_as_reached_at_zero():
+def test_reset_in_target_is_refused(config_error):
     env = make(AIRCRAFT)
-    _, info = env.reset(options={"initial_state": [0.1, 0.0, 0.0]})
-    assert info["is_success"] is True and info["reach_time"] == 0
+    with config_error("initial_state: .* inside the target"):
+        env.reset(options={"initial_state": [0.1, 0.0, 0.0]})
 
 
 # --------------------------------------------------------------------------- episode end
@@ -379,11 +379,12 @@ def test_terminate_on_target_false_continues():
 
 def test_pendulum_terminate_on_target_false_runs_to_horizon():
     env = make(PENDULUM, terminate_on_target=False, horizon=5)
-    env.reset(options={"initial_state": [1.0, 0.0, 0.0]})  # upright, inside the target
+    th = 0.52  # just outside the target (a start inside it is refused, see test_reliability)
+    env.reset(options={"initial_state": [math.cos(th), math.sin(th), -2.0]})
     for t in range(1, 6):
-        _, _, term, trunc, info = env.step(0)
+        _, _, term, trunc, info = env.step(1)
         assert term is False and trunc is (t == 5)
-        assert info["reach_time"] == 0
+    assert info["termination_reason"] == "horizon"
 
 
 # --------------------------------------------------------------------------- benchmarks

@@ -1,4 +1,4 @@
-"""Tests for :mod:`spt_dgpq._io` (atomic writes)."""
+"""Tests for :mod:`spt_dgpq._io` (atomic writes; the other guarantees: test_reliability.py)."""
 
 from __future__ import annotations
 
@@ -138,4 +138,5 @@ def test_no_old_file_and_failure_leaves_nothing(
 
 
 def test_module_exports() -> None:
-    assert set(_io.__all__) == {"atomic_write_bytes", "atomic_write_json", "atomic_write_text"}
+    assert {"atomic_write_bytes", "atomic_write_json", "atomic_write_text"} <= set(_io.__all__)
+    assert all(hasattr(_io, name) for name in _io.__all__)

@@ -70,6 +70,9 @@ __all__ = [
     "discounted_horizon_sum",
     "eps_rec",
     "eps_rec_report",
+    "format_log10",
+    "log10_r_max_lower_bound",
+    "log10_r_max_monotonicity_bound",
     "r_max_for_eps_rec",
     "r_max_lower_bound",
     "r_max_monotonicity_bound",
@@ -183,6 +186,52 @@ def r_max_lower_bound(d_max: float, gamma: float, T: int) -> float:
     d = _positive(d_max, "d_max", "pass the largest distance to the target")
     s = discounted_horizon_sum(gamma, T)
     return _over_gamma_pow(d * s, _gamma(gamma), _horizon(T))
+
+
+def log10_r_max_lower_bound(d_max: float, gamma: float, T: int) -> float:
+    """``log10`` of :func:`r_max_lower_bound`, finite where the bound itself overflows.
+
+    For long horizons ``gamma^-T`` exceeds the float range (``T = 100000``, ``gamma = 0.95``:
+    the bound is about ``2e2230``); its logarithm is exact to rounding.
+
+    Raises:
+        ConfigError: If an argument is invalid.
+    """
+    d = _positive(d_max, "d_max", "pass the largest distance to the target")
+    g, t = _gamma(gamma), _horizon(T)
+    s = discounted_horizon_sum(g, t)
+    return (math.log(d) + math.log(s) - t * math.log(g)) / math.log(10.0)
+
+
+def log10_r_max_monotonicity_bound(d_max: float, gamma: float, T: int) -> float:
+    """``log10`` of :func:`r_max_monotonicity_bound` (``-inf`` for ``T = 1``, where it is 0).
+
+    Raises:
+        ConfigError: If an argument is invalid.
+    """
+    d = _positive(d_max, "d_max", "pass the largest distance to the target")
+    g, t = _gamma(gamma), _horizon(T)
+    exponent = (t - 1) * -math.log(g)
+    if exponent == 0.0:
+        return -math.inf
+    # log(expm1(e)) = e + log1p(-exp(-e)), without overflow for large e
+    log_gap = (
+        math.log(math.expm1(exponent))
+        if exponent < 1.0
+        else exponent + math.log1p(-math.exp(-exponent))
+    )
+    return (math.log(d) + log_gap - 2.0 * math.log1p(-g)) / math.log(10.0)
+
+
+def format_log10(value: float) -> str:
+    """``10**value`` in scientific notation (``"2.00417e+2230"``), for values beyond floats."""
+    if not math.isfinite(value):
+        return "0" if value == -math.inf else "inf"
+    exponent = math.floor(value)
+    mantissa = 10.0 ** (value - exponent)
+    if round(mantissa, 5) >= 10.0:
+        mantissa, exponent = mantissa / 10.0, exponent + 1
+    return f"{mantissa:.6g}e{exponent:+d}"
 
 
 def r_max_monotonicity_bound(d_max: float, gamma: float, T: int) -> float:
@@ -323,14 +372,23 @@ def eps_rec_report(eps: float, gamma: float, T: int, d_max: float, r_max: float)
         return BoundReport(lower, bound, False, "")
     s = discounted_horizon_sum(g, t)
     numer = e + d * s
-    g_t_r = r * g**t
-    arg = 1.0 - _ratio(e, g, t, d, r)
+    ln10 = math.log(10.0)
+    g_t_r = format_log10((math.log(r) + t * math.log(g)) / ln10)  # may underflow as a float
+    ratio = _ratio(e, g, t, d, r)
+    arg = (
+        f"{1.0 - ratio:.6g}"
+        if math.isfinite(ratio)
+        else "-" + format_log10((math.log(numer) - math.log(r) - t * math.log(g)) / ln10)
+    )
     detail = (
-        f"the log argument 1 - (eps + d_max*sum)/(gamma^T*r_max) = 1 - {numer:.6g}/{g_t_r:.6g} "
-        f"= {arg:.6g} <= 0, so Lemma 2 (Eq. 12) gives no finite bound"
+        f"the log argument 1 - (eps + d_max*sum)/(gamma^T*r_max) = 1 - {numer:.6g}/{g_t_r} "
+        f"= {arg} <= 0, so Lemma 2 (Eq. 12) gives no finite bound"
+    )
+    shown = (
+        f"{lower:.6g}" if math.isfinite(lower) else format_log10(log10_r_max_lower_bound(d, g, t))
     )
     if r < lower:
-        reason = f"r_max={r:g} is below the Eq. 8 lower bound {lower:.6g}; {detail}"
+        reason = f"r_max={r:g} is below the Eq. 8 lower bound {shown}; {detail}"
     else:
         needed = _over_gamma_pow(numer, g, t)
         reason = (

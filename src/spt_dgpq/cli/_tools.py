@@ -11,7 +11,14 @@ import gymnasium as gym
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._pool import one_line
-from spt_dgpq.bounds import eps_rec_report, r_max_lower_bound, r_max_monotonicity_bound
+from spt_dgpq.bounds import (
+    eps_rec_report,
+    format_log10,
+    log10_r_max_lower_bound,
+    log10_r_max_monotonicity_bound,
+    r_max_lower_bound,
+    r_max_monotonicity_bound,
+)
 from spt_dgpq.cli._app import main
 from spt_dgpq.cli._format import settings_lines
 from spt_dgpq.envs.factory import env_settings, make_env
@@ -54,6 +61,9 @@ def bound(
         "r_max": r_max,
         "r_max_lower_bound": lower,
         "r_max_monotonicity_bound": mono,
+        # finite where the bounds themselves exceed the float range
+        "r_max_lower_bound_log10": log10_r_max_lower_bound(d_max, gamma, horizon),
+        "r_max_monotonicity_bound_log10": log10_r_max_monotonicity_bound(d_max, gamma, horizon),
     }
     report = None if r_max is None else eps_rec_report(eps, gamma, horizon, d_max, r_max)
     if report is not None:
@@ -71,13 +81,18 @@ def bound(
         click.echo(json.dumps(finite, indent=2))
         return
 
-    def big(x: float) -> str:
+    def big(x: float, log10: float | None = None) -> str:
+        if math.isinf(x) and log10 is not None:
+            return f"{format_log10(log10)} (beyond the float range: no r_max can meet it)"
         return "inf" if math.isinf(x) else (f"{x:.1f}" if abs(x) < 1e12 else f"{x:.6g}")
 
+    big_lower = big(lower, out["r_max_lower_bound_log10"])
+    big_mono = big(mono, out["r_max_monotonicity_bound_log10"])
+
     click.echo(f"gamma = {gamma:g}, T = {horizon}, d_max = {d_max:g}, eps = {eps:g}")
-    click.echo(f"Eq. 8 lower bound on r_max:       r_max >= {big(lower)}")
+    click.echo(f"Eq. 8 lower bound on r_max:       r_max >= {big_lower}")
     click.echo(
-        f"Lemma 1 monotonicity bound:       r_max >= {big(mono)} "
+        f"Lemma 1 monotonicity bound:       r_max >= {big_mono} "
         "(earlier reaching is never worth less)"
     )
     if report is None:
@@ -95,10 +110,10 @@ def bound(
     if report.eps_rec >= horizon:
         click.echo(f"  note: eps_rec >= T = {horizon}, so the bound says nothing")
     if r_max < lower:
-        click.echo(f"  note: r_max = {r_max:g} is below the Eq. 8 bound {big(lower)}")
+        click.echo(f"  note: r_max = {r_max:g} is below the Eq. 8 bound {big_lower}")
     if r_max < mono:
         click.echo(
-            f"  note: r_max = {r_max:g} is below the Lemma 1 bound {big(mono)}: the "
+            f"  note: r_max = {r_max:g} is below the Lemma 1 bound {big_mono}: the "
             "value-optimal policy need not be time-optimal"
         )
 

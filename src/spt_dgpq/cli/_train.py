@@ -10,16 +10,17 @@ import click
 from click.core import ParameterSource
 
 from spt_dgpq._errors import ConfigError
-from spt_dgpq._io import atomic_write_json
+from spt_dgpq._io import atomic_write_json, real_dir
 from spt_dgpq.analysis.evaluation import evaluate
 from spt_dgpq.analysis.taskplots import FIGURES_DIR, draw_evaluation_figures
 from spt_dgpq.cli._app import main, parse_env_kwargs, parse_overrides
 from spt_dgpq.cli._format import metric_lines, train_summary_lines
-from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS, make_env
+from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.experiment import (
+    check_run_identity,
     check_same_experiment,
     config_from_record,
     is_finished,
@@ -53,6 +54,15 @@ _FIXED_BY_RUN = (
     ("log_interval", "--log-interval"),
     ("overwrite", "--overwrite"),
 )
+
+
+def _out_dir(value: str | None) -> Path | None:
+    """``--out`` as a path; ``""`` is an error (click would turn it into ``.``)."""
+    if value is None:
+        return None
+    if value == "":
+        raise ConfigError("--out: must not be empty; pass a directory such as runs/dc0")
+    return Path(value)
 
 
 def _explicit(name: str) -> bool:
@@ -100,7 +110,8 @@ def _prepare_out(cfg: ExperimentConfig, out: Path | None, overwrite: bool) -> Pa
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option(
     "--out",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(file_okay=False),
+    callback=lambda ctx, param, value: _out_dir(value),
     default=None,
     help="Run directory [default: runs/<env>__spt-dgpq__<reward>__seed<k>__<time>]; must be "
     "new, empty or one of ours.",
@@ -239,21 +250,28 @@ def evaluate_cmd(
     RUN_DIR/eval-<deploy>/), with --plots also the figures in RUN_DIR/eval/figures/. The
     held-out starts are those of the run's own evaluation.
     """
-    cfg = config_from_record(read_run_config(run_dir))
+    stored = read_run_config(run_dir)
+    cfg = config_from_record(stored)
     seed = eval_seed(cfg.seed) if seed is None else seed
     model_path = run_dir / MODEL_FILE
+    if model_path.is_symlink():
+        raise ConfigError(f"RUN_DIR: {model_path} is a symbolic link; links are never followed")
     if not model_path.is_file():
         raise ConfigError(
             f"RUN_DIR: no {MODEL_FILE} in {run_dir}; the training did not finish, re-run it"
         )
     claim_dir(run_dir, "RUN_DIR")
-    env = make_env(cfg.env_id, cfg.reward, cfg.resolved_env_kwargs)
+    env, reference = cfg.build()
     try:
         agent = SPTDGPQ.load(model_path, env=env)
+        if reference is not None:  # the model must be this run's (not one copied in)
+            reference.experiment = cfg.to_dict()
+            check_run_identity(agent, reference, stored.get("run_id"), model_path)
         out_dir = run_dir / EVAL_DIR
         if deploy is not None:
             agent.config = replace(agent.config, deploy=deploy)  # type: ignore[arg-type]
             out_dir = run_dir / f"{EVAL_DIR}-{deploy}"
+        real_dir(out_dir)  # never through a link planted as eval/
         inner = env.unwrapped
         assert isinstance(inner, ReachAvoidEnv)
         starts = held_out_starts(inner.task, seed, episodes)

@@ -54,12 +54,21 @@ def make_env(
         The env (its ``unwrapped`` is a :class:`~spt_dgpq.envs.ReachAvoidEnv`).
 
     Raises:
-        ConfigError: Unknown id, a non reach-avoid env, or bad kwargs.
+        ConfigError: Unknown id (ids of the form ``module:Env`` are refused before anything is
+            imported), a non reach-avoid env, or bad kwargs.
     """
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        raise ConfigError(f"--env-kwargs: must be a JSON object (got {type(env_kwargs).__name__})")
     kwargs = dict(env_kwargs or {})
     if "reward" in kwargs:
         raise ConfigError("--env-kwargs: 'reward' is chosen with --reward")
     known = f"registered benchmarks: {', '.join(BENCHMARK_IDS)} (see `spt-dgpq envs`)"
+    if not isinstance(env_id, str) or ":" in env_id:
+        # gymnasium.make would import the module of a "module:Env" id: never for a file's id
+        raise ConfigError(
+            f"--env: {env_id!r} is not a registered env id (a module:Env id is never "
+            f"imported); {known}"
+        )
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as exc:
@@ -67,7 +76,9 @@ def make_env(
     _check_entry_point(env_id, spec, known)
     try:
         env = gym.make(env_id, reward=reward, **kwargs)
-    except ConfigError:
+    except ConfigError as exc:
+        if any(str(exc).startswith(f"{k}: not an argument of") for k in kwargs):
+            raise ConfigError(f"--env-kwargs: {exc}") from None  # an unknown key of the JSON
         raise
     except gym.error.Error as exc:
         raise ConfigError(f"--env: cannot make {env_id!r} ({exc})") from None

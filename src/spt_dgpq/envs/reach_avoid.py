@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 from collections.abc import Callable
 from typing import Any, SupportsFloat
@@ -21,6 +23,42 @@ from spt_dgpq.tasks import ReachAvoidTask
 __all__ = ["ReachAvoidEnv"]
 
 FloatArray = NDArray[np.float64]
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _checked_init(init: Callable[..., None]) -> Callable[..., None]:
+    """``init`` whose bad arguments are a one-line ConfigError, not a raw TypeError.
+
+    Unknown or missing arguments are named; a ``TypeError`` / ``ValueError`` raised while
+    building from the arguments (e.g. an unknown key in a nested dict) is reported with the
+    class name.
+    """
+    sig = inspect.signature(init)
+
+    @functools.wraps(init)
+    def wrapper(self: Any, *args: Any, **kwargs: Any) -> None:
+        try:
+            sig.bind(self, *args, **kwargs)
+        except TypeError as exc:
+            cls = type(self).__name__
+            names = [n for n in sig.parameters if n != "self"]
+            unknown = sorted(set(kwargs) - set(names))
+            if unknown:
+                raise ConfigError(
+                    f"{unknown[0]}: not an argument of {cls}; allowed: {', '.join(names)}"
+                ) from None
+            raise ConfigError(f"{cls}: {' '.join(str(exc).split())}") from None
+        try:
+            init(self, *args, **kwargs)
+        except ConfigError:
+            raise
+        except (TypeError, ValueError) as exc:  # a bad argument value met deeper down
+            cls = type(self).__name__
+            raise ConfigError(
+                f"{cls}: invalid arguments ({type(exc).__name__}: {' '.join(str(exc).split())})"
+            ) from None
+
+    return wrapper
 
 
 class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
@@ -37,7 +75,9 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
     ## Episode End
     * ``terminated``: the state enters the target (``is_success``; unless
       ``terminate_on_target=False``), comes within ``safety_margin`` of the unsafe set
-      (``cost = 1.0``), becomes NaN/inf, or leaves the task's ``state_bounds``;
+      (``cost = 1.0``), becomes NaN/inf or so large that its float32 observation is not
+      finite (``termination_reason = "non_finite"``; the last finite state is kept, so the
+      observation stays finite), or leaves the task's ``state_bounds``;
     * ``truncated``: ``T`` steps were taken (the learner bootstraps on truncation only).
 
     ## Info
@@ -45,11 +85,24 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
     ``robustness`` (reach-avoid robustness of the prefix), ``distance_to_target``,
     ``t`` (steps taken), ``reach_time`` (first step in the target or ``None``) and
     ``termination_reason`` (``"target" | "unsafe" | "non_finite" | "out_of_bounds" |
-    "horizon" | None``).
+    "horizon" | None``); with ``"non_finite"`` also ``non_finite``: ``"state"`` (the
+    dynamics returned NaN/inf) or ``"observation"`` (a finite state beyond the float32 range).
 
     ## Starting State
     Uniform over ``initial_set \\ (target ∪ inflated unsafe)`` drawn with ``self.np_random``;
-    ``reset(options={"initial_state": x0})`` starts at ``x0`` instead.
+    ``reset(options={"initial_state": x0})`` starts at ``x0`` instead. ``x0`` must be a finite
+    state of shape ``(d,)`` within the float32 range, outside the target and farther than
+    ``safety_margin`` from the unsafe set (the same rule as the sampled starts): a start in
+    the target or in the (inflated) unsafe set is **rejected** with a one-line
+    :class:`~spt_dgpq.ConfigError`, not counted as a reach or a collision.
+
+    ## Inputs
+    ``step`` takes an integer action in ``[0, k)`` (a Python or numpy integer, or a 0-d integer
+    array, as ``Discrete.contains`` accepts); anything else, such as ``1.7``, is a
+    ``ConfigError``. Unknown constructor arguments (``gymnasium.make(id, bad=...)``) and a
+    ``reward_kwargs`` that is not a dict are ``ConfigError`` too, and so is a
+    :class:`~spt_dgpq.envs.dynamics.Dynamics` whose ``step`` returns anything but a real
+    array of the state's shape (the message names the dynamics class).
 
     ## Rendering
     ``render_mode="rgb_array"``: :meth:`render` returns an RGB frame ``(480, 480, 3)`` (uint8)
@@ -80,6 +133,13 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
     #: State coordinates ``(i, j)`` that :meth:`render` shows (set before the first render).
     render_axes: tuple[int, int] = (0, 1)
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Give each subclass's ``__init__`` the same argument check (gymnasium.make)."""
+        super().__init_subclass__(**kwargs)
+        if "__init__" in cls.__dict__:
+            cls.__init__ = _checked_init(cls.__dict__["__init__"])  # type: ignore[method-assign]
+
+    @_checked_init
     def __init__(
         self,
         dynamics: Dynamics,
@@ -109,6 +169,11 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         self.dynamics = dynamics
         self.task = task
         self.controls = as_control(actions, dynamics.control_dim)
+        if reward_kwargs is not None and not isinstance(reward_kwargs, dict):
+            raise ConfigError(
+                f"reward_kwargs: must be a dict of reward arguments such as {{'gamma': 0.95}} "
+                f"(got {type(reward_kwargs).__name__})"
+            )
         self.reward_fn: Reward = make_reward(reward, **(reward_kwargs or {}))
         self.reward_fn.bind(task)
         self.terminate_on_target = bool(terminate_on_target)
@@ -192,6 +257,7 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
                 raise ConfigError(
                     "initial_state: exceeds the float32 range of observations; pass a smaller state"
                 )
+            self._check_start(state)
         self._state = state
         self._t = 0
         self._done = False
@@ -214,23 +280,83 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             self._render_track(None, reset=True)
         return self._obs(), info
 
-    def step(
-        self, action: np.int64 | int
-    ) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
-        """Apply ``actions[action]`` for one step."""
-        if self._done:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
-        a = int(action)
+    def _check_start(self, state: FloatArray) -> None:
+        """Refuse an explicit start in the target or within ``safety_margin`` of the unsafe set."""
+        dt = float(self.task.target_distance(state))
+        du = float(self.task.unsafe_distance(state))
+        if dt <= 0.0:
+            raise ConfigError(
+                f"initial_state: {state.tolist()} is inside the target (distance {dt:.6g}); "
+                "pass a start outside it"
+            )
+        if du <= self._margin:
+            raise ConfigError(
+                f"initial_state: {state.tolist()} is inside the unsafe set or within the safety "
+                f"margin {self._margin:g} of it (distance {du:.6g}); pass a safe start"
+            )
+
+    def _action_index(self, action: Any) -> int:
+        """``action`` as an index in ``[0, k)``, accepted as ``Discrete.contains`` does."""
+        if isinstance(action, (int, np.integer)) and not isinstance(action, bool):
+            a = int(action)
+        elif isinstance(action, (bool, np.bool_)):
+            a = int(action)  # Discrete.contains accepts bools (an int subclass)
+        elif (
+            isinstance(action, np.ndarray)
+            and action.shape == ()
+            and np.issubdtype(action.dtype, np.integer)
+        ):
+            a = int(action)
+        else:
+            shown = " ".join(repr(action).split())[:80]
+            raise ConfigError(
+                f"action: must be an integer in [0, {len(self._controls_rows)}) (got "
+                f"{shown} of type {type(action).__name__})"
+            )
         if not 0 <= a < len(self._controls_rows):
             raise ConfigError(
                 f"action: must be in [0, {len(self._controls_rows)}) (got {action!r})"
             )
+        return a
+
+    def _checked_next(self, nxt: Any) -> FloatArray:
+        """The dynamics' next state as a float64 ``(d,)`` array, or a one-line ConfigError."""
+        name = type(self.dynamics).__name__
+        if not isinstance(nxt, np.ndarray):
+            raise ConfigError(
+                f"dynamics: {name}.step returned {type(nxt).__name__}, not a numpy array of "
+                f"shape ({self.task.dim},); return the next state as an array"
+            )
+        if nxt.shape != self._state.shape or not (
+            np.issubdtype(nxt.dtype, np.floating) or np.issubdtype(nxt.dtype, np.integer)
+        ):
+            raise ConfigError(
+                f"dynamics: {name}.step returned an array of shape {nxt.shape} and dtype "
+                f"{nxt.dtype}, expected real values of shape {self._state.shape}"
+            )
+        out: FloatArray = nxt.astype(np.float64)
+        return out
+
+    def step(
+        self, action: np.int64 | int
+    ) -> tuple[NDArray[np.float32], SupportsFloat, bool, bool, dict[str, Any]]:
+        """Apply ``actions[action]`` for one step (see Inputs in the class docstring)."""
+        if self._done:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        a = action if type(action) is int else self._action_index(action)
+        if not 0 <= a < len(self._controls_rows):
+            a = self._action_index(action)
         nxt = self.dynamics.step(self._state, self._controls_rows[a])
+        if type(nxt) is not np.ndarray or nxt.shape != self._state.shape or nxt.dtype != np.float64:
+            nxt = self._checked_next(nxt)
         self._t += 1
         reason: str | None = None
         cost = 0.0
-        if not np.all(np.isfinite(nxt)):
-            # keep the last finite state so observations stay finite
+        non_finite: str | None = None
+        if not all(-_F32_MAX <= v <= _F32_MAX for v in nxt.tolist()):  # False for NaN too
+            # keep the last finite state so observations stay finite; a finite state beyond
+            # the float32 range would give an inf observation (and a model that never loads)
+            non_finite = "state" if not np.all(np.isfinite(nxt)) else "observation"
             reason = "non_finite"
             dt = float(self.task.target_distance(self._state))
             du = float(self.task.unsafe_distance(self._state))
@@ -268,6 +394,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             "reach_time": self._reach_time,
             "termination_reason": reason,
         }
+        if non_finite is not None:
+            info["non_finite"] = non_finite
         if self.render_mode is not None:
             self._render_track(reason)
         return self._obs(), float(reward), terminated, truncated, info
@@ -305,7 +433,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         states = self._render_states or [self._state.copy()]
         if self._renderer is None:
             labels = state_labels(type(self).__name__, self.task.dim)
-            name = type(self).__name__
+            # a task file's name (spt_dgpq/Task-v0 envs carry their TaskSpec), else the class
+            name = getattr(getattr(self, "task_spec", None), "name", None) or type(self).__name__
             if self.render_mode == "rgb_array":
                 self._renderer = TaskCanvas(self.task, self.render_axes, labels=labels, title=name)
             else:

@@ -146,11 +146,17 @@ class SPTDGPQ:
             cfg["length_scale"] = kernel.length_scale
             cfg["amplitude"] = kernel.amplitude
         cfg.update(kwargs)
+        _tie_gamma(cfg, env, config is not None or gamma is not None or "gamma" in kwargs)
         self.config = DGPQConfig.from_dict(cfg)
         self.seed = seed
         self.verbose = int(verbose)
         self.tensorboard_log = tensorboard_log
         self._setup()
+        #: The run this agent belongs to (saved with it, kept by checkpoints; persist.py);
+        #: the pipeline sets it, ``None`` for an agent used on its own.
+        self.run_id: str | None = None
+        #: The pipeline's experiment record of the run (``None`` outside the pipeline).
+        self.experiment: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
@@ -561,11 +567,19 @@ class SPTDGPQ:
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Save to a zip of ``metadata.json`` + ``arrays.npz`` (no pickle), atomically.
 
+        The file carries the run's identity (:attr:`run_id`, env id, seed, resolved config);
+        what would be written is loaded back first, and nothing is written if that fails.
+
         Args:
-            path: Target file; ``.zip`` is appended if missing.
+            path: Target file; ``.zip`` is appended if missing (an existing directory is an
+                error).
 
         Returns:
             The written path.
+
+        Raises:
+            ConfigError: ``path`` is a directory or cannot be written.
+            SaveFileError: The state would not load back (nothing written).
         """
         return save_agent(self, path)
 
@@ -586,17 +600,30 @@ class SPTDGPQ:
         return save_agent_checkpoint(self, path, self._episode_started)
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None) -> SPTDGPQ:
+    def load(
+        cls,
+        path: str | os.PathLike[str],
+        env: gym.Env[Any, Any] | None = None,
+        *,
+        allow_other_env: bool = False,
+    ) -> SPTDGPQ:
         """Load a saved agent.
 
         Args:
             path: A file written by :meth:`save`.
-            env: The env to attach; ``None`` re-makes it from the saved env id and kwargs.
+            env: The env to attach; ``None`` re-makes it from the saved env id and kwargs,
+                which must be registered with Gymnasium (an unregistered or ``module:Env``
+                id is refused: nothing named by the file is imported).
+            allow_other_env: Attach ``env`` even if its id (or, for envs without an id, its
+                task and actions) differs from the one the agent was saved for. Sizes must
+                still match.
 
         Raises:
-            SaveFileError: Missing, corrupt, foreign or newer-format file.
+            SaveFileError: Missing, corrupt, oversized, foreign or newer-format file, an
+                unregistered saved env id (without ``env``), or another env (without
+                ``allow_other_env``).
         """
-        return load_agent(cls, path, env)
+        return load_agent(cls, path, env, allow_other_env)
 
     @classmethod
     def load_checkpoint(
@@ -653,6 +680,27 @@ class SPTDGPQ:
 
 
 # ---------------------------------------------------------------------- helpers
+def _tie_gamma(cfg: dict[str, Any], env: gym.Env[Any, Any], given: bool) -> None:
+    """The learner's ``gamma`` is the one the env's SPT reward derived ``r_max`` with.
+
+    Left unset it takes the reward's; set to another value it is a one-line error (Eq. 8's
+    ``r_max`` would silently belong to another discount). An explicit ``r_max`` is exempt.
+    """
+    reward = getattr(env.unwrapped, "reward_fn", None)
+    if not isinstance(reward, SPTReward) or reward.to_dict().get("r_max") is not None:
+        return
+    if not given:
+        cfg["gamma"] = reward.gamma
+        return
+    g = cfg.get("gamma", DGPQConfig.gamma)
+    if isinstance(g, (int, float)) and not isinstance(g, bool) and float(g) != reward.gamma:
+        raise ConfigError(
+            f"gamma: {g} differs from gamma = {reward.gamma} of the env's SPT reward, whose "
+            f"r_max (Eq. 8) is derived with it; make the env with reward_kwargs={{'gamma': {g}}} "
+            "(as `spt-dgpq train --set gamma=...` does) or leave gamma unset to use the reward's"
+        )
+
+
 def _only_passive_wrappers(env: gym.Env[Any, Any]) -> bool:
     e: Any = env
     while isinstance(e, gym.Wrapper):

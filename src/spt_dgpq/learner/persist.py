@@ -9,7 +9,22 @@ holds the training counters that are both saved and logged; :class:`Logger` writ
 training log (CSV, optional TensorBoard, stdout).
 
 Version history of :data:`SAVE_VERSION`: 1 = optimistic table, GPs, learner state; 2 = adds the
-lower table (version-1 files load with an empty one).
+lower table (version-1 files load with an empty one); 3 = adds ``identity``: the run id, the
+env id and kwargs, a fingerprint of the reach-avoid problem, the seed, the full resolved
+learner config and (for runs of the pipeline) the experiment (versions 1-2 load with the
+identity rebuilt from their other fields and no run id).
+
+What loading trusts (see ``docs/reliability.md``):
+
+* without ``env=``, only an id that is registered with Gymnasium is built (an id of the form
+  ``module:Env``, which ``gymnasium.make`` would import, is refused before anything is
+  imported); nothing named by the file is ever imported;
+* with ``env=``, an env whose id (or, without ids, whose problem) differs from the saved one
+  is refused unless ``allow_other_env=True``;
+* members are read with a limit on their decompressed size (:data:`MAX_METADATA_BYTES`,
+  :data:`MAX_ARRAYS_BYTES`), checked before decompression; no pickle is ever loaded;
+* saving checks that the file it would write loads back, and refuses (writing nothing)
+  otherwise.
 
 The functions here are what :class:`~spt_dgpq.learner.agent.SPTDGPQ`'s ``save``, ``load``,
 ``save_checkpoint`` and ``load_checkpoint`` delegate to; they read and write the agent's
@@ -34,8 +49,9 @@ import gymnasium as gym
 import numpy as np
 
 from spt_dgpq._errors import ConfigError, SaveFileError
-from spt_dgpq._io import atomic_write_bytes
+from spt_dgpq._io import atomic_write_bytes, exit_if_orphaned, open_no_follow, read_zip_member
 from spt_dgpq._version import __version__
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.config import DGPQConfig
 
 if TYPE_CHECKING:  # the agent imports this module; only the type is needed here
@@ -43,12 +59,16 @@ if TYPE_CHECKING:  # the agent imports this module; only the type is needed here
 
 __all__ = [
     "CHECKPOINT_FILE",
+    "MAX_ARRAYS_BYTES",
+    "MAX_METADATA_BYTES",
     "SAVE_FORMAT",
     "SAVE_VERSION",
     "Logger",
     "Resumption",
     "TrainingStats",
+    "agent_identity",
     "agent_metadata",
+    "env_fingerprint",
     "join_state",
     "jsonable",
     "load_agent",
@@ -61,9 +81,13 @@ __all__ = [
 ]
 
 SAVE_FORMAT = "spt-dgpq-agent"
-SAVE_VERSION = 2
+SAVE_VERSION = 3
 #: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
 CHECKPOINT_FILE = "checkpoint.zip"
+#: Largest decompressed ``metadata.json`` that is read (checked before decompressing).
+MAX_METADATA_BYTES = 64 * 2**20
+#: Largest decompressed ``arrays.npz`` (and sum of its members) that is read.
+MAX_ARRAYS_BYTES = 1024 * 2**20
 
 _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
     "PCG64": np.random.PCG64,
@@ -194,38 +218,128 @@ def _check_format(meta: Any, path: Path) -> None:
         )
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _read_members(path: Path) -> tuple[Any, bytes]:
+    """``(metadata, raw arrays.npz)``, each member refused before decompression if too big."""
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+        if "metadata.json" not in names or "arrays.npz" not in names:
+            raise SaveFileError(
+                f"{path}: not an spt-dgpq agent file (missing metadata.json/arrays.npz)"
+            )
+        meta_raw = read_zip_member(zf, "metadata.json", MAX_METADATA_BYTES)
+        raw = read_zip_member(zf, "arrays.npz", MAX_ARRAYS_BYTES)
+    return json.loads(meta_raw.decode("utf-8")), raw
+
+
+def _read_arrays(raw: bytes, path: Path) -> dict[str, np.ndarray]:
+    try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as inner:
+            total = sum(info.file_size for info in inner.infolist())
+        if total > MAX_ARRAYS_BYTES:
+            raise SaveFileError(
+                f"{path}: arrays.npz decompresses to {total} bytes, more than the limit of "
+                f"{MAX_ARRAYS_BYTES}; not loaded"
+            )
+        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except SaveFileError:
+        raise
+    except (
+        ValueError,
+        OSError,
+        EOFError,
+        zipfile.BadZipFile,
+        zlib.error,
+        MemoryError,
+        NotImplementedError,
+        RuntimeError,
+    ) as exc:
+        raise SaveFileError(
+            f"{path}: arrays.npz is corrupt ({_one_line(exc)}); re-save the agent"
+        ) from None
+
+
 def read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read a saved agent's metadata and arrays (``.zip`` is appended if ``path`` is missing).
 
+    Each member's decompressed size is limited (:data:`MAX_METADATA_BYTES`,
+    :data:`MAX_ARRAYS_BYTES`) before it is decompressed; no pickle is loaded.
+
     Raises:
-        SaveFileError: Missing, corrupt, foreign or newer-format file.
+        SaveFileError: Missing, corrupt, oversized, foreign or newer-format file.
     """
     if not path.exists() and path.with_suffix(".zip").exists():
         path = path.with_suffix(".zip")
+    if path.is_dir():
+        raise SaveFileError(
+            f"path: no saved agent at {path} (a directory); pass a file written by save()"
+        )
     if not path.is_file():
         raise SaveFileError(f"path: no saved agent at {path}; check the file name")
     try:
-        with zipfile.ZipFile(path) as zf:
-            names = set(zf.namelist())
-            if "metadata.json" not in names or "arrays.npz" not in names:
-                raise SaveFileError(
-                    f"{path}: not an spt-dgpq agent file (missing metadata.json/arrays.npz)"
-                )
-            meta = json.loads(zf.read("metadata.json").decode("utf-8"))
-            raw = zf.read("arrays.npz")
+        meta, raw = _read_members(path)
+    except SaveFileError:
+        raise
+    except ConfigError as exc:  # a member over its size limit
+        raise SaveFileError(f"{path}: {exc}; not loaded") from None
     except zipfile.BadZipFile:
         raise SaveFileError(f"{path}: not a zip file or truncated; re-save the agent") from None
     except (UnicodeDecodeError, json.JSONDecodeError):
         raise SaveFileError(f"{path}: metadata.json is corrupt; re-save the agent") from None
-    except (OSError, zipfile.LargeZipFile, EOFError, zlib.error, RuntimeError) as exc:
-        raise SaveFileError(f"{path}: unreadable ({exc}); re-save the agent") from None
+    except (
+        OSError,
+        zipfile.LargeZipFile,
+        EOFError,
+        zlib.error,
+        RuntimeError,
+        NotImplementedError,
+        ValueError,
+        MemoryError,
+    ) as exc:
+        raise SaveFileError(f"{path}: unreadable ({_one_line(exc)}); re-save the agent") from None
     _check_format(meta, path)
+    return meta, _read_arrays(raw, path)
+
+
+# ---------------------------------------------------------------------- identity
+def env_fingerprint(env: gym.Env[Any, Any]) -> dict[str, Any] | None:
+    """The reach-avoid problem of ``env`` (task and action values) as JSON, or ``None``."""
+    inner = getattr(env, "unwrapped", None)
+    if not isinstance(inner, ReachAvoidEnv):
+        return None
     try:
-        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise SaveFileError(f"{path}: arrays.npz is corrupt ({exc}); re-save the agent") from None
-    return meta, arrays
+        record = {"task": inner.task.to_dict(), "actions": inner.controls.tolist()}
+        out: dict[str, Any] = json.loads(json.dumps(jsonable(record)))
+    except (TypeError, ValueError, AttributeError, ConfigError):
+        return None
+    return out
+
+
+def agent_identity(agent: SPTDGPQ) -> dict[str, Any]:
+    """What identifies the run an agent belongs to (saved as ``identity``, format 3).
+
+    ``run_id`` (set by the pipeline: fixed for the life of a run and kept by its checkpoints;
+    ``None`` for an agent used on its own), ``env_id``,
+    ``env_kwargs``, ``env`` (:func:`env_fingerprint`), ``seed``, ``config`` (the full resolved
+    :class:`DGPQConfig`), ``resolved`` (:meth:`SPTDGPQ.resolved_settings`) and
+    ``experiment`` (the pipeline's experiment record, or ``None``).
+    """
+    record = {
+        "run_id": agent.run_id,
+        "env_id": agent.env_id,
+        "env_kwargs": jsonable(agent.env_kwargs),
+        "env": env_fingerprint(agent.env),
+        "seed": agent.seed,
+        "config": asdict(agent.config),
+        "resolved": agent.resolved_settings(),
+        "experiment": jsonable(agent.experiment),
+    }
+    out: dict[str, Any] = json.loads(json.dumps(jsonable(record)))
+    return out
 
 
 # ---------------------------------------------------------------------- saving
@@ -249,11 +363,44 @@ def agent_metadata(agent: SPTDGPQ) -> dict[str, Any]:
         "num_timesteps": agent.num_timesteps,
         "stats": asdict(agent.stats),
         "rng_state": agent.rng.bit_generator.state,
+        "identity": agent_identity(agent),
     }
+
+
+def _target(path: str | os.PathLike[str]) -> Path:
+    """The file :func:`write_agent` writes: ``path`` with ``.zip`` appended if missing."""
+    p = Path(path)
+    hint = "pass a file name such as"
+    if p.is_dir():
+        raise ConfigError(f"path: {p} is a directory; {hint} {p / 'model.zip'}")
+    if p.suffix != ".zip":
+        p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
+    if p.is_dir():
+        raise ConfigError(f"path: {p} is a directory; {hint} {p / 'model.zip'}")
+    return p
+
+
+def _check_loadable(
+    agent: SPTDGPQ, meta: dict[str, Any], arrays: dict[str, np.ndarray], p: Path
+) -> None:
+    """Load ``meta`` and ``arrays`` back onto ``agent.env``; refuse what would not load."""
+    try:
+        _check_format(meta, p)
+        _from_saved(type(agent), meta, arrays, p, agent.env, allow_other_env=True)
+        if "checkpoint" in meta:
+            _resumption(meta["checkpoint"], p)
+    except SaveFileError as exc:
+        raise SaveFileError(
+            f"{p}: not saved (nothing written): the file would not load back ({exc}); the "
+            "agent's state is not finite or not consistent"
+        ) from None
 
 
 def write_agent(agent: SPTDGPQ, path: str | os.PathLike[str], meta: dict[str, Any]) -> Path:
     """Write ``meta`` and the agent's table, lower table and GP states, atomically.
+
+    What would be written is first loaded back (the same checks as :func:`load_agent`), so a
+    file that ``load`` would reject is never written.
 
     Args:
         agent: The agent whose learner state is written.
@@ -262,10 +409,13 @@ def write_agent(agent: SPTDGPQ, path: str | os.PathLike[str], meta: dict[str, An
 
     Returns:
         The written path.
+
+    Raises:
+        ConfigError: ``path`` is a directory or cannot be written (one line).
+        SaveFileError: The state would not load back (e.g. non-finite values); nothing is
+            written.
     """
-    p = Path(path)
-    if p.suffix != ".zip":
-        p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
+    p = _target(path)
     arrays: dict[str, np.ndarray] = {}
     scalars: dict[str, Any] = {}
     for key, tvalue in agent.table.state_dict().items():
@@ -276,11 +426,16 @@ def write_agent(agent: SPTDGPQ, path: str | os.PathLike[str], meta: dict[str, An
         for key, value in gp.state_dict().items():
             split_state(f"gp{i}/{key}", value, arrays, scalars)
     meta["scalars"] = scalars
+    try:
+        text = json.dumps(meta, indent=2, sort_keys=True)
+    except (TypeError, ValueError) as exc:
+        raise SaveFileError(f"{p}: not saved: metadata is not JSON ({_one_line(exc)})") from None
+    _check_loadable(agent, json.loads(text), arrays, p)
     npz = io.BytesIO()
     np.savez(npz, **arrays)  # type: ignore[arg-type]
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("metadata.json", json.dumps(meta, indent=2, sort_keys=True))
+        zf.writestr("metadata.json", text)
         zf.writestr("arrays.npz", npz.getvalue())
     atomic_write_bytes(p, buf.getvalue())
     return p
@@ -334,15 +489,20 @@ class Resumption:
 
 
 def load_agent(
-    cls: type[_Agent], path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None
+    cls: type[_Agent],
+    path: str | os.PathLike[str],
+    env: gym.Env[Any, Any] | None = None,
+    allow_other_env: bool = False,
 ) -> _Agent:
     """Load a saved agent of class ``cls`` (see :meth:`SPTDGPQ.load`).
 
     Raises:
-        SaveFileError: Missing, corrupt, foreign or newer-format file.
+        SaveFileError: Missing, corrupt, foreign or newer-format file, an unregistered saved
+            env id (without ``env``), or an ``env`` other than the saved one (unless
+            ``allow_other_env``).
     """
     meta, arrays = read_save(Path(path))
-    return _from_saved(cls, meta, arrays, path, env)
+    return _from_saved(cls, meta, arrays, path, env, allow_other_env)
 
 
 def load_agent_checkpoint(
@@ -363,7 +523,7 @@ def load_agent_checkpoint(
             f"{path}: a model file, not a checkpoint (no resumption state); pass a file "
             "written with checkpoint_every / --checkpoint-every"
         )
-    agent = _from_saved(cls, meta, arrays, path, env)
+    agent = _from_saved(cls, meta, arrays, path, env, allow_other_env=False)
     if meta.get("env_id") and agent.env_id and meta["env_id"] != agent.env_id:
         raise SaveFileError(
             f"env: the checkpoint was taken on {meta['env_id']!r}, not {agent.env_id!r}; "
@@ -402,31 +562,77 @@ def _from_saved(
     arrays: dict[str, np.ndarray],
     path: str | os.PathLike[str],
     env: gym.Env[Any, Any] | None,
+    allow_other_env: bool = False,
 ) -> _Agent:
     try:
-        return _restore(cls, meta, arrays, path, env)
+        return _restore(cls, meta, arrays, path, env, allow_other_env)
     except SaveFileError:
         raise
-    except (ConfigError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
-        text = " ".join(str(exc).split())
+    except (
+        ConfigError,
+        KeyError,
+        TypeError,
+        ValueError,
+        AttributeError,
+        OverflowError,
+        IndexError,
+    ) as exc:
         raise SaveFileError(
-            f"{path}: corrupt or foreign metadata ({type(exc).__name__}: {text}); re-save the agent"
+            f"{path}: corrupt or foreign metadata ({type(exc).__name__}: {_one_line(exc)}); "
+            "re-save the agent"
         ) from None
 
 
 def _saved_env(meta: dict[str, Any], path: str | os.PathLike[str]) -> gym.Env[Any, Any]:
-    """Re-make the env from the saved id and kwargs."""
-    if not meta.get("env_id"):
+    """Re-make the env from the saved id and kwargs: registered ids only, nothing imported."""
+    env_id = meta.get("env_id")
+    if not env_id:
         raise SaveFileError("env: the saved agent has no registered env id; pass env= to load()")
-    if not isinstance(meta["env_id"], str) or not isinstance(meta.get("env_kwargs", {}), dict):
+    kwargs = meta.get("env_kwargs", {})
+    if not isinstance(env_id, str) or not isinstance(kwargs, dict):
         raise SaveFileError(f"{path}: metadata.json has an invalid env_id / env_kwargs")
+    if ":" in env_id or env_id not in gym.registry:
+        raise SaveFileError(
+            f"env: the file names {env_id!r}, which is not a registered env id; without env= "
+            "load() builds only registered ids and never imports a module named by a file: "
+            "pass env= (the env the agent was trained on)"
+        )
     try:
-        return gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+        return gym.make(env_id, **kwargs)
     except gym.error.Error as exc:
         raise SaveFileError(
-            f"env: cannot re-make {meta['env_id']!r} ({exc}); import the package that "
-            "registers it or pass env= to load()"
+            f"env: cannot re-make {env_id!r} ({_one_line(exc)}); pass env= to load()"
         ) from None
+
+
+def _saved_int(meta: dict[str, Any], key: str, path: str | os.PathLike[str]) -> int:
+    value = meta[key]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise SaveFileError(
+            f"{path}: metadata.json {key} must be an integer >= 1 (got {value!r}); re-save "
+            "the agent"
+        )
+    return value
+
+
+def _check_env_identity(meta: dict[str, Any], agent: SPTDGPQ, path: str | os.PathLike[str]) -> None:
+    """Refuse an env other than the saved one: another id, or (without ids) another problem."""
+    hint = "pass the env the agent was trained on, or allow_other_env=True to load it anyway"
+    saved_id = meta.get("env_id")
+    if saved_id and agent.env_id and saved_id != agent.env_id:
+        raise SaveFileError(
+            f"env: the model was saved for {saved_id!r}, not {agent.env_id!r}; {hint}"
+        )
+    if saved_id and agent.env_id:
+        return
+    identity = meta.get("identity")
+    saved = identity.get("env") if isinstance(identity, dict) else None
+    here = env_fingerprint(agent.env)
+    if saved is not None and here is not None and saved != here:
+        raise SaveFileError(
+            f"env: its task or actions differ from those the model was saved with "
+            f"({saved_id or 'an unregistered env'}); {hint}"
+        )
 
 
 def _restore_scales(agent: SPTDGPQ, meta: dict[str, Any], path: str | os.PathLike[str]) -> None:
@@ -446,17 +652,38 @@ def _restore_scales(agent: SPTDGPQ, meta: dict[str, Any], path: str | os.PathLik
         raise SaveFileError(f"{path}: metadata.json v_max must be finite")
 
 
+def _restore_identity(agent: SPTDGPQ, meta: dict[str, Any], path: str | os.PathLike[str]) -> None:
+    """Set the saved run id and experiment (format 3; older files have none)."""
+    identity = meta.get("identity")
+    if identity is None and int(meta["format_version"]) < 3:
+        agent.run_id = None
+        return
+    if not isinstance(identity, dict):
+        raise SaveFileError(f"{path}: metadata.json identity is not an object; re-save the agent")
+    run_id = identity.get("run_id")
+    experiment = identity.get("experiment")
+    if run_id is not None and not isinstance(run_id, str):
+        raise SaveFileError(f"{path}: metadata.json identity.run_id must be a string or null")
+    if experiment is not None and not isinstance(experiment, dict):
+        raise SaveFileError(f"{path}: metadata.json identity.experiment must be an object")
+    agent.run_id = run_id
+    agent.experiment = experiment
+
+
 def _restore(
     cls: type[_Agent],
     meta: dict[str, Any],
     arrays: dict[str, np.ndarray],
     path: str | os.PathLike[str],
     env: gym.Env[Any, Any] | None,
+    allow_other_env: bool = False,
 ) -> _Agent:
     required = ("config", "n_actions", "obs_dim", "obs_scale", "obs_offset")
     missing = [k for k in (*required, "reward_scale", "v_max") if k not in meta]
     if missing:
         raise SaveFileError(f"{path}: metadata.json lacks {missing}; re-save the agent")
+    n_actions = _saved_int(meta, "n_actions", path)
+    obs_dim = _saved_int(meta, "obs_dim", path)
     if env is None:
         env = _saved_env(meta, path)
     try:
@@ -464,12 +691,15 @@ def _restore(
     except (ConfigError, TypeError) as exc:
         raise SaveFileError(f"metadata.json: invalid config ({exc})") from None
     agent = cls(env, config=config, seed=meta.get("seed"))
-    if agent.n_actions != meta["n_actions"] or agent.obs_dim != meta["obs_dim"]:
+    if agent.n_actions != n_actions or agent.obs_dim != obs_dim:
         raise SaveFileError(
             f"env: has {agent.n_actions} actions / obs dim {agent.obs_dim}, the file expects "
-            f"{meta['n_actions']} / {meta['obs_dim']}; pass the env the agent was trained on"
+            f"{n_actions} / {obs_dim}; pass the env the agent was trained on"
         )
+    if not allow_other_env:
+        _check_env_identity(meta, agent, path)
     _restore_scales(agent, meta, path)
+    _restore_identity(agent, meta, path)
     scalars = meta.get("scalars", {})
     try:
         agent.table.load_state_dict(join_state("table/", arrays, scalars))
@@ -515,8 +745,13 @@ class Logger:
             d = Path(log_dir)
             d.mkdir(parents=True, exist_ok=True)
             self._path = d / "progress.csv"
-            has_rows = append and self._path.is_file() and self._path.stat().st_size > 0
-            self._file = open(self._path, "a" if has_rows else "w", newline="")
+            has_rows = (
+                append
+                and self._path.is_file()
+                and not self._path.is_symlink()
+                and self._path.stat().st_size > 0
+            )
+            self._file = open_no_follow(self._path, append=has_rows)  # never through a link
             self._header_done = has_rows
         if tb_dir is not None:
             try:  # optional dependency (the [tensorboard] extra), imported only when asked for
@@ -530,6 +765,7 @@ class Logger:
     def write(self, row: dict[str, float | int]) -> None:
         """Write one row (the keys of the first row fix the CSV columns)."""
         if self._file is not None:
+            exit_if_orphaned()  # a pool worker whose parent died writes nothing more
             if self._writer is None:
                 self._writer = csv.DictWriter(self._file, fieldnames=list(row))
                 if not self._header_done:

@@ -51,6 +51,8 @@ from spt_dgpq.pipeline.rundir import (
     PROGRESS_FILE,
     STATS_FILE,
     TRAJECTORIES_FILE,
+    claim_dir,
+    clean_stale_tmp,
     held_out_starts,
     make_run_dir,
     package_versions,
@@ -65,6 +67,7 @@ __all__ = [
     "EPISODES_FILE",
     "METRICS_FILE",
     "ExperimentConfig",
+    "check_run_identity",
     "check_same_experiment",
     "config_from_record",
     "config_hash",
@@ -91,8 +94,11 @@ def is_finished(
         evaluated: Also require the held-out evaluation (``episodes.csv``).
     """
     d = Path(run_dir)
+    h = config_hash(config)
     metrics = read_metrics(d)
-    if metrics is None or metrics.get("config_hash") != config_hash(config):
+    if metrics is None or metrics.get("config_hash") != h:
+        return False
+    if _stored_hash(d) not in (None, h):  # config.json was replaced since (another run)
         return False
     if evaluated and (metrics.get("eval") is None or not (d / EPISODES_FILE).is_file()):
         return False
@@ -128,10 +134,10 @@ def config_from_record(record: Mapping[str, Any], where: str = "RUN_DIR") -> Exp
     }
     try:
         return ExperimentConfig.from_dict(legacy)
-    except ConfigError:
+    except ConfigError as exc:  # e.g. seed "abc" or NaN: an error, never a silent default
         raise ConfigError(
             f"{where}: config.json lacks valid env_id, reward, env_kwargs, seed, steps or "
-            f"overrides; {hint}"
+            f"overrides ({exc}); {hint}"
         ) from None
 
 
@@ -225,27 +231,99 @@ class _Trained:
     stats: dict[str, Any] = field(default_factory=dict)
 
 
+#: Experiment fields a resume may change (``train --resume --steps``); the rest is the run.
+_RESUMABLE_FIELDS = ("steps", "checkpoint_every")
+
+
+def _identity_difference(saved: SPTDGPQ, reference: SPTDGPQ, run_id: Any) -> str | None:
+    """How a loaded checkpoint/model differs from the run it is meant for (``None``: same).
+
+    Args:
+        saved: The loaded agent (its ``run_id``, ``seed``, ``config`` and ``experiment``).
+        reference: An untrained agent built from the run's config.
+        run_id: The run id recorded in ``config.json`` (``None`` for older directories).
+    """
+    if saved.seed != reference.seed:
+        return f"seed {saved.seed!r} there, {reference.seed!r} here"
+    mine, theirs = asdict(reference.config), asdict(saved.config)
+    for key in sorted(mine):
+        if mine[key] != theirs.get(key):
+            return f"learner {key}={theirs.get(key)!r} there, {mine[key]!r} here"
+    if saved.experiment is not None and reference.experiment is not None:
+        a = {k: v for k, v in saved.experiment.items() if k not in _RESUMABLE_FIELDS}
+        b = {k: v for k, v in reference.experiment.items() if k not in _RESUMABLE_FIELDS}
+        if a != b:
+            return _difference(a, b)
+    if run_id is not None and saved.run_id != run_id:
+        return f"run id {str(saved.run_id)[:12]} there, {str(run_id)[:12]} in config.json"
+    if run_id is None and saved.run_id is not None:
+        return f"run id {str(saved.run_id)[:12]} there, none in config.json"
+    return None
+
+
+def check_run_identity(
+    saved: SPTDGPQ,
+    reference: SPTDGPQ,
+    run_id: Any,
+    path: Path,
+    field_name: str = "RUN_DIR",
+) -> None:
+    """Refuse a checkpoint or model that belongs to another run than ``reference``'s.
+
+    Raises:
+        ConfigError: Another run id, seed, learner setting or experiment (named).
+    """
+    why = _identity_difference(saved, reference, run_id)
+    if why is not None:
+        raise ConfigError(
+            f"{field_name}: {path} belongs to another run ({why}); remove it to start the run "
+            "over, or use the run directory it came from"
+        )
+
+
+def _load_checkpoint(
+    cfg: ExperimentConfig, env: Any, agent: SPTDGPQ, d: Path, field_name: str
+) -> SPTDGPQ | None:
+    """The checkpoint of this run in ``d`` (``None``: none, unusable, or past ``cfg.steps``).
+
+    Raises:
+        ConfigError: The checkpoint belongs to another run.
+    """
+    ckpt = d / CHECKPOINT_FILE
+    stored = read_json_object(d / CONFIG_FILE)
+    if stored is None or _stored_hash(d) != config_hash(cfg) or not ckpt.is_file():
+        return None
+    if ckpt.is_symlink():
+        raise ConfigError(f"{field_name}: {ckpt} is a symbolic link; links are never followed")
+    try:
+        loaded = SPTDGPQ.load_checkpoint(ckpt, env=env)
+    except SaveFileError:
+        return None  # unusable checkpoint: redo from the start
+    check_run_identity(loaded, agent, stored.get("run_id"), ckpt, field_name)
+    return loaded if loaded.num_timesteps <= cfg.steps else None
+
+
 def _train_spt_dgpq(
     cfg: ExperimentConfig,
     env: Any,
     agent: SPTDGPQ,
     d: Path,
-    h: str,
     record: dict[str, Any],
     curve: _Curve | None,
     progress_bar: bool,
+    field_name: str,
 ) -> _Trained:
     resumed_from: int | None = None
     ckpt = d / CHECKPOINT_FILE
-    if read_json_object(d / CONFIG_FILE) is not None and _stored_hash(d) == h and ckpt.is_file():
-        try:
-            loaded = SPTDGPQ.load_checkpoint(ckpt, env=env)
-        except SaveFileError:
-            loaded = None  # unusable checkpoint: redo from the start
-        if loaded is not None and loaded.num_timesteps <= cfg.steps:
-            agent = loaded
-            resumed_from = agent.num_timesteps
+    agent.experiment = cfg.to_dict()
+    loaded = _load_checkpoint(cfg, env, agent, d, field_name)
+    if loaded is not None:
+        agent = loaded
+        agent.experiment = cfg.to_dict()  # the same run, possibly with a new total
+        resumed_from = agent.num_timesteps
     if resumed_from is None:
+        # the run id is the config hash at the start; a resume with more --steps keeps it
+        agent.run_id = record["run_id"] = record["config_hash"]
         write_run_metadata(d, record)
         ckpt.unlink(missing_ok=True)
         (d / CURVE_FILE).unlink(missing_ok=True)
@@ -485,7 +563,7 @@ def run_experiment(
     t0 = time.perf_counter()
     d = _prepare_dir(cfg, run_dir, dir_field)
     with writer_lock(d, f"spt-dgpq {command}", dir_field):
-        return _run_locked(cfg, d, h, t0, evaluate_policy, command, progress_bar)
+        return _run_locked(cfg, d, h, t0, evaluate_policy, command, progress_bar, dir_field)
 
 
 def _run_locked(
@@ -496,12 +574,14 @@ def _run_locked(
     evaluate_policy: bool,
     command: str,
     progress_bar: bool,
+    dir_field: str,
 ) -> dict[str, Any]:
     if is_finished(d, cfg, evaluated=evaluate_policy):
         stored = read_metrics(d)
         assert stored is not None
         return stored
     check_same_experiment(d, cfg)  # re-checked under the lock
+    clean_stale_tmp(d)  # what a killed writer left (we hold the lock: nobody else writes)
     env, agent = cfg.build()
     curve = _make_curve(cfg, d)
     try:
@@ -509,7 +589,7 @@ def _run_locked(
         if cfg.algo == "dqn":
             trained = _train_dqn(cfg, env, d, record, curve)
         else:
-            trained = _train_spt_dgpq(cfg, env, agent, d, h, record, curve, progress_bar)
+            trained = _train_spt_dgpq(cfg, env, agent, d, record, curve, progress_bar, dir_field)
         if curve is not None and (not curve.points or curve.points[-1]["step"] != cfg.steps):
             curve.add(cfg.steps, trained.policy)
     finally:
@@ -570,39 +650,73 @@ def resume_experiment(
         ConfigError: The directory holds no valid run, or its checkpoint is past ``steps``.
     """
     d = Path(run_dir)
-    stored = read_run_config(d)
-    cfg = config_from_record(stored)
-    changes: dict[str, Any] = {}
-    if steps is not None:
-        changes["steps"] = steps
-    if checkpoint_every is not None:
-        changes["checkpoint_every"] = checkpoint_every
-    new = replace(cfg, **changes)
-    model_path = d / MODEL_FILE
-    if model_path.is_file():
-        env = make_env(new.env_id, new.reward, new.resolved_env_kwargs)
-        try:
-            done = SPTDGPQ.load(model_path, env=env)
-        finally:
-            env.close()
-        if done.num_timesteps >= new.steps:
-            return (
-                None,
-                f"{d} is complete ({done.num_timesteps} of {new.steps} steps); nothing to do",
-            )
-    ckpt = d / CHECKPOINT_FILE
-    start = 0
-    if ckpt.is_file():
-        env = make_env(new.env_id, new.reward, new.resolved_env_kwargs)
-        try:
-            start = SPTDGPQ.load_checkpoint(ckpt, env=env).num_timesteps
-        finally:
-            env.close()
-        if start > new.steps:
-            raise ConfigError(
-                f"--steps: the checkpoint is at step {start}, beyond the requested total "
-                f"{new.steps}; pass a larger --steps"
-            )
+    cfg = config_from_record(read_run_config(d))
+    if cfg.algo != "spt-dgpq":
+        raise ConfigError(f"RUN_DIR: {d} is a {cfg.algo} run; --resume continues SPT-DGPQ runs")
+    claim_dir(d, "RUN_DIR")
+    with writer_lock(d, "spt-dgpq train", "RUN_DIR"):
+        stored = read_run_config(d)  # re-read under the lock
+        cfg = config_from_record(stored)
+        changes: dict[str, Any] = {}
+        if steps is not None:
+            changes["steps"] = steps
+        if checkpoint_every is not None:
+            changes["checkpoint_every"] = checkpoint_every
+        new = replace(cfg, **changes)
+        return _resume_locked(d, stored, cfg, new, progress_bar)
+
+
+def _resume_start(d: Path, stored: dict[str, Any], new: ExperimentConfig) -> tuple[int | None, int]:
+    """``(steps of a complete model or None, checkpoint step or 0)`` of a run to resume.
+
+    A corrupt ``model.zip`` is ignored (the checkpoint decides); a model or checkpoint of
+    another run is refused.
+    """
+    env, reference = new.build()
+    try:
+        reference.experiment = new.to_dict()
+        run_id = stored.get("run_id")
+        model_path = d / MODEL_FILE
+        if model_path.is_file() and not model_path.is_symlink():
+            try:
+                done = SPTDGPQ.load(model_path, env=env)
+            except SaveFileError:
+                # a corrupt model: the checkpoint (if good) resumes the run, and the metrics
+                # of the lost model no longer mark the run finished (we hold the lock)
+                done = None
+                (d / METRICS_FILE).unlink(missing_ok=True)
+            if done is not None:
+                check_run_identity(done, reference, run_id, model_path)
+                if done.num_timesteps >= new.steps:
+                    return done.num_timesteps, 0
+        ckpt = d / CHECKPOINT_FILE
+        start = 0
+        if ckpt.is_symlink():
+            raise ConfigError(f"RUN_DIR: {ckpt} is a symbolic link; links are never followed")
+        if ckpt.is_file():
+            loaded = SPTDGPQ.load_checkpoint(ckpt, env=env)
+            check_run_identity(loaded, reference, run_id, ckpt)
+            start = loaded.num_timesteps
+    finally:
+        env.close()
+    if start > new.steps:
+        raise ConfigError(
+            f"--steps: the checkpoint is at step {start}, beyond the requested total "
+            f"{new.steps}; pass a larger --steps"
+        )
+    return None, start
+
+
+def _resume_locked(
+    d: Path,
+    stored: dict[str, Any],
+    cfg: ExperimentConfig,
+    new: ExperimentConfig,
+    progress_bar: bool,
+) -> tuple[dict[str, Any] | None, str]:
+    complete, start = _resume_start(d, stored, new)
+    if complete is not None:
+        return None, f"{d} is complete ({complete} of {new.steps} steps); nothing to do"
     if new != cfg:
         # the run's identity moves to the new total: re-key config.json, keep the checkpoint
         record = dict(stored)

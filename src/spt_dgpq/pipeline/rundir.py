@@ -45,7 +45,12 @@ import numpy as np
 
 from spt_dgpq._checks import FloatArray
 from spt_dgpq._errors import ConfigError
-from spt_dgpq._io import atomic_write_json, atomic_write_text
+from spt_dgpq._io import (
+    atomic_write_json,
+    atomic_write_text,
+    read_bytes_no_follow,
+    remove_stale_tmp,
+)
 from spt_dgpq._version import __version__
 from spt_dgpq.tasks import ReachAvoidTask
 
@@ -58,6 +63,7 @@ __all__ = [
     "EVAL_DIR",
     "EVAL_SEED_OFFSET",
     "MARKER_FILE",
+    "MAX_JSON_BYTES",
     "METRICS_FILE",
     "MODEL_FILE",
     "PROGRESS_FILE",
@@ -66,6 +72,7 @@ __all__ = [
     "TRAJECTORIES_FILE",
     "VERSIONS_FILE",
     "claim_dir",
+    "clean_stale_tmp",
     "clear_run_files",
     "curve_seed",
     "eval_seed",
@@ -104,6 +111,8 @@ RUN_FILES = (
     CURVE_FILE,
     TRAJECTORIES_FILE,
 )
+#: Largest JSON file of a run directory that is read (``config.json``, ``metrics.json``, ...).
+MAX_JSON_BYTES = 64 * 2**20
 #: Parent of automatically named run directories (relative to the working directory).
 DEFAULT_RUNS_ROOT = Path("runs")
 #: Held-out evaluation seeds are ``EVAL_SEED_OFFSET + training seed``.
@@ -203,6 +212,25 @@ def clear_run_files(run_dir: str | os.PathLike[str]) -> None:
                 (e / name).unlink(missing_ok=True)
 
 
+def clean_stale_tmp(run_dir: str | os.PathLike[str]) -> list[Path]:
+    """Delete the temporary files that a killed writer left in a run directory of ours.
+
+    Only ``.<name>.<random>.tmp`` files of the names in :data:`RUN_FILES` (and of
+    :data:`MARKER_FILE` and the ``eval`` folders' files) are removed; call it only while
+    holding the directory's writer lock (a live writer's temporary file is never touched).
+
+    Returns:
+        The removed files.
+    """
+    d = Path(run_dir)
+    removed = remove_stale_tmp(d, (*RUN_FILES, MARKER_FILE))
+    for sub in (EVAL_DIR, f"{EVAL_DIR}-lower", f"{EVAL_DIR}-optimistic"):
+        e = d / sub
+        if e.is_dir() and not e.is_symlink():
+            removed += remove_stale_tmp(e, (METRICS_FILE, EPISODES_FILE))
+    return removed
+
+
 def make_run_dir(
     base: str | os.PathLike[str] | None,
     env_id: str,
@@ -297,12 +325,19 @@ def write_run_metadata(run_dir: str | os.PathLike[str], config: dict[str, Any]) 
 
 
 def read_json_object(path: str | os.PathLike[str]) -> dict[str, Any] | None:
-    """The JSON object in ``path``, or ``None`` if missing, unreadable or not an object."""
+    """The JSON object in ``path``, or ``None`` if missing, unreadable or not an object.
+
+    A symlink and a file over :data:`MAX_JSON_BYTES` count as unreadable.
+    """
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        data = _read_json(path)
+    except (OSError, ConfigError, UnicodeDecodeError, json.JSONDecodeError):
         return None
     return data if isinstance(data, dict) else None
+
+
+def _read_json(path: str | os.PathLike[str]) -> Any:
+    return json.loads(read_bytes_no_follow(path, MAX_JSON_BYTES).decode("utf-8"))
 
 
 def read_metrics(run_dir: str | os.PathLike[str]) -> dict[str, Any] | None:
@@ -327,12 +362,15 @@ def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     if not d.is_dir():
         raise ConfigError(f"RUN_DIR: {d} is not a directory; {hint}")
     path = d / CONFIG_FILE
-    if not path.is_file():
+    if not path.is_file() and not path.is_symlink():
         raise ConfigError(f"RUN_DIR: no {CONFIG_FILE} in {d}; {hint}")
     try:
-        cfg = json.loads(path.read_text(encoding="utf-8"))
+        cfg = _read_json(path)
+    except ConfigError as exc:
+        raise ConfigError(f"RUN_DIR: {exc}") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"RUN_DIR: {path} is unreadable or corrupt ({exc}); {hint}") from None
+        why = " ".join(str(exc).split())
+        raise ConfigError(f"RUN_DIR: {path} is unreadable or corrupt ({why}); {hint}") from None
     if not isinstance(cfg, dict):
         raise ConfigError(f"RUN_DIR: {path} does not hold a JSON object; {hint}")
     return cfg
@@ -346,11 +384,12 @@ def trim_progress(path: str | os.PathLike[str], upto: int) -> None:
         upto: Last step to keep (the checkpoint's step).
     """
     path = Path(path)
-    if not path.is_file():
-        return
+    if not path.is_file() or path.is_symlink():
+        return  # (a link is never read; the log writer refuses it with a message)
     try:
-        rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
-    except (OSError, UnicodeDecodeError, csv.Error):
+        text = read_bytes_no_follow(path, 2**40).decode("utf-8")
+        rows = list(csv.reader(text.splitlines()))
+    except (OSError, ConfigError, UnicodeDecodeError, csv.Error):
         rows = []
     header = rows[0] if rows else []
     if "time/timesteps" not in header:

@@ -28,6 +28,12 @@ A sweep spec (TOML, YAML or JSON) names the points; every point and seed is one
     budget = { low = 20, high = 80, integer = true }
     sigma_tol = { choice = [0.3, 0.5] }
 
+A task file (``docs/tasks.md``) is an env too: ``env = "task:my_task.toml"`` (in ``grid.env``
+or ``fixed.env``; the path is relative to the spec) runs ``spt_dgpq/Task-v0`` on that task,
+``env_kwargs`` then override its top-level keys. A task whose dynamics is user code must also
+be passed explicitly (``spt-dgpq sweep SPEC --task my_task.toml``): user code is never
+imported because a spec names it.
+
 Top-level keys: ``name``, ``seeds``, ``steps``, ``eval_episodes``, ``eval_seed``,
 ``checkpoint_every``, ``log_interval``, ``grid``, ``fixed``, ``random``. ``grid`` and
 ``fixed`` take ``env``, ``reward``, ``learner`` and ``env_kwargs`` (lists in ``grid``, single
@@ -43,6 +49,7 @@ import itertools
 import json
 import math
 import os
+import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -55,6 +62,7 @@ from spt_dgpq._checks import integer, is_real
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._pool import one_line
 from spt_dgpq.envs.factory import DEFAULT_ENV
+from spt_dgpq.envs.taskfile import TASK_ENV_ID, load_task
 from spt_dgpq.learner.config import DGPQConfig
 from spt_dgpq.pipeline.config import ExperimentConfig
 
@@ -262,11 +270,25 @@ def _describe(params: Mapping[str, Any]) -> str:
 # --------------------------------------------------------------------------- parsing steps
 
 
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+
+
 def _name(top: Mapping[str, Any], source: str) -> str:
-    name = top.get("name", Path(source).stem or "sweep")
+    if "name" not in top:  # from the file name: made safe rather than refused
+        stem = re.sub(r"[^A-Za-z0-9._-]+", "_", Path(source).stem).strip("._") or "sweep"
+        return stem[:100]
+    name = top["name"]
     if not isinstance(name, str) or not name.strip():
         raise _fail("name", f"must be a non-empty string (got {name!r})")
-    return name.strip()
+    name = name.strip()
+    # it names the default directory runs/sweep__<name>: no separators, no "..", no dot first
+    if not _NAME_RE.match(name) or ".." in name:
+        raise _fail(
+            "name",
+            f"must be letters, digits, '.', '_' or '-' (at most 100, not starting with '.' and "
+            f"without '..' or path separators; got {name!r})",
+        )
+    return name
 
 
 def _run_settings(top: Mapping[str, Any]) -> dict[str, Any]:
@@ -369,6 +391,7 @@ class _Plan:
     settings: _Settings
     seeds: tuple[int, ...]
     base: dict[str, Any]
+    tasks: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def columns(self) -> list[str]:
@@ -398,12 +421,13 @@ def _configs(
         (learner if part == "learner" else env_kwargs)[k] = v
         params[f"{part}.{k}"] = v
     configs = []
+    task = plan.tasks.get(env_id)  # env = "task:FILE": Task-v0 with the task, kwargs on top
     for seed in plan.seeds:
         try:
             cfg = ExperimentConfig(
-                env_id=env_id,
+                env_id=env_id if task is None else TASK_ENV_ID,
                 reward=reward,
-                env_kwargs=env_kwargs,
+                env_kwargs=env_kwargs if task is None else {**task, **env_kwargs},
                 learner=learner,
                 seed=seed,
                 **plan.base,
@@ -441,7 +465,35 @@ def _points(plan: _Plan, validate: bool) -> list[SweepPoint]:
     return points
 
 
-def _parse(data: Mapping[str, Any], source: str, validate: bool) -> SweepSpec:
+#: ``env = "task:FILE"`` names a task file.
+TASK_PREFIX = "task:"
+
+
+def _task_envs(
+    envs: list[str], in_grid: bool, base_dir: str | os.PathLike[str] | None
+) -> dict[str, dict[str, Any]]:
+    """The task envs (``task:FILE``) of the spec and their env kwargs ``{"task": ...}``."""
+    out: dict[str, dict[str, Any]] = {}
+    for i, env in enumerate(envs):
+        if not env.startswith(TASK_PREFIX):
+            continue
+        path = Path(env[len(TASK_PREFIX) :].strip())
+        if not path.is_absolute() and base_dir is not None:
+            path = Path(base_dir) / path
+        where = f"grid.env[{i}]" if in_grid else "fixed.env"
+        try:
+            out[env] = load_task(path, allow_code=False).env_kwargs()
+        except ConfigError as exc:
+            raise _fail(where, str(exc)) from None
+    return out
+
+
+def _parse(
+    data: Mapping[str, Any],
+    source: str,
+    validate: bool,
+    base_dir: str | os.PathLike[str] | None = None,
+) -> SweepSpec:
     top = _table(data, "top level")
     _only(top, _TOP_KEYS, "top level")
     name = _name(top, source)
@@ -451,6 +503,7 @@ def _parse(data: Mapping[str, Any], source: str, validate: bool) -> SweepSpec:
     fixed = _section(top, "fixed", _SECTION_KEYS)
     rand = _section(top, "random", _RANDOM_KEYS)
     envs = _one_of(grid, fixed, "env", DEFAULT_ENV)
+    tasks = _task_envs(envs, "env" in grid, base_dir)
     rewards = _one_of(grid, fixed, "reward", "spt")
     settings = _settings(grid, fixed, rand)
     samples = _samples(rand, settings)
@@ -463,6 +516,7 @@ def _parse(data: Mapping[str, Any], source: str, validate: bool) -> SweepSpec:
         settings=settings,
         seeds=seeds,
         base=base,
+        tasks=tasks,
     )
     plan.check_size()
     return SweepSpec(
@@ -474,7 +528,12 @@ def _parse(data: Mapping[str, Any], source: str, validate: bool) -> SweepSpec:
     )
 
 
-def parse_spec(data: Mapping[str, Any], source: str = "spec", validate: bool = True) -> SweepSpec:
+def parse_spec(
+    data: Mapping[str, Any],
+    source: str = "spec",
+    validate: bool = True,
+    base_dir: str | os.PathLike[str] | None = None,
+) -> SweepSpec:
     """Parse and validate a sweep spec given as a mapping (as read from TOML/YAML/JSON).
 
     Args:
@@ -482,6 +541,8 @@ def parse_spec(data: Mapping[str, Any], source: str = "spec", validate: bool = T
         source: Name used in error messages (e.g. the file name).
         validate: Also build every point's env and learner (catches bad env kwargs and
             learner values before anything runs).
+        base_dir: Folder that ``task:FILE`` paths are relative to (``None``: the working
+            directory).
 
     Returns:
         The :class:`SweepSpec`.
@@ -490,7 +551,7 @@ def parse_spec(data: Mapping[str, Any], source: str = "spec", validate: bool = T
         ConfigError: ``<source>: <field>: <what is wrong>``.
     """
     try:
-        return _parse(data, source, validate)
+        return _parse(data, source, validate, base_dir)
     except ConfigError as exc:
         msg = str(exc)
         raise ConfigError(msg if msg.startswith(f"{source}:") else f"{source}: {msg}") from None
@@ -548,4 +609,4 @@ def load_spec(path: str | os.PathLike[str], validate: bool = True) -> SweepSpec:
     data = reader(text, p.name)
     if data is None:
         data = {}
-    return parse_spec(data, source=p.name, validate=validate)
+    return parse_spec(data, source=p.name, validate=validate, base_dir=p.parent)
