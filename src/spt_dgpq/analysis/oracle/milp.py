@@ -16,8 +16,8 @@ few steps.
 
 Solved with HiGHS (:func:`scipy.optimize.milp`). Only a definite "infeasible" (status 2) is
 used, with the target box widened by ``1e-6 (1 + |bound|)`` so that the solver's
-tolerances and the rounding of the matrix powers cannot cut off a solution; a time limit or
-any other status refutes nothing.
+tolerances and the rounding of the matrix powers cannot cut off a solution; a node or time
+limit, or any other status, refutes nothing.
 """
 
 from __future__ import annotations
@@ -41,7 +41,10 @@ class RootMilp:
         bd: ``(d, m)`` input matrix.
         controls: The action set ``(k, m)``.
         members: Balls and boxes whose union is the target.
-        time_limit: Seconds per program (a timeout refutes nothing).
+        node_limit: Branch-and-bound nodes per program (a deterministic work limit, so
+            that results do not depend on the machine's load; a program stopped by it
+            refutes nothing).
+        time_limit: Seconds per program, a safety net only (same effect).
     """
 
     def __init__(
@@ -50,13 +53,15 @@ class RootMilp:
         bd: FloatArray,
         controls: FloatArray,
         members: list[Ball | Box],
-        time_limit: float = 1.0,
+        node_limit: int = 2000,
+        time_limit: float = 60.0,
     ) -> None:
         """Store the model and the members' boxes (args above)."""
         self._apow = apow
         self._bd = bd
         self._ctrl = controls
         self._time = time_limit
+        self._nodes = node_limit
         self._boxes = [
             (m.low, m.high) if isinstance(m, Box) else (m.center - m.radius, m.center + m.radius)
             for m in members
@@ -106,7 +111,7 @@ class RootMilp:
                 constraints=[LinearConstraint(a, lb, ub)],
                 integrality=np.ones(a.shape[1]),
                 bounds=bounds,
-                options={"time_limit": self._time},
+                options={"time_limit": self._time, "node_limit": self._nodes},
             )
             if res.status != 2:  # feasible, or undecided: no refutation
                 return False

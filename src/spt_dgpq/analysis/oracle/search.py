@@ -419,6 +419,10 @@ class Solver:
                     found, refuted = self.beam(x0, h0, n_bound)
                 if found is None and not refuted and refute_root is not None:
                     refuted = refute_root(x0, n_bound)  # rounds below are refuted already
+                    if not refuted and self.beam_width > 0:
+                        # sequences of this length exist without the unsafe set: a wider
+                        # beam usually finds one that avoids it
+                        found = self._wide_beam(x0, h0, n_bound)
                 if found is None and not refuted:
                     found = self.dfs(x0, h0, n_bound)
                 if found is not None:
@@ -427,6 +431,15 @@ class Solver:
         except Budget:
             return self._after_budget(x0, h0, cap, name, lb)
         return OracleResult(None, (), np.array([x0]), True, self.nodes, name, cap + 1)
+
+    def _wide_beam(self, x0: FloatArray, h0: int, bound_n: int) -> list[int] | None:
+        """A beam search 16 times wider than ``beam_width`` (not a refutation)."""
+        width = self.beam_width
+        self.beam_width = 16 * width
+        try:
+            return self.beam(x0, h0, bound_n)[0]
+        finally:
+            self.beam_width = width
 
     def _after_budget(self, x0: FloatArray, h0: int, cap: int, name: str, lb: int) -> OracleResult:
         """The best sequence a bounded beam search finds once the node budget is spent."""
