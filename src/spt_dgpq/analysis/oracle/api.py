@@ -90,6 +90,7 @@ def _solve_many(
     problem: Problem, starts: FloatArray, horizon: int | None, options: dict[str, Any]
 ) -> list[OracleResult]:
     solver = _make_solver(problem, horizon, **options)
+    solver.prepare(starts)
     return [solver.solve(x, None) for x in starts]
 
 

@@ -141,6 +141,7 @@ class DeclaredBound:
         unsafe = target_members(task.unsafe) or []
         self._unsafe_boxes = [(u.low, u.high) for u in unsafe if isinstance(u, Box)]
         self._gates: list[tuple[FloatArray, float, list[Gate], list[Member]]] = []
+        self._hulls: dict[tuple[bytes, int], tuple[FloatArray, FloatArray]] = {}
 
     # ------------------------------------------------------------------ closed forms
     def _steps_from_boxes(self, lo: FloatArray, hi: FloatArray) -> FloatArray:
@@ -208,19 +209,40 @@ class DeclaredBound:
                 hi[rows[dead], c] = -np.inf
         return lo, hi
 
-    def _reach_hull(self, x0: FloatArray, limit: int) -> tuple[FloatArray, FloatArray]:
-        """A box containing every state reachable from ``x0`` within ``limit`` steps."""
+    def _reach_hulls(self, xs: FloatArray, limit: int) -> tuple[FloatArray, FloatArray]:
+        """Boxes ``(n, d)`` containing every state reachable from each row within ``limit``."""
         if not self._box:
             with np.errstate(invalid="ignore"):
-                return x0 - limit * self._delta, x0 + limit * self._delta
-        lo, hi = x0[None, :].copy(), x0[None, :].copy()
-        r_lo, r_hi = lo[0].copy(), hi[0].copy()
+                return xs - limit * self._delta, xs + limit * self._delta
+        lo, hi = xs.copy(), xs.copy()
+        r_lo, r_hi = lo.copy(), hi.copy()
+        live = np.arange(xs.shape[0])
         for _ in range(limit):
             lo, hi = self._propagate(lo, hi)
-            if np.any(lo > hi):
-                break  # nothing survives: the hull so far covers every live state
-            r_lo, r_hi = np.minimum(r_lo, lo[0]), np.maximum(r_hi, hi[0])
+            ok = ~np.any(lo > hi, axis=1)  # else nothing survives: the hull so far is final
+            live, lo, hi = live[ok], lo[ok], hi[ok]
+            if live.size == 0:
+                break
+            r_lo[live] = np.minimum(r_lo[live], lo)
+            r_hi[live] = np.maximum(r_hi[live], hi)
         return r_lo, r_hi
+
+    def prepare(self, xs: FloatArray, limit: int) -> None:
+        """Compute the reach hulls of many starts at once (vectorised) for :meth:`for_start`."""
+        if not self._planes or xs.shape[0] == 0:
+            return
+        r_lo, r_hi = self._reach_hulls(xs, limit)
+        self._hulls = {
+            (x.tobytes(), limit): (r_lo[i], r_hi[i]) for i, x in enumerate(np.asarray(xs))
+        }
+
+    def _reach_hull(self, x0: FloatArray, limit: int) -> tuple[FloatArray, FloatArray]:
+        """A box containing every state reachable from ``x0`` within ``limit`` steps."""
+        hit = self._hulls.get((x0.tobytes(), limit))
+        if hit is not None:
+            return hit
+        r_lo, r_hi = self._reach_hulls(x0[None, :], limit)
+        return r_lo[0], r_hi[0]
 
     def _plane_gates(
         self, idx: FloatArray, bound: float, r_lo: FloatArray, r_hi: FloatArray

@@ -202,6 +202,12 @@ class Solver:
             self._adt = np.ascontiguousarray(dyn.Ad.T)
             self._bu = ctrl @ dyn.Bd.T  # (k, d)
 
+    def prepare(self, starts: FloatArray) -> None:
+        """Let the bound precompute per-start data for many starts at once (if it can)."""
+        prepare = getattr(self._base_bound, "prepare", None)
+        if prepare is not None:
+            prepare(starts, self.horizon)
+
     # ---------------------------------------------------------------- primitives
     def step(self, xs: FloatArray) -> FloatArray:
         """All children, parent-major: ``(n * k, d)``."""
