@@ -162,15 +162,20 @@ def test_agent_rejects_unknown_kwarg() -> None:
         SPTDGPQ(gym.make(PITCH), bogus_setting=1)
 
 
+def pitch_with_gamma(gamma: float) -> Any:
+    """The SPT reward derives r_max with the learner's gamma (a mismatch is an error)."""
+    return gym.make(PITCH, reward_kwargs={"gamma": gamma})
+
+
 def test_agent_kwargs_reach_config() -> None:
-    agent = SPTDGPQ(gym.make(PITCH), gamma=0.9, budget=7, noise_var=0.2, metric="l2")
+    agent = SPTDGPQ(pitch_with_gamma(0.9), gamma=0.9, budget=7, noise_var=0.2, metric="l2")
     assert agent.config.gamma == 0.9
     assert agent.config.budget == 7
     assert agent.config.noise_var == 0.2
     assert agent.config.metric == "l2"
     cfg = DGPQConfig(gamma=0.8)
-    assert SPTDGPQ(gym.make(PITCH), config=cfg).config.gamma == 0.8
-    assert SPTDGPQ(gym.make(PITCH), config=cfg, gamma=0.7).config.gamma == 0.7
+    assert SPTDGPQ(pitch_with_gamma(0.8), config=cfg).config.gamma == 0.8
+    assert SPTDGPQ(pitch_with_gamma(0.7), config=cfg, gamma=0.7).config.gamma == 0.7
 
 
 def test_agent_accepts_env_id_string() -> None:

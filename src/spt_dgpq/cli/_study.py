@@ -6,11 +6,14 @@ from pathlib import Path
 from typing import Any
 
 import click
+from click.core import ParameterSource
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.cli._app import fail, main, split_list
 from spt_dgpq.cli._format import demo_table, pct, settings_lines
+from spt_dgpq.cli._tasks import task_option
 from spt_dgpq.envs.registration import BENCHMARK_IDS
+from spt_dgpq.envs.taskfile import load_task
 from spt_dgpq.pipeline.casestudy import CaseStudyConfig, run_case_study, summary_markdown
 from spt_dgpq.pipeline.demo import run_demo
 from spt_dgpq.pipeline.reproduce import ReproduceConfig, run_reproduction
@@ -104,6 +107,15 @@ def _sweep_echo(line: str) -> None:
     show_default=True,
     help="Retries of a run whose worker failed or died.",
 )
+@click.option(
+    "--task",
+    "task_files",
+    multiple=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    metavar="FILE",
+    help='A task file the spec names (env = "task:FILE") whose dynamics is user code; user '
+    "code is imported only from files passed here (repeatable).",
+)
 def sweep(
     spec: Path,
     jobs: int | None,
@@ -111,16 +123,19 @@ def sweep(
     address: str | None,
     out: Path | None,
     max_retries: int,
+    task_files: tuple[Path, ...] = (),
 ) -> None:
     """Run every point x seed of the sweep SPEC (.toml, .yaml or .json) and tabulate them.
 
     Each run writes OUT/runs/<name>/ (config.json, model.zip, metrics.json, episodes.csv);
     finished runs are never redone. At the end OUT gets results.csv, summary.csv and
     summary.md (aggregated over seeds) and sweep_report.json. See spt_dgpq.sweep for the
-    spec format.
+    spec format (env = "task:FILE" runs a task file, docs/tasks.md).
     """
     if address is not None and backend != "ray":
         raise ConfigError("--address: only used with --backend ray")
+    for f in task_files:
+        load_task(f)  # passed explicitly: its user code may be imported
     parsed = load_spec(spec)
     res = run_sweep(
         parsed,
@@ -276,6 +291,7 @@ def reproduce(
     "--r-max-rule", type=click.Choice(["lemma1", "eq8"]), default="lemma1", show_default=True
 )
 @click.option("--jobs", type=int, default=1, show_default=True, help="Oracle processes.")
+@task_option
 def case_study(
     out: Path,
     settings: str,
@@ -286,9 +302,20 @@ def case_study(
     delta: float,
     r_max_rule: str,
     jobs: int,
+    task_file: Path | None = None,
 ) -> None:
-    """Train SPT-DGPQ, compute exact optimal times for many starts and report the gaps."""
+    """Train SPT-DGPQ, compute exact optimal times for many starts and report the gaps.
+
+    With --task FILE the case study runs on that task (setting task-<name>; add built-in
+    settings with an explicit --settings).
+    """
     names = tuple(x.strip() for x in settings.split(",") if x.strip())
+    tasks = {}
+    if task_file is not None:
+        spec = load_task(task_file)
+        explicit = click.get_current_context().get_parameter_source("settings")
+        names = (names if explicit == ParameterSource.COMMANDLINE else ()) + (f"task-{spec.label}",)
+        tasks = {f"task-{spec.label}": spec.env_kwargs()}
     cfg = CaseStudyConfig(
         settings=names,
         steps=steps,
@@ -298,6 +325,7 @@ def case_study(
         delta=delta,
         r_max_rule=r_max_rule,
         jobs=jobs,
+        tasks=tasks,
     )
     res = run_case_study(cfg, out)
     click.echo(summary_markdown(res["settings"]), nl=False)

@@ -22,7 +22,7 @@ from spt_dgpq.bounds import (
 from spt_dgpq.cli._app import main
 from spt_dgpq.cli._format import settings_lines
 from spt_dgpq.envs.factory import env_settings, make_env
-from spt_dgpq.envs.registration import BENCHMARK_IDS
+from spt_dgpq.envs.registration import BENCHMARK_IDS, TASK_ENV_ID
 
 __all__ = ["bound", "envs"]
 
@@ -123,7 +123,9 @@ def bound(
 def envs(as_json: bool) -> None:
     """List the registered benchmark ids with their default settings."""
     ids = list(BENCHMARK_IDS)
-    ids += sorted(k for k in gym.registry if k.startswith("spt_dgpq/") and k not in ids)
+    ids += sorted(
+        k for k in gym.registry if k.startswith("spt_dgpq/") and k not in ids and k != TASK_ENV_ID
+    )
     table: dict[str, Any] = {}
     for env_id in ids:
         try:
@@ -141,3 +143,7 @@ def envs(as_json: bool) -> None:
     for env_id, s in table.items():
         for line in settings_lines(env_id, s):
             click.echo(line)
+    click.echo(
+        f"{TASK_ENV_ID}  (TaskEnv): any task file, gymnasium.make('{TASK_ENV_ID}', "
+        "task='file.toml') or --task FILE (docs/tasks.md)"
+    )

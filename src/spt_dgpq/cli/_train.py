@@ -13,8 +13,9 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_json, real_dir
 from spt_dgpq.analysis.evaluation import evaluate
 from spt_dgpq.analysis.taskplots import FIGURES_DIR, draw_evaluation_figures
-from spt_dgpq.cli._app import main, parse_env_kwargs, parse_overrides
+from spt_dgpq.cli._app import main, parse_overrides
 from spt_dgpq.cli._format import metric_lines, train_summary_lines
+from spt_dgpq.cli._tasks import resolve_target, task_option, use_task_file
 from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
@@ -70,13 +71,20 @@ def _explicit(name: str) -> bool:
     return source not in (ParameterSource.DEFAULT, None)
 
 
-def _resume(run_dir: Path, steps: int, checkpoint_every: int | None, show: bool) -> None:
+def _resume(
+    run_dir: Path,
+    steps: int,
+    checkpoint_every: int | None,
+    show: bool,
+    task_file: Path | None = None,
+) -> None:
     for name, flag in _FIXED_BY_RUN:
         if _explicit(name):
             raise ConfigError(
                 f"{flag}: cannot be combined with --resume (the run's config.json fixes it); "
                 "drop the option or start a new run"
             )
+    use_task_file(config_from_record(read_run_config(run_dir)), task_file)
     metrics, message = resume_experiment(
         run_dir, steps if _explicit("steps") else None, checkpoint_every, show
     )
@@ -86,9 +94,11 @@ def _resume(run_dir: Path, steps: int, checkpoint_every: int | None, show: bool)
             click.echo(line)
 
 
-def _prepare_out(cfg: ExperimentConfig, out: Path | None, overwrite: bool) -> Path:
+def _prepare_out(
+    cfg: ExperimentConfig, out: Path | None, overwrite: bool, name: str | None = None
+) -> Path:
     """The run directory: claimed as ours; another run there needs ``--overwrite``."""
-    run_dir = make_run_dir(out, cfg.env_id, cfg.algo, cfg.reward, cfg.seed)
+    run_dir = make_run_dir(out, name or cfg.env_id, cfg.algo, cfg.reward, cfg.seed)
     with writer_lock(run_dir, "spt-dgpq train"):
         if overwrite:
             clear_run_files(run_dir)
@@ -161,6 +171,7 @@ def _prepare_out(cfg: ExperimentConfig, out: Path | None, overwrite: bool) -> Pa
     is_flag=True,
     help="Replace another run of ours in --out (its run files are removed first).",
 )
+@task_option
 def train(
     env_id: str,
     steps: int,
@@ -174,6 +185,7 @@ def train(
     checkpoint_every: int | None = None,
     resume_dir: Path | None = None,
     overwrite: bool = False,
+    task_file: Path | None = None,
 ) -> None:
     """Train SPT-DGPQ and write a run directory.
 
@@ -183,12 +195,16 @@ def train(
     """
     show = sys.stderr.isatty() if progress is None else progress
     if resume_dir is not None:
-        _resume(resume_dir, steps, checkpoint_every, show)
+        _resume(resume_dir, steps, checkpoint_every, show, task_file)
         return
+    given_env = env_id if task_file is None or _explicit("env_id") else None
+    target = resolve_target(task_file, given_env, env_kwargs, required=False)
+    if target.spec is not None and not _explicit("reward"):
+        reward = target.spec.reward["name"]  # the task file's reward
     cfg = ExperimentConfig(
-        env_id=env_id,
+        env_id=target.env_id,
         reward=reward,
-        env_kwargs=parse_env_kwargs(env_kwargs),
+        env_kwargs=target.env_kwargs,
         learner=parse_overrides(settings),
         seed=seed,
         steps=steps,
@@ -196,7 +212,7 @@ def train(
         checkpoint_every=checkpoint_every,
     )
     cfg.validate()  # before any directory is made
-    run_dir = _prepare_out(cfg, out, overwrite)
+    run_dir = _prepare_out(cfg, out, overwrite, f"task-{target.label}" if target.spec else None)
     if is_finished(run_dir, cfg, evaluated=False):
         click.echo(f"{run_dir} already holds this finished run; nothing to do")
         return
@@ -236,6 +252,7 @@ def train(
     "trajectories from the first 50 starts by outcome, exact optimal vs learned for 4 starts "
     "and, for a 2-D task, the gap to the exact optimum over a 15 x 15 grid of starts.",
 )
+@task_option
 def evaluate_cmd(
     run_dir: Path,
     episodes: int,
@@ -243,6 +260,7 @@ def evaluate_cmd(
     stability: bool | None,
     deploy: str | None,
     plots: bool = False,
+    task_file: Path | None = None,
 ) -> None:
     """Evaluate the model of RUN_DIR (written by `spt-dgpq train`).
 
@@ -252,6 +270,7 @@ def evaluate_cmd(
     """
     stored = read_run_config(run_dir)
     cfg = config_from_record(stored)
+    use_task_file(cfg, task_file)  # a user-code task needs its file again (same hash)
     seed = eval_seed(cfg.seed) if seed is None else seed
     model_path = run_dir / MODEL_FILE
     if model_path.is_symlink():

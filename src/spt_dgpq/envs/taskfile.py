@@ -68,7 +68,11 @@ __all__ = [
     "TaskEnv",
     "TaskSpec",
     "as_task_spec",
+    "check_recorded_task",
     "load_task",
+    "needs_task_file",
+    "recorded_task",
+    "require_task_file",
     "save_task",
 ]
 
@@ -480,6 +484,68 @@ def save_task(spec: TaskSpec, path: str | os.PathLike[str]) -> Path:
             rel = os.path.relpath(target, p.resolve().parent)
             ref = f"{Path(rel).as_posix()}:{parsed.attr}"
     return atomic_write_text(p, spec.to_toml(code_ref=ref))
+
+
+def recorded_task(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The task dict a run recorded (``env_kwargs["task"]`` of ``spt_dgpq/Task-v0``), or ``None``."""
+    task = env_kwargs.get("task") if env_id == TASK_ENV_ID else None
+    return dict(task) if isinstance(task, Mapping) else None
+
+
+def needs_task_file(task: Mapping[str, Any]) -> bool:
+    """Whether a recorded task dict has user-code dynamics (rebuilding it needs its file)."""
+    dyn = task.get("dynamics")
+    return isinstance(dyn, Mapping) and "code" in dyn
+
+
+def check_recorded_task(
+    recorded: Mapping[str, Any], spec: TaskSpec, field: str = "--task", where: str = "RUN_DIR"
+) -> None:
+    """Refuse a task file that is not the one a run recorded.
+
+    A user-code task must be the same file content (SHA-256 of the file); a built-in one the
+    same task content (a reformatted file is fine).
+
+    Raises:
+        ConfigError: The file differs (naming the first differing key, or the hashes).
+    """
+    source = recorded.get("source")
+    if isinstance(source, Mapping) and spec.source is not None:
+        there, here = str(source.get("sha256")), str(spec.source["sha256"])
+        if there != here:
+            raise ConfigError(
+                f"{field}: {spec.where} is not the task file of {where} (sha256 {there[:12]} "
+                f"recorded, {here[:12]} given); pass the file the run was trained with"
+            )
+        return
+    mine = spec.to_dict(False)
+    theirs = {k: v for k, v in recorded.items() if k != "source"}
+    if mine != theirs:
+        key = next(k for k in sorted(set(mine) | set(theirs)) if mine.get(k) != theirs.get(k))
+        raise ConfigError(
+            f"{field}: {spec.where} differs from the task of {where} ({key}: "
+            f"{json.dumps(theirs.get(key))} recorded, {json.dumps(mine.get(key))} given)"
+        )
+
+
+def require_task_file(recorded: Mapping[str, Any], where: str = "RUN_DIR") -> None:
+    """Refuse to rebuild a recorded user-code task whose file was not passed (one line).
+
+    Raises:
+        ConfigError: The dynamics is user code and its task file is not trusted here.
+    """
+    if not needs_task_file(recorded):
+        return
+    source = recorded.get("source")
+    sha = source.get("sha256") if isinstance(source, Mapping) else None
+    if isinstance(sha, str) and _taskcode.is_trusted(sha):
+        return
+    shown = source.get("file") if isinstance(source, Mapping) else None
+    code = recorded["dynamics"].get("code")
+    raise ConfigError(
+        f"{where}: the run's dynamics is user code ({code!r}), imported only from a task file "
+        f"passed explicitly; pass --task {shown or 'FILE'} again"
+    )
 
 
 def as_task_spec(task: Any) -> TaskSpec:

@@ -12,7 +12,9 @@ Each setting is one :func:`~spt_dgpq.pipeline.experiment.run_experiment` run (tr
 the oracle on the same starts.
 
 Settings: ``"case-study"`` is the paper's adapted DC motor (actions ``{-2, -1, 1, 2}``,
-``T = 30``); ``"dc-motor"`` and ``"aircraft-pitch"`` are the full benchmarks.
+``T = 30``); ``"dc-motor"`` and ``"aircraft-pitch"`` are the full benchmarks. Any task file
+is a setting too (``CaseStudyConfig.tasks``: name -> its ``spt_dgpq/Task-v0`` env kwargs;
+``spt-dgpq case-study --task FILE``).
 By default the SPT reward uses ``r_max_rule="lemma1"`` here, the ``r_max`` for which Lemma 1
 holds: with the paper's Eq. 8 value the log argument of Eq. 12 is ``-eps / (d_max S_T) < 0``,
 so ``eps_rec`` is always vacuous (infinite); the paper's own ``r_max = 20`` is vacuous too
@@ -24,7 +26,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +41,7 @@ from spt_dgpq.analysis.plots import save_figure
 from spt_dgpq.bounds import eps_rec_report
 from spt_dgpq.envs.factory import make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.envs.registration import TASK_ENV_ID
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.experiment import run_experiment
@@ -75,6 +78,8 @@ class CaseStudyConfig:
         delta: Failure probability compared with the empirical fraction.
         r_max_rule: ``"lemma1"`` (default here) or ``"eq8"``.
         jobs: Processes for the oracle.
+        tasks: Further settings from task files: name -> ``{"task": ...}`` (the env kwargs of
+            ``spt_dgpq/Task-v0``, :meth:`~spt_dgpq.envs.taskfile.TaskSpec.env_kwargs`).
     """
 
     settings: tuple[str, ...] = ("case-study", "dc-motor", "aircraft-pitch")
@@ -85,11 +90,13 @@ class CaseStudyConfig:
     delta: float = 0.05
     r_max_rule: str = "lemma1"
     jobs: int = 1
+    tasks: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for s in self.settings:
-            if s not in SETTINGS:
-                raise ConfigError(f"settings: unknown setting {s!r}; use one of {list(SETTINGS)}")
+            if s not in SETTINGS and s not in self.tasks:
+                known = [*SETTINGS, *self.tasks]
+                raise ConfigError(f"settings: unknown setting {s!r}; use one of {known}")
         if not self.settings:
             raise ConfigError("settings: give at least one setting")
         integer(self.steps, "steps", 0)
@@ -184,7 +191,7 @@ def _gaps_csv(rows: list[dict[str, Any]]) -> str:
 
 
 def _one_setting(name: str, cfg: CaseStudyConfig, out: Path) -> dict[str, Any]:
-    env_id, kwargs = SETTINGS[name]
+    env_id, kwargs = SETTINGS[name] if name in SETTINGS else (TASK_ENV_ID, cfg.tasks[name])
     make_kwargs = dict(kwargs, reward_kwargs={"r_max_rule": cfg.r_max_rule})
     exp = ExperimentConfig(
         env_id=env_id,
@@ -295,7 +302,8 @@ def run_case_study(cfg: CaseStudyConfig, out_dir: str | os.PathLike[str]) -> dic
     out = claim_dir(out_dir, "--out")
     with writer_lock(out, "spt-dgpq case-study", "--out"):
         results = {name: _one_setting(name, cfg, out) for name in cfg.settings}
-        payload = {"config": cfg.__dict__ | {"settings": list(cfg.settings)}, "settings": results}
+        settings = {k: v for k, v in cfg.__dict__.items() if k != "tasks" or v}  # tasks if any
+        payload = {"config": settings | {"settings": list(cfg.settings)}, "settings": results}
         atomic_write_json(out / "results.json", payload)
         atomic_write_text(out / "summary.md", summary_markdown(results))
     return payload

@@ -1,0 +1,258 @@
+"""``--task FILE`` for the commands, and the task commands ``oracle`` and ``compare``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from spt_dgpq._errors import ConfigError
+from spt_dgpq.cli._app import main, parse_env_kwargs, split_list
+from spt_dgpq.envs.factory import DEFAULT_ENV
+from spt_dgpq.envs.taskfile import (
+    TASK_ENV_ID,
+    TaskSpec,
+    check_recorded_task,
+    load_task,
+    recorded_task,
+    require_task_file,
+)
+from spt_dgpq.pipeline.compare import METHODS, CompareConfig, run_compare
+from spt_dgpq.pipeline.config import ExperimentConfig
+from spt_dgpq.pipeline.oracle_run import DEFAULT_MAX_NODES, run_oracle, summary_line
+from spt_dgpq.pipeline.rundir import eval_seed
+
+__all__ = ["Target", "compare", "oracle", "resolve_target", "task_option", "use_task_file"]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def task_option(f: F) -> F:
+    """The ``--task FILE`` option (a task file; exclusive with ``--env``)."""
+    return click.option(
+        "--task",
+        "task_file",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        metavar="FILE",
+        help="A task file (TOML, see docs/tasks.md) instead of --env.",
+    )(f)
+
+
+@dataclass(frozen=True)
+class Target:
+    """What a command runs on: an env id and its kwargs (a task file: Task-v0 + the task)."""
+
+    env_id: str
+    env_kwargs: dict[str, Any]
+    spec: TaskSpec | None
+    label: str
+
+
+def resolve_target(
+    task_file: Path | None,
+    env_id: str | None,
+    env_kwargs: str | None = None,
+    required: bool = True,
+) -> Target:
+    """The env of ``--task FILE`` or ``--env ID`` (with ``--env-kwargs``).
+
+    Raises:
+        ConfigError: Both given, neither given (when ``required``), or an invalid file.
+    """
+    kwargs = parse_env_kwargs(env_kwargs)
+    if task_file is not None and env_id is not None:
+        raise ConfigError("--task: cannot be combined with --env; pass one of them")
+    if task_file is not None:
+        spec = load_task(task_file)
+        return Target(TASK_ENV_ID, {**spec.env_kwargs(), **kwargs}, spec, spec.label)
+    if env_id is None:
+        if required:
+            raise ConfigError(
+                "--task: pass a task file (--task FILE) or a registered env id (--env ID)"
+            )
+        env_id = DEFAULT_ENV
+    if env_id == TASK_ENV_ID and "task" not in kwargs:
+        raise ConfigError(f"--env: {TASK_ENV_ID} needs a task; pass --task FILE instead")
+    return Target(env_id, kwargs, None, env_id.split("/")[-1])
+
+
+@main.command(short_help="Exact minimum reach times of the held-out starts of a task.")
+@task_option
+@click.option("--env", "env_id", default=None, metavar="ID", help="A registered env id.")
+@click.option("--env-kwargs", metavar="JSON", default=None, help="JSON object for gym.make.")
+@click.option(
+    "--starts", type=click.IntRange(min=1), default=100, show_default=True, help="Starts."
+)
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Training seed whose held-out starts are solved (generator seed 1_000_000 + it).",
+)
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True)
+@click.option(
+    "--max-nodes",
+    type=click.IntRange(min=1),
+    default=DEFAULT_MAX_NODES,
+    show_default=True,
+    help="Node budget per start; when exhausted the start is 'unproved'.",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Output directory [default: runs/oracle__<task>].",
+)
+def oracle(
+    task_file: Path | None,
+    env_id: str | None,
+    env_kwargs: str | None,
+    starts: int,
+    seed: int,
+    jobs: int,
+    max_nodes: int,
+    out: Path | None,
+) -> None:
+    """Exact optimum (minimum reach time) of each held-out start of --task FILE or --env ID.
+
+    The starts are those every run of training seed --seed is evaluated on. Writes
+    OUT/oracle.csv (per start: status proved / unproved / infeasible, optimum, lower bound,
+    nodes) and OUT/oracle.json, and prints the counts.
+    """
+    target = resolve_target(task_file, env_id, env_kwargs)
+    out_dir = out if out is not None else Path("runs") / f"oracle__{target.label}"
+    click.echo(
+        f"oracle: {target.label}, {starts} held-out starts of seed {seed} (generator seed "
+        f"{eval_seed(seed)}), {jobs} job(s), node budget {max_nodes} per start",
+        err=True,
+    )
+    rep = run_oracle(
+        target.env_id, target.env_kwargs, starts, out_dir, seed, jobs, max_nodes, target.label
+    )
+    s = rep.summary
+    click.echo(f"proved: {s['proved']}")
+    click.echo(f"unproved: {s['unproved']}")
+    click.echo(f"infeasible: {s['infeasible']}")
+    click.echo(f"{target.label}: {summary_line(s)}")
+    click.echo(f"wrote {rep.files[0]} and {rep.files[1]}")
+
+
+@main.command(short_help="SPT-DGPQ vs the paper's DGPQ vs DQN vs the exact optimum on a task.")
+@task_option
+@click.option("--env", "env_id", default=None, metavar="ID", help="A registered env id.")
+@click.option("--env-kwargs", metavar="JSON", default=None, help="JSON object for gym.make.")
+@click.option(
+    "--steps", type=click.IntRange(min=1), default=20_000, show_default=True, help="Per run."
+)
+@click.option(
+    "--seeds", type=click.IntRange(min=1), default=3, show_default=True, help="Training seeds."
+)
+@click.option(
+    "--seed", type=click.IntRange(min=0), default=0, show_default=True, help="First seed."
+)
+@click.option(
+    "--starts",
+    type=click.IntRange(min=1),
+    default=200,
+    show_default=True,
+    help="Held-out starts per seed (the same for every method and the oracle).",
+)
+@click.option("--jobs", type=click.IntRange(min=1), default=2, show_default=True)
+@click.option(
+    "--max-nodes",
+    type=click.IntRange(min=1),
+    default=1_000_000,
+    show_default=True,
+    help="The oracle's node budget per start.",
+)
+@click.option(
+    "--methods",
+    default=None,
+    metavar="LIST",
+    help=f"Comma-separated subset of {','.join(m.key for m in METHODS)} [default: all; dqn "
+    "only if the [peers] extra is installed].",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Output directory; re-running with it resumes [default: runs/compare__<task>].",
+)
+@click.option(
+    "--progress/--no-progress",
+    default=None,
+    help="Progress bar over the runs [default: a bar on a terminal, else one line per run].",
+)
+@click.option(
+    "--figures/--no-figures",
+    default=True,
+    show_default=True,
+    help="Draw the state-space figures into OUT/figures (a 2-D task also gets a gap map).",
+)
+def compare(
+    task_file: Path | None,
+    env_id: str | None,
+    env_kwargs: str | None,
+    steps: int,
+    seeds: int,
+    seed: int,
+    starts: int,
+    jobs: int,
+    max_nodes: int,
+    methods: str | None,
+    out: Path | None,
+    progress: bool | None,
+    figures: bool = True,
+) -> None:
+    """Compare the learners with library defaults and the exact optimum on one task.
+
+    SPT-DGPQ (default settings), the paper's DGPQ (the optimistic table as the policy) and SB3
+    DQN (with the [peers] extra) are trained on --seeds seeds and evaluated on the same
+    held-out starts, which the exact oracle also solves. Writes OUT/compare.md, compare.csv,
+    results.json, the run directories and (when available) figures/.
+    """
+    target = resolve_target(task_file, env_id, env_kwargs)
+    cfg = CompareConfig(
+        env_id=target.env_id,
+        env_kwargs=target.env_kwargs,
+        label=target.label,
+        steps=steps,
+        seeds=seeds,
+        seed=seed,
+        starts=starts,
+        jobs=jobs,
+        max_nodes=max_nodes,
+        methods=split_list(methods),
+        figures=figures,
+    )
+    res = run_compare(cfg, out, progress=progress, echo=lambda line: click.echo(line, err=True))
+    click.echo(res["table_md"])
+    click.echo(
+        f"wrote {res['out_dir'] / 'compare.md'}, compare.csv and results.json "
+        f"({res['wall_time_s']:.1f} s; {len(res['trained'])} task(s) run, "
+        f"{len(res['reused'])} reused)"
+    )
+
+
+def use_task_file(cfg: ExperimentConfig, task_file: Path | None, where: str = "RUN_DIR") -> None:
+    """``--task FILE`` for a recorded run (``evaluate``, ``train --resume``).
+
+    A run on a task whose dynamics is user code needs its task file again (same content hash);
+    a built-in task rebuilds from the record, and a given file must hold the same task.
+
+    Raises:
+        ConfigError: A file for a run without a task, another file, or a missing file.
+    """
+    recorded = recorded_task(cfg.env_id, cfg.env_kwargs)
+    if recorded is None:
+        if task_file is not None:
+            raise ConfigError(f"--task: {where} was not trained on a task file ({cfg.env_id})")
+        return
+    if task_file is not None:
+        check_recorded_task(recorded, load_task(task_file), "--task", where)
+    require_task_file(recorded, where)

@@ -1,0 +1,666 @@
+"""``spt-dgpq compare``: the library's learners against each other and the exact optimum.
+
+For one task (a task file or a registered env id), every method of :data:`METHODS` is trained
+with library defaults for ``steps`` steps on each of ``seeds`` training seeds and evaluated on
+that seed's held-out starts (:func:`~spt_dgpq.pipeline.rundir.held_out_starts`, seed
+``1_000_000 + k``); the exact oracle (:mod:`spt_dgpq.analysis.oracle`) solves the same starts.
+One table (markdown + CSV) gives per seed and as a mean over seeds: success %, collision %,
+mean reach time over successful episodes, time / optimum (the mean of ``t / t*`` over the
+successful episodes whose optimum ``t*`` is proved) and the training wall seconds. The
+"exact optimum" row gives the share of starts with a proved optimum, the mean optimum and the
+oracle's wall seconds.
+
+Every run is one :func:`~spt_dgpq.pipeline.experiment.run_experiment` in
+``OUT/runs/<method>/seed<k>/``; every oracle result is cached in ``OUT/oracle/seed<k>.csv``.
+All of it runs on the process pool (:func:`spt_dgpq._pool.run_tasks`) under a progress bar.
+Re-running the same command reuses everything finished (resumable like ``reproduce``); the
+same directory with other settings is an error naming the difference.
+
+Output::
+
+    OUT/
+      compare.md, compare.csv   the table
+      results.json              settings, every row, the oracle summaries
+      config.json               the settings (+ package versions)
+      oracle/seed<k>.csv|json   exact optima of the held-out starts of seed k
+      runs/<method>/seed<k>/    one run directory per method and seed
+      figures/                  state-space pictures (spt_dgpq.analysis.taskplots, when present)
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import importlib.util
+import io
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from spt_dgpq._checks import integer, plain_json
+from spt_dgpq._errors import ConfigError
+from spt_dgpq._io import atomic_write_json, atomic_write_text
+from spt_dgpq._pool import PoolTask, run_tasks
+from spt_dgpq._version import __version__
+from spt_dgpq.analysis.evaluation import EpisodeRecord, read_records
+from spt_dgpq.analysis.oracle import min_reach_times
+from spt_dgpq.envs.factory import make_env
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.peers import PEERS_MISSING_MESSAGE, peers_available
+from spt_dgpq.pipeline.config import ExperimentConfig
+from spt_dgpq.pipeline.experiment import check_same_experiment, is_finished, run_experiment
+from spt_dgpq.pipeline.lock import writer_lock
+from spt_dgpq.pipeline.oracle_run import csv_text, oracle_rows, solve_starts, summarize_rows
+from spt_dgpq.pipeline.rundir import (
+    EPISODES_FILE,
+    MODEL_FILE,
+    TRAJECTORIES_FILE,
+    eval_seed,
+    held_out_starts,
+    make_run_dir,
+    package_versions,
+    read_json_object,
+    read_metrics,
+)
+
+__all__ = [
+    "METHODS",
+    "CompareConfig",
+    "CompareMethod",
+    "CompareRun",
+    "compare_table",
+    "resolve_methods",
+    "run_compare",
+]
+
+
+@dataclass(frozen=True)
+class CompareMethod:
+    """One row group of the comparison.
+
+    Attributes:
+        key: Folder and CSV name (``OUT/runs/<key>/``).
+        label: Name in the table.
+        algo: ``"spt-dgpq"`` or ``"dqn"`` (:data:`~spt_dgpq.pipeline.config.ALGOS`).
+        learner: Learner settings on top of the library defaults.
+        needs_peers: Needs the ``[peers]`` extra (skipped with a note when missing).
+    """
+
+    key: str
+    label: str
+    algo: str
+    learner: Mapping[str, Any] = field(default_factory=dict)
+    needs_peers: bool = False
+
+
+#: The compared methods, in table order. To add a learner (e.g. a new default with
+#: ``algorithm="dgpq"``), add a row: a key, a label, the algo and its learner settings.
+METHODS: tuple[CompareMethod, ...] = (
+    CompareMethod("spt-dgpq", "SPT-DGPQ (default)", "spt-dgpq", {}),
+    CompareMethod("dgpq-paper", "DGPQ (paper)", "spt-dgpq", {"deploy": "optimistic"}),
+    CompareMethod("dqn", "SB3 DQN", "dqn", {}, needs_peers=True),
+)
+_BY_KEY = {m.key: m for m in METHODS}
+_OPTIMUM = "optimum"
+COLUMNS = (
+    "method",
+    "label",
+    "seed",
+    "success_pct",
+    "collision_pct",
+    "mean_reach_time",
+    "time_over_optimum",
+    "train_s",
+    "starts",
+    "ratio_episodes",
+    "proved_optima",
+)
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """Settings of one comparison (validated).
+
+    Attributes:
+        env_id: A reach-avoid env id (``spt_dgpq/Task-v0`` for a task file).
+        env_kwargs: Its ``gymnasium.make`` arguments (``{"task": {...}}`` for a task file).
+        label: Name of the task in the table.
+        steps: Training steps per run.
+        seeds: Training seeds ``seed, seed + 1, ...``.
+        seed: First training seed.
+        starts: Held-out starts per seed (every method and the oracle see the same ones).
+        jobs: Worker processes.
+        max_nodes: The oracle's per-start node budget.
+        methods: Keys of :data:`METHODS` (``None``: all; ``dqn`` only with ``[peers]``).
+        figures: Draw the state-space figures (with a gap map for a 2-D task).
+    """
+
+    env_id: str
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    label: str = "task"
+    steps: int = 20_000
+    seeds: int = 3
+    seed: int = 0
+    starts: int = 200
+    jobs: int = 2
+    max_nodes: int = 1_000_000
+    methods: tuple[str, ...] | None = None
+    figures: bool = True
+
+    def __post_init__(self) -> None:
+        integer(self.steps, "steps", 1)
+        integer(self.seeds, "seeds", 1)
+        integer(self.seed, "seed", 0)
+        integer(self.starts, "starts", 1)
+        integer(self.jobs, "jobs", 1)
+        integer(self.max_nodes, "max_nodes", 1)
+        if self.methods is not None:
+            if not self.methods:
+                raise ConfigError(f"methods: give at least one of {', '.join(_BY_KEY)}")
+            for m in self.methods:
+                if m not in _BY_KEY:
+                    raise ConfigError(f"methods: unknown method {m!r}; use {', '.join(_BY_KEY)}")
+        object.__setattr__(self, "env_kwargs", plain_json(self.env_kwargs))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly settings."""
+        out: dict[str, Any] = plain_json(asdict(self))
+        return out
+
+
+@dataclass(frozen=True)
+class CompareRun:
+    """One training run of the comparison."""
+
+    method: str
+    seed: int
+    run_dir: Path
+    config: ExperimentConfig
+
+    @property
+    def name(self) -> str:
+        """``<method>/seed<k>``."""
+        return f"{self.method}/seed{self.seed}"
+
+
+def resolve_methods(cfg: CompareConfig) -> tuple[list[CompareMethod], list[str]]:
+    """The methods to run and notes on skipped ones.
+
+    Raises:
+        ConfigError: ``dqn`` requested explicitly without the ``[peers]`` extra.
+    """
+    if cfg.methods is not None:
+        chosen = [_BY_KEY[m] for m in cfg.methods]
+        if any(m.needs_peers for m in chosen) and not peers_available():
+            raise ConfigError(PEERS_MISSING_MESSAGE)
+        return chosen, []
+    if peers_available():
+        return list(METHODS), []
+    kept = [m for m in METHODS if not m.needs_peers]
+    skipped = [m.label for m in METHODS if m.needs_peers]
+    return kept, [
+        f"skipped {', '.join(skipped)}: the [peers] extra is not installed "
+        "(pip install 'spt-dgpq[peers]')"
+    ]
+
+
+def make_runs(cfg: CompareConfig, out: Path, methods: Sequence[CompareMethod]) -> list[CompareRun]:
+    """Every (method, seed) run, with its run directory and experiment."""
+    runs = []
+    for m in methods:
+        for k in range(cfg.seed, cfg.seed + cfg.seeds):
+            exp = ExperimentConfig(
+                env_id=cfg.env_id,
+                reward="spt",
+                env_kwargs=cfg.env_kwargs,
+                learner=dict(m.learner),
+                seed=k,
+                steps=cfg.steps,
+                eval_episodes=cfg.starts,
+                log_interval=500,  # fixed: a changed --steps is named as such in errors
+                algo=m.algo,
+                trajectories=min(cfg.starts, 20),
+                stability=False,
+            )
+            runs.append(CompareRun(m.key, k, out / "runs" / m.key / f"seed{k}", exp))
+    return runs
+
+
+# ---------------------------------------------------------------------- workers (spawned)
+def train_one(run: CompareRun) -> dict[str, Any]:
+    """Train and evaluate one run (a pool task); returns its ``metrics.json``."""
+    return run_experiment(run.config, run.run_dir, command="compare", dir_field="--out")
+
+
+def _oracle_key(cfg: CompareConfig, seed: int) -> dict[str, Any]:
+    return {
+        "env_id": cfg.env_id,
+        "env_kwargs": cfg.env_kwargs,
+        "seed": seed,
+        "starts": cfg.starts,
+        "max_nodes": cfg.max_nodes,
+    }
+
+
+def _read_oracle_csv(path: Path) -> list[dict[str, Any]] | None:
+    try:
+        rows = list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
+        out = []
+        for r in rows:
+            out.append(
+                {
+                    **r,
+                    "start": int(r["start"]),
+                    "optimal": None if r["optimal"] == "" else int(r["optimal"]),
+                    "proved": r["proved"] == "True",
+                    "lower_bound": int(r["lower_bound"]),
+                    "nodes": int(r["nodes"]),
+                }
+            )
+    except (OSError, UnicodeDecodeError, KeyError, ValueError):
+        return None
+    return out
+
+
+def cached_oracle(cfg: CompareConfig, seed: int, out: Path) -> dict[str, Any] | None:
+    """The cached oracle result of ``seed`` if it was computed with these settings."""
+    meta = read_json_object(out / "oracle" / f"seed{seed}.json")
+    if meta is None or meta.get("key") != json.loads(json.dumps(_oracle_key(cfg, seed))):
+        return None
+    rows = _read_oracle_csv(out / "oracle" / f"seed{seed}.csv")
+    if rows is None or len(rows) != cfg.starts:
+        return None
+    return {"rows": rows, "summary": meta["summary"]}
+
+
+def oracle_one(cfg: CompareConfig, seed: int, out: Path) -> dict[str, Any]:
+    """Exact optima of the held-out starts of ``seed`` (a pool task), cached in ``OUT/oracle``."""
+    hit = cached_oracle(cfg, seed, out)
+    if hit is not None:
+        return hit
+    starts, results, wall = solve_starts(
+        cfg.env_id, cfg.env_kwargs, seed, cfg.starts, 1, cfg.max_nodes
+    )
+    rows = oracle_rows(starts, results)
+    summary = {**summarize_rows(rows), "wall_s": round(wall, 3), "eval_seed": eval_seed(seed)}
+    atomic_write_text(out / "oracle" / f"seed{seed}.csv", csv_text(rows))
+    atomic_write_json(
+        out / "oracle" / f"seed{seed}.json", {"key": _oracle_key(cfg, seed), "summary": summary}
+    )
+    return {"rows": rows, "summary": summary}
+
+
+# ---------------------------------------------------------------------- rows and the table
+def _mean(values: Sequence[float | None]) -> float | None:
+    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    return float(np.mean(vals)) if vals else None
+
+
+def run_row(
+    method: CompareMethod,
+    seed: int,
+    metrics: dict[str, Any],
+    records: list[EpisodeRecord],
+    oracle: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """One table row: a method's evaluation on the held-out starts of one seed.
+
+    Raises:
+        ConfigError: The run was evaluated on other starts than the oracle solved.
+    """
+    if len(records) != len(oracle):
+        raise ConfigError(
+            f"out: {method.key}/seed{seed} has {len(records)} episodes, the oracle "
+            f"{len(oracle)} starts; use a new --out"
+        )
+    ratios, times = [], []
+    for rec, opt in zip(records, oracle, strict=True):
+        x0 = np.array([float(v) for v in str(opt["x0"]).split()])
+        if not np.allclose(np.asarray(rec.start, dtype=float), x0, rtol=0, atol=1e-6):
+            raise ConfigError(f"out: {method.key}/seed{seed} was evaluated on other starts")
+        if rec.outcome != "success" or rec.reach_time is None:
+            continue
+        times.append(float(rec.reach_time))
+        if opt["status"] == "proved" and opt["optimal"]:
+            ratios.append(rec.reach_time / opt["optimal"])
+    ev = metrics["eval"]
+    return {
+        "method": method.key,
+        "label": method.label,
+        "seed": seed,
+        "success_pct": 100.0 * float(ev["success_rate"]),
+        "collision_pct": 100.0 * float(ev["collision_rate"]),
+        "mean_reach_time": _mean(times),
+        "time_over_optimum": _mean(ratios),
+        "train_s": float(metrics["run_info"]["train_s"]),
+        "starts": len(records),
+        "ratio_episodes": len(ratios),
+        "proved_optima": sum(o["status"] == "proved" for o in oracle),
+    }
+
+
+def optimum_row(seed: int, oracle: dict[str, Any]) -> dict[str, Any]:
+    """The exact optimum's row of one seed (``train_s`` is the oracle's wall time)."""
+    s = oracle["summary"]
+    n = int(s["starts"])
+    return {
+        "method": _OPTIMUM,
+        "label": "exact optimum",
+        "seed": seed,
+        "success_pct": 100.0 * s["proved"] / n,
+        "collision_pct": 0.0,
+        "mean_reach_time": s["mean_optimal"],
+        "time_over_optimum": 1.0 if s["proved"] else None,
+        "train_s": float(s["wall_s"]),
+        "starts": n,
+        "ratio_episodes": int(s["proved"]),
+        "proved_optima": int(s["proved"]),
+    }
+
+
+def mean_row(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The mean over seeds of one method's rows."""
+    out = dict(rows[0])
+    out["seed"] = "mean"
+    for key in ("success_pct", "collision_pct", "mean_reach_time", "time_over_optimum", "train_s"):
+        out[key] = _mean([r[key] for r in rows])
+    for key in ("starts", "ratio_episodes", "proved_optima"):
+        out[key] = int(sum(r[key] for r in rows))
+    return out
+
+
+def _fmt(v: Any, nd: int) -> str:
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+def compare_table(rows: Sequence[dict[str, Any]], notes: Sequence[str] = ()) -> str:
+    """The markdown table of :func:`run_compare` (rows in order, then the notes)."""
+    lines = [
+        "| method | seed | success % | collision % | mean reach time | time / optimum | train s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        label = f"**{r['label']}**" if r["seed"] == "mean" else r["label"]
+        lines.append(
+            f"| {label} | {r['seed']} | {_fmt(r['success_pct'], 1)} | "
+            f"{_fmt(r['collision_pct'], 1)} | {_fmt(r['mean_reach_time'], 2)} | "
+            f"{_fmt(r['time_over_optimum'], 3)} | {_fmt(r['train_s'], 1)} |"
+        )
+    text = "\n".join(lines) + "\n"
+    if notes:
+        text += "\n" + "\n".join(f"* {n}" for n in notes) + "\n"
+    return text
+
+
+def _csv(rows: Sequence[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow(["" if r[c] is None else r[c] for c in COLUMNS])
+    return buf.getvalue()
+
+
+def _notes(cfg: CompareConfig, oracles: dict[int, dict[str, Any]], warns: list[str]) -> list[str]:
+    proved = sum(o["summary"]["proved"] for o in oracles.values())
+    unproved = sum(o["summary"]["unproved"] for o in oracles.values())
+    infeasible = sum(o["summary"]["infeasible"] for o in oracles.values())
+    total = cfg.starts * cfg.seeds
+    last = cfg.seed + cfg.seeds - 1
+    return [
+        f"{cfg.label}: {cfg.seeds} training seed(s) ({cfg.seed}..{last}) x {cfg.steps} steps; "
+        f"{cfg.starts} held-out starts per seed (generator seed 1_000_000 + seed), the same "
+        "for every method and the oracle",
+        "success / collision %: of the held-out episodes; mean reach time: over successful "
+        "episodes (steps); time / optimum: mean of t / t* over successful episodes whose "
+        "optimum t* is proved",
+        f"exact optimum: {proved} of {total} starts proved, {unproved} unproved (node budget "
+        f"{cfg.max_nodes} per start), {infeasible} proved infeasible within T; its success % "
+        "is the share of starts with a proved optimum and its 'train s' the oracle's wall time",
+        *warns,
+    ]
+
+
+# ---------------------------------------------------------------------- figures hook
+_FIGURE_STARTS = 20  # held-out starts drawn (= the trajectories each run records)
+_GAP_MAP_NODES = 20_000  # oracle budget per gap-map cell (unproved cells are shown as such)
+
+
+def _draw_figures(
+    out: Path, cfg: CompareConfig, methods: Sequence[CompareMethod], say: Callable[[str], None]
+) -> list[Path]:
+    """The state-space pictures of the first seed, or nothing when the drawing is missing."""
+    # ------------------------------------------------------------------------------------
+    # PICTURES (issue 12, item 3): the task's state-space projection with the sets, greedy
+    # trajectories coloured by outcome per method, exact optimal vs learned trajectories and,
+    # for a 2-D task, the map of learned minus optimal reach time over a grid of starts.
+    # Drawn by spt_dgpq.analysis.taskplots.draw_compare_figures (another engineer's module);
+    # skipped while it does not exist.
+    # ------------------------------------------------------------------------------------
+    if not cfg.figures or importlib.util.find_spec("spt_dgpq.analysis.taskplots") is None:
+        return []
+    module = importlib.import_module("spt_dgpq.analysis.taskplots")
+    draw = getattr(module, "draw_compare_figures", None)
+    if draw is None:
+        return []
+    env = make_env(cfg.env_id, "spt", cfg.env_kwargs)
+    try:
+        inner = env.unwrapped
+        assert isinstance(inner, ReachAvoidEnv)
+        starts = held_out_starts(inner.task, eval_seed(cfg.seed), cfg.starts)
+        starts = starts[: min(cfg.starts, _FIGURE_STARTS)]
+        shown: dict[str, Any] = {}
+        for m in methods:
+            d = out / "runs" / m.key / f"seed{cfg.seed}"
+            if m.key == METHODS[0].key:  # the main method as a policy: it also gets a gap map
+                shown[m.label] = SPTDGPQ.load(d / MODEL_FILE, env=env)
+                continue
+            data = read_json_object(d / TRAJECTORIES_FILE)
+            if data is not None and len(data.get("trajectories", [])) == len(starts):
+                shown[m.label] = data["trajectories"]
+        optimal = min_reach_times(inner, starts[:4], max_nodes=cfg.max_nodes)
+        written = draw(
+            env,
+            starts,
+            shown,
+            optimal,
+            out / "figures",
+            jobs=cfg.jobs,
+            max_nodes=_GAP_MAP_NODES,  # per grid cell: a picture, not a proof
+            title=cfg.label,
+        )
+    except ConfigError as exc:
+        say(f"note: figures skipped ({exc})")
+        return []
+    finally:
+        env.close()
+    return [Path(p) for p in written or []]
+
+
+# ---------------------------------------------------------------------- running
+class _Progress:
+    """A tqdm bar over runs, or one log line per finished task when not on a terminal."""
+
+    def __init__(
+        self, total: int, done: int, progress: bool | None, say: Callable[[str], None]
+    ) -> None:
+        tty = sys.stderr.isatty()
+        self.log_lines = progress is None and not tty
+        self.say = say
+        self.total = total
+        self.count = done
+        self.bar = tqdm(
+            total=total,
+            initial=done,
+            desc="compare",
+            unit="run",
+            disable=not (tty if progress is None else progress),
+            file=sys.stderr,
+        )
+
+    def done(self, name: str, seconds: float | None) -> None:
+        self.count += 1
+        self.bar.set_postfix_str(name, refresh=False)
+        self.bar.update(1)
+        if self.log_lines:
+            self.say(f"[{self.count}/{self.total}] {name} done ({seconds or 0.0:.1f} s)")
+
+
+def _finished(run: CompareRun) -> dict[str, Any] | None:
+    check_same_experiment(run.run_dir, run.config, "--out", "use another --out")
+    if not is_finished(run.run_dir, run.config):
+        return None
+    return read_metrics(run.run_dir)
+
+
+def _pool_tasks(
+    cfg: CompareConfig,
+    out: Path,
+    runs: Sequence[CompareRun],
+    metrics: dict[str, dict[str, Any]],
+    oracles: dict[int, dict[str, Any]],
+) -> list[PoolTask]:
+    tasks = [PoolTask(r.name, train_one, (r,)) for r in runs if r.name not in metrics]
+    seeds = range(cfg.seed, cfg.seed + cfg.seeds)
+    tasks += [
+        PoolTask(f"oracle/seed{k}", oracle_one, (cfg, k, out)) for k in seeds if k not in oracles
+    ]
+    return tasks
+
+
+def _execute(
+    tasks: list[PoolTask],
+    jobs: int,
+    metrics: dict[str, dict[str, Any]],
+    oracles: dict[int, dict[str, Any]],
+    bar: _Progress,
+) -> None:
+    def on_event(kind: str, task: PoolTask) -> None:
+        if kind != "ok":
+            return
+        if task.key.startswith("oracle/seed"):
+            oracles[int(task.key.removeprefix("oracle/seed"))] = task.result
+        else:
+            metrics[task.key] = task.result
+        bar.done(task.key, task.seconds)
+
+    run_tasks(tasks, jobs, max_retries=1, on_event=on_event, fail_fast=True)
+    failed = [t for t in tasks if t.status == "failed"]
+    if failed:
+        raise ConfigError(f"{failed[0].key}: {failed[0].errors[-1]}")
+
+
+def _table_rows(
+    cfg: CompareConfig,
+    methods: Sequence[CompareMethod],
+    runs: Sequence[CompareRun],
+    metrics: dict[str, dict[str, Any]],
+    oracles: dict[int, dict[str, Any]],
+) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = []
+    for m in methods:
+        mine = []
+        for r in (r for r in runs if r.method == m.key):
+            records = read_records(r.run_dir / EPISODES_FILE)
+            mine.append(run_row(m, r.seed, metrics[r.name], records, oracles[r.seed]["rows"]))
+        rows += [*mine, mean_row(mine)]
+    opt = [optimum_row(k, oracles[k]) for k in sorted(oracles)]
+    return [*rows, *opt, mean_row(opt)]
+
+
+def run_compare(
+    cfg: CompareConfig,
+    out_dir: str | os.PathLike[str] | None = None,
+    progress: bool | None = None,
+    echo: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Train and evaluate every method on every seed, solve the starts exactly, tabulate.
+
+    Args:
+        cfg: The settings.
+        out_dir: Output directory (``None``: ``runs/compare__<label>``); re-running the same
+            settings into it reuses every finished run and oracle result.
+        progress: A tqdm bar over the runs on stderr; ``None``: a bar on a terminal,
+            otherwise one line per finished run through ``echo``.
+        echo: Receives notes and log lines (``None``: stderr).
+
+    Returns:
+        ``out_dir``, ``rows`` (per seed and mean, methods then the optimum), ``table_md``,
+        ``warnings``, ``trained`` and ``reused`` (task names), ``files`` and ``wall_time_s``.
+
+    Raises:
+        ConfigError: Bad settings, a locked or inconsistent output directory, a failed run.
+    """
+    t0 = time.perf_counter()
+    say = echo or (lambda m: print(m, file=sys.stderr))
+    methods, warns = resolve_methods(cfg)
+    for w in warns:
+        say(f"note: {w}")
+    out = make_run_dir(
+        out_dir if out_dir is not None else Path("runs") / f"compare__{cfg.label}", "compare"
+    )
+    with writer_lock(out, "spt-dgpq compare", "--out"):
+        runs = make_runs(cfg, out, methods)
+        metrics: dict[str, dict[str, Any]] = {}
+        for r in runs:
+            done = _finished(r)
+            if done is not None:
+                metrics[r.name] = done
+        oracles: dict[int, dict[str, Any]] = {}
+        for k in range(cfg.seed, cfg.seed + cfg.seeds):
+            hit = cached_oracle(cfg, k, out)
+            if hit is not None:
+                oracles[k] = hit
+        reused = sorted(metrics) + [f"oracle/seed{k}" for k in sorted(oracles)]
+        atomic_write_json(
+            out / "config.json",
+            {
+                "command": "compare",
+                **cfg.to_dict(),
+                "methods_run": [m.key for m in methods],
+                "spt_dgpq_version": __version__,
+                "versions": package_versions(),
+            },
+        )
+        tasks = _pool_tasks(cfg, out, runs, metrics, oracles)
+        bar = _Progress(len(reused) + len(tasks), len(reused), progress, say)
+        try:
+            _execute(tasks, cfg.jobs, metrics, oracles, bar)
+        finally:
+            bar.bar.close()
+        rows = _table_rows(cfg, methods, runs, metrics, oracles)
+        table = compare_table(rows, _notes(cfg, oracles, warns))
+        title = f"# spt-dgpq compare: {cfg.label}\n\n"
+        files = [
+            atomic_write_text(out / "compare.md", title + table),
+            atomic_write_text(out / "compare.csv", _csv(rows)),
+        ]
+        files += _draw_figures(out, cfg, methods, say)
+        wall = time.perf_counter() - t0
+        summaries = {str(k): o["summary"] for k, o in sorted(oracles.items())}
+        files.append(
+            atomic_write_json(
+                out / "results.json",
+                {"config": cfg.to_dict(), "rows": rows, "oracle": summaries, "wall_time_s": wall},
+            )
+        )
+    return {
+        "out_dir": out,
+        "rows": rows,
+        "table_md": table,
+        "warnings": warns,
+        "trained": sorted(t.key for t in tasks),
+        "reused": reused,
+        "files": files,
+        "wall_time_s": wall,
+    }
