@@ -487,7 +487,7 @@ def save_task(spec: TaskSpec, path: str | os.PathLike[str]) -> Path:
 
 
 def recorded_task(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any] | None:
-    """The task dict a run recorded (``env_kwargs["task"]`` of ``spt_dgpq/Task-v0``), or ``None``."""
+    """The task dict a run recorded (``env_kwargs["task"]`` of Task-v0), or ``None``."""
     task = env_kwargs.get("task") if env_id == TASK_ENV_ID else None
     return dict(task) if isinstance(task, Mapping) else None
 
