@@ -196,7 +196,7 @@ def dynamics_dict(value: Any, where: str) -> dict[str, Any]:
     kind = table.get("type")
     if kind is None:
         raise err(where, "dynamics.type", f"missing; {HINTS['dynamics']}")
-    if kind not in BUILTIN_DYNAMICS:
+    if not isinstance(kind, str) or kind not in BUILTIN_DYNAMICS:  # (a list is unhashable)
         raise err(
             where,
             "dynamics.type",
