@@ -6,15 +6,24 @@ never anything else.
 Entry points: ``Ball`` / ``Box`` (and their ``distance``), ``ReachAvoidTask``,
 ``DGPQConfig`` (and ``from_dict``), ``SPTDGPQ`` construction and ``predict``,
 ``ReachAvoidEnv.reset(options=...)``, ``SPTDGPQ.load`` / ``load_checkpoint`` on corrupted
-files, ``ExperimentConfig``, sweep spec parsing, and the CLI through click's ``CliRunner``.
+files, ``ExperimentConfig``, sweep spec parsing, and the CLI through click's ``CliRunner``;
+and those of issue 13 (``docs/reliability.md``): ``ReachAvoidEnv.step`` with any action,
+``gymnasium.make`` with any keyword arguments, user dynamics returning anything, checkpoint
+identity (mutated ``identity`` / top-level fields, then ``load_checkpoint`` and
+``check_run_identity``), run-directory files (mutated ``config.json`` records, junk
+``metrics.json`` / ``progress.csv`` / zips), save paths (directories, links, files as
+folders), the bounds (any numbers), and task files (mutated task dicts and TOML files through
+``TaskSpec.from_dict``, ``load_task`` and ``gymnasium.make("spt_dgpq/Task-v0", task=...)``).
 The number of inputs tried is printed at the end of the module (run with ``-s`` to see it,
 or set ``SPT_DGPQ_FUZZ_REPORT`` to a file; ``SPT_DGPQ_FUZZ_EXAMPLES`` sets the examples per
-test).
+test, 150 by default: about 4,500 inputs, 3,200 of them rejected, in about a minute on two
+loaded cores).
 
 No exception other than the documented ones is tolerated: every bug this suite has found
 (``TypeError`` / ``ValueError`` from non-numeric states, non-mapping ``options``, a numpy
 array as ``metric``, an overflowing ``sigma_tol``, a ``state_bounds`` that is not a set) is
-fixed and now guarded here.
+fixed and now guarded here (issue 13's run found a ``TypeError`` for a list as a task's
+``dynamics.type``).
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ import os
 import zipfile
 from collections import Counter
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -36,29 +46,48 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
+from spt_dgpq import bounds
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.cli import main
+from spt_dgpq.envs import ReachAvoidEnv
+from spt_dgpq.envs.taskfile import TaskSpec, load_task
 from spt_dgpq.learner import SPTDGPQ, DGPQConfig
-from spt_dgpq.pipeline import ExperimentConfig
+from spt_dgpq.pipeline import ExperimentConfig, run_experiment
+from spt_dgpq.pipeline.experiment import (
+    check_run_identity,
+    check_same_experiment,
+    config_from_record,
+    is_finished,
+)
+from spt_dgpq.pipeline.rundir import MARKER_FILE, read_run_config
 from spt_dgpq.pipeline.sweep import parse_spec
 from spt_dgpq.pipeline.sweep.spec import _TOP_KEYS
 from spt_dgpq.sets import Ball, Box
 from spt_dgpq.tasks import ReachAvoidTask
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
+PITCH_ENV_MADE = gym.make(PITCH)  # shared by the tests that only read it or reset it
+PITCH_ENV = PITCH_ENV_MADE.unwrapped
 
 TRIED: Counter[str] = Counter()
 REJECTED: Counter[str] = Counter()
 MULTILINE: Counter[str] = Counter()
 
-FUZZ = settings(
-    max_examples=int(os.environ.get("SPT_DGPQ_FUZZ_EXAMPLES", "150")),
-    deadline=None,
-    derandomize=bool(os.environ.get("CI")),
-    database=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-)
+EXAMPLES = int(os.environ.get("SPT_DGPQ_FUZZ_EXAMPLES", "150"))
+
+
+def fuzz(share: float = 1.0) -> settings:
+    """Hypothesis settings with ``share`` of the examples per test (slow entry points less)."""
+    return settings(
+        max_examples=max(1, round(EXAMPLES * share)),
+        deadline=None,
+        derandomize=bool(os.environ.get("CI")),
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    )
+
+
+FUZZ = fuzz()
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -275,7 +304,7 @@ def test_dgpq_config(spec: dict[str, Any]) -> None:
 @FUZZ
 @given(spec=config_dict)
 def test_agent_construction(spec: dict[str, Any]) -> None:
-    attempt("SPTDGPQ()", lambda: SPTDGPQ(gym.make(PITCH), seed=0, **spec))
+    attempt("SPTDGPQ()", lambda: SPTDGPQ(PITCH_ENV_MADE, seed=0, **spec))
 
 
 @pytest.fixture(scope="module")
@@ -311,7 +340,7 @@ def test_predict(agent: SPTDGPQ, obs: Any, deterministic: bool) -> None:
     seed=st.none() | st.integers(0, 2**32),
 )
 def test_env_reset_options(options: Any, seed: int | None) -> None:
-    env = gym.make(PITCH).unwrapped
+    env = PITCH_ENV
     out = attempt("ReachAvoidEnv.reset", lambda: env.reset(seed=seed, options=options))
     if out is not None:
         obs, _info = out
@@ -522,7 +551,7 @@ _TRAIN_OPTS = st.lists(
 )
 
 
-@FUZZ
+@fuzz(0.25)  # each example runs a command (some train): the slowest test of the module
 @given(
     command=st.sampled_from(["train", "evaluate", "bound", "sweep", "resume"]),
     opts=_TRAIN_OPTS,
@@ -573,3 +602,348 @@ def test_cli(
     if res.exit_code:
         REJECTED[f"cli {command}"] += 1
         assert "error:" in res.output or "Error:" in res.output, res.output
+
+
+# --------------------------------------------------------------------------- env inputs (issue 13)
+
+action_value = st.one_of(
+    st.integers(-3, 5),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=2),
+    st.lists(st.integers(0, 2), max_size=2),
+    hnp.arrays(
+        st.sampled_from([np.int64, np.int8, np.uint16, np.float64, np.bool_, np.complex64]),
+        st.sampled_from([(), (1,), (2,)]),
+    ),
+    st.sampled_from([np.int64(1), np.int32(2), np.float32(1.0), 1 + 0j]),
+)
+
+
+@FUZZ
+@given(actions=st.lists(action_value, min_size=1, max_size=6), seed=st.integers(0, 2**16))
+def test_env_step_inputs(actions: list[Any], seed: int) -> None:
+    env = PITCH_ENV
+    env.reset(seed=seed)
+    for a in actions:
+        out = attempt("ReachAvoidEnv.step(action)", lambda a=a: env.step(a))
+        if out is None:
+            assert not env.action_space.contains(a) if _hashable_scalar(a) else True
+            continue
+        assert env.action_space.contains(a)  # accepted exactly what Gymnasium accepts
+        obs, _r, term, trunc, _info = out
+        assert obs.shape == (4,) and np.all(np.isfinite(obs))
+        if term or trunc:
+            env.reset(seed=seed)
+
+
+def _hashable_scalar(a: Any) -> bool:
+    """Whether ``Discrete.contains`` can judge ``a`` without raising (it may, for odd types)."""
+    try:
+        PITCH_ENV.action_space.contains(a)
+    except Exception:  # what Gymnasium does with odd input is not ours to test
+        return False
+    return True
+
+
+_MAKE_KEYS = [
+    "dt",
+    "horizon",
+    "actions",
+    "initial_low",
+    "target_center",
+    "target_radius",
+    "unsafe_radius",
+    "safety_margin",
+    "state_bounds",
+    "motor",
+    "reward",
+    "reward_kwargs",
+    "terminate_on_target",
+    "variant",
+    "initial_theta",
+    "g",
+    "bad_kwarg",
+]
+make_value = st.one_of(
+    garbage,
+    st.integers(-2, 50),
+    st.floats(-2, 2),
+    st.lists(st.floats(-2, 2), max_size=4),
+    st.dictionaries(
+        st.sampled_from(["J", "b", "gamma", "r_max", "bad", "name"]), garbage, max_size=2
+    ),
+    st.sampled_from(["spt", "phi", "distance", "paper", "feasible"]),
+)
+
+
+@FUZZ
+@given(
+    env_id=st.sampled_from([PITCH, "spt_dgpq/DCMotor-v0", "spt_dgpq/InvertedPendulum-v0"]),
+    kwargs=st.dictionaries(st.sampled_from(_MAKE_KEYS), make_value, max_size=3),
+)
+def test_gym_make_kwargs(env_id: str, kwargs: dict[str, Any]) -> None:
+    env = attempt("gymnasium.make(id, **kwargs)", lambda: gym.make(env_id, **kwargs))
+    if env is not None:
+        attempt("ReachAvoidEnv.reset (made)", lambda: env.reset(seed=0))
+        env.close()
+
+
+class _Returns:
+    """A user dynamics (2-D state) whose ``step`` returns a fixed object."""
+
+    state_dim, control_dim, dt = 2, 1, 0.1
+
+    def __init__(self, out: Any) -> None:
+        self.out = out
+
+    def step(self, x: Any, u: Any) -> Any:
+        return self.out
+
+    def step_batch(self, xs: Any, u: Any) -> Any:
+        return xs
+
+
+_TASK_2D = ReachAvoidTask(
+    Box([-1.0, -1.0], [1.0, 1.0]), Ball([1.5, 0.0], 0.3), Ball([0.0, 1.5], 0.1), 20
+)
+
+
+@FUZZ
+@given(out=st.one_of(garbage, arrays, vector, hnp.arrays(np.float64, (2,), elements=None)))
+def test_user_dynamics_outputs(out: Any) -> None:
+
+    env = ReachAvoidEnv(_Returns(out), _TASK_2D, [-1.0, 1.0])  # type: ignore[arg-type]
+    env.reset(seed=0)
+    res = attempt("ReachAvoidEnv.step(user dynamics)", lambda: env.step(0))
+    if res is not None:
+        assert res[0].shape == (3,) and np.all(np.isfinite(res[0]))
+
+
+# --------------------------------------------------------------------------- checkpoint identity
+
+
+@pytest.fixture(scope="module")
+def pipeline_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, ExperimentConfig]:
+
+    cfg = ExperimentConfig(env_id=PITCH, steps=150, checkpoint_every=50, log_interval=50)
+    d = tmp_path_factory.mktemp("pipe") / "run"
+    run_experiment(cfg, d, evaluate_policy=False)
+    env, reference = cfg.build()  # the run's env and an untrained agent: the identity reference
+    reference.experiment = cfg.to_dict()
+    REFERENCE[:] = [env, reference]
+    return d, cfg
+
+
+REFERENCE: list[Any] = []
+
+
+identity_key = st.sampled_from(
+    ["run_id", "seed", "config", "experiment", "env", "env_id", "env_kwargs", "resolved", "zzz"]
+)
+
+
+@fuzz(0.4)
+@given(
+    key=identity_key,
+    value=garbage | st.text(max_size=8) | st.integers(-2, 10),
+    where=st.sampled_from(["identity", "top", "drop"]),
+)
+def test_checkpoint_identity(
+    tmp_path_factory: pytest.TempPathFactory,
+    pipeline_run: tuple[Path, ExperimentConfig],
+    key: str,
+    value: Any,
+    where: str,
+) -> None:
+    run, _cfg = pipeline_run
+
+    def edit(raw: bytes) -> bytes:
+        meta = json.loads(raw)
+        if where == "identity":
+            meta["identity"][key] = value
+        elif where == "top":
+            meta[key] = value
+        else:
+            meta["identity"].pop(key, None)
+        return json.dumps(meta, default=repr).encode()
+
+    path = tmp_path_factory.mktemp("ident") / "checkpoint.zip"
+    path.write_bytes(_mutate_zip((run / "checkpoint.zip").read_bytes(), "metadata.json", edit))
+    env, reference = REFERENCE
+    run_id = json.loads((run / "config.json").read_text())["run_id"]
+    loaded = attempt(
+        "SPTDGPQ.load_checkpoint (identity)", lambda: SPTDGPQ.load_checkpoint(path, env)
+    )
+    if loaded is not None:
+        attempt("check_run_identity", lambda: check_run_identity(loaded, reference, run_id, path))
+    attempt("SPTDGPQ.load (identity, no env)", lambda: SPTDGPQ.load(path))
+
+
+# --------------------------------------------------------------------------- run-directory files
+
+record_key = st.sampled_from(
+    ["experiment", "seed", "env_id", "steps", "reward", "env_kwargs", "overrides", "config_hash",
+     "run_id", "log_interval", "checkpoint_every"]
+)  # fmt: skip
+experiment_key = st.sampled_from(
+    ["seed", "env_id", "steps", "learner", "env_kwargs", "eval_seed", "algo", "zzz"]
+)
+
+
+@FUZZ
+@given(
+    key=record_key,
+    sub=experiment_key,
+    value=garbage | st.integers(-3, 10**6) | st.sampled_from([math.nan, "abc", "mod:Env"]),
+    other=st.sampled_from(["metrics.json", "progress.csv", "model.zip", "checkpoint.zip", "none"]),
+    blob=st.binary(max_size=40) | st.text(max_size=20).map(str.encode),
+)
+def test_run_dir_files(
+    tmp_path_factory: pytest.TempPathFactory,
+    pipeline_run: tuple[Path, ExperimentConfig],
+    key: str,
+    sub: str,
+    value: Any,
+    other: str,
+    blob: bytes,
+) -> None:
+
+    run, cfg = pipeline_run
+    record = json.loads((run / "config.json").read_text())
+    if key == "experiment":
+        record["experiment"][sub] = value
+    else:
+        record[key] = value
+    d = tmp_path_factory.mktemp("rundir")
+    (d / MARKER_FILE).write_text("spt-dgpq\n")
+    (d / "config.json").write_text(json.dumps(record, default=repr))
+    if other != "none":
+        (d / other).write_bytes(blob)
+    stored = attempt("read_run_config", lambda: read_run_config(d))
+    if stored is not None:
+        attempt("config_from_record", lambda: config_from_record(stored))
+    attempt("is_finished", lambda: is_finished(d, cfg))
+    attempt("check_same_experiment", lambda: check_same_experiment(d, cfg))
+
+
+# --------------------------------------------------------------------------- save paths, bounds
+
+
+@pytest.fixture(scope="module")
+def small_agent() -> SPTDGPQ:
+    return SPTDGPQ(gym.make(PITCH), seed=0).learn(30)
+
+
+@fuzz(0.5)
+@given(
+    name=st.sampled_from(["m", "m.zip", "dir", "dir.zip", "file/m", "link.zip", "", ".", "a/b/c"])
+)
+def test_save_paths(
+    tmp_path_factory: pytest.TempPathFactory, small_agent: SPTDGPQ, name: str
+) -> None:
+    d = tmp_path_factory.mktemp("save")
+    (d / "dir").mkdir()
+    (d / "dir.zip").mkdir()
+    (d / "file").write_text("a file")
+    (d / "target").write_text("precious")
+    (d / "link.zip").symlink_to(d / "target")
+    attempt("SPTDGPQ.save(path)", lambda: small_agent.save(d / name))
+    assert (d / "target").read_text() == "precious"
+
+
+bound_number = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-5, 10**6),
+    st.sampled_from([0.95, 0.999999, 1.0, 1e-300, 1e308]),
+    garbage,
+)
+
+
+@FUZZ
+@given(
+    eps=bound_number,
+    gamma=bound_number,
+    horizon=bound_number,
+    d_max=bound_number,
+    r_max=bound_number,
+)
+def test_bounds(eps: Any, gamma: Any, horizon: Any, d_max: Any, r_max: Any) -> None:
+
+    for name, call in (
+        ("r_max_lower_bound", lambda: bounds.r_max_lower_bound(d_max, gamma, horizon)),
+        ("log10_r_max_lower_bound", lambda: bounds.log10_r_max_lower_bound(d_max, gamma, horizon)),
+        ("eps_rec_report", lambda: bounds.eps_rec_report(eps, gamma, horizon, d_max, r_max)),
+    ):
+        out = attempt(f"bounds.{name}", call)
+        value = getattr(out, "eps_rec", out)
+        if value is not None:
+            assert not math.isnan(value), (name, eps, gamma, horizon, d_max, r_max)
+
+
+# --------------------------------------------------------------------------- task files
+
+_TASK = {
+    "name": "fuzz",
+    "horizon": 30,
+    "actions": [-1.0, 0.0, 1.0],
+    "dynamics": {"type": "linear", "A": [[0.0, 1.0], [0.0, -0.2]], "B": [0.0, 1.0], "dt": 0.1},
+    "initial_set": {"type": "box", "low": [-2.5, -0.3], "high": [-1.5, 0.3]},
+    "target": {"type": "box", "low": [1.5, -0.5], "high": [2.5, 0.5]},
+    "unsafe": {"type": "ball", "center": [0.0, 1.0], "radius": 0.5},
+}
+task_key = st.sampled_from([*_TASK, "safety_margin", "reward", "state_bounds", "d_max", "zzz"])
+task_sub = st.sampled_from(["type", "A", "B", "dt", "low", "high", "center", "radius", "code", "q"])
+task_value = st.one_of(
+    garbage,
+    st.integers(-3, 100),
+    st.floats(-3, 3),
+    st.lists(st.floats(-3, 3), max_size=3),
+    st.lists(st.lists(st.floats(-2, 2), max_size=3), max_size=3),
+    st.sampled_from(["linear", "pendulum", "box", "ball", "evil_mod.py:Env", "../x.py:F"]),
+)
+
+
+@st.composite
+def task_dicts(draw: st.DrawFn) -> dict[str, Any]:
+    spec = json.loads(json.dumps(_TASK))
+    for _ in range(draw(st.integers(1, 3))):
+        key, sub, value = draw(task_key), draw(task_sub), draw(task_value)
+        if isinstance(spec.get(key), dict) and draw(st.booleans()):
+            spec[key][sub] = value
+        elif draw(st.integers(0, 5)) == 0:
+            spec.pop(key, None)
+        else:
+            spec[key] = value
+    return spec
+
+
+@FUZZ
+@given(spec=task_dicts())
+def test_task_dicts(spec: dict[str, Any]) -> None:
+
+    task = attempt("TaskSpec.from_dict", lambda: TaskSpec.from_dict(spec))
+    if task is not None:
+        attempt("TaskSpec.make_env", lambda: task.make_env().reset(seed=0))
+
+
+@fuzz(0.7)
+@given(spec=task_dicts())
+def test_task_files(tmp_path_factory: pytest.TempPathFactory, spec: dict[str, Any]) -> None:
+
+    path = tmp_path_factory.mktemp("task") / "t.toml"
+    scalars = [
+        f"{json.dumps(k)} = {_toml_value(v)}" for k, v in spec.items() if not isinstance(v, dict)
+    ]
+    tables = [
+        f"[{json.dumps(k)}]\n"
+        + "\n".join(f"{json.dumps(a)} = {_toml_value(b)}" for a, b in v.items())
+        for k, v in spec.items()
+        if isinstance(v, dict)
+    ]
+    path.write_text("\n".join(scalars) + "\n" + "\n".join(tables) + "\n")
+    attempt("load_task(file)", lambda: load_task(path))
+    attempt(
+        "gymnasium.make(Task-v0, task=file)", lambda: gym.make("spt_dgpq/Task-v0", task=str(path))
+    )
