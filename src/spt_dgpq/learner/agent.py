@@ -375,7 +375,12 @@ class SPTDGPQ:
                 of ``log_interval``, plus a final row) here; with
                 ``reset_num_timesteps=False`` rows are appended to an existing file.
             log_interval: Steps between log rows.
-            reset_num_timesteps: Start the step counter at 0 (``False`` continues).
+            reset_num_timesteps: Start the step counter at 0 (``False`` continues). A warm
+                start, ``SPTDGPQ.load(path).learn(n, reset_num_timesteps=False)``, continues
+                the saved learner (table, GPs, lower envelope, generator, counters) for ``n``
+                more steps; a model file holds no environment state, so it begins a fresh
+                episode (reseeded with the agent's seed) and is not the uninterrupted run. For
+                that, continue a checkpoint with :meth:`load_checkpoint` (see above).
             checkpoint_every: Take a checkpoint at the first episode end after this many steps
                 (``None``: no checkpoints).
             checkpoint_path: The checkpoint file (overwritten each time); default
