@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 import warnings
@@ -98,15 +99,22 @@ def test_box_projects_to_its_rectangle_and_the_inflated_box_has_rounded_corners(
     assert isinstance(rect, patches.Rectangle)
     assert rect.get_xy() == pytest.approx((-1.0, 2.0))
     assert (rect.get_width(), rect.get_height()) == pytest.approx((4.0, 0.5))
-    (fancy,) = drawing.draw_set(ax, box, (1, 2), "inflated", margin=0.2)
-    assert isinstance(fancy, patches.FancyBboxPatch)
-    ext = fancy.get_path().get_extents(fancy.get_patch_transform())
-    assert (ext.x0, ext.y0, ext.x1, ext.y1) == pytest.approx((-1.2, 1.8, 3.2, 2.7), abs=1e-9)
-    outline = fancy.get_path().transformed(fancy.get_patch_transform())
-    assert outline.contains_point((-1.19, 2.2)) and outline.contains_point((1.0, 2.69))
-    # the corners are rounded by the margin: the outer rectangle's corner is left out
+    (rounded,) = drawing.draw_set(ax, box, (1, 2), "inflated", margin=0.2)
+    assert isinstance(rounded, patches.Polygon)
+    verts = rounded.get_xy()
+    ext = (verts[:, 0].min(), verts[:, 1].min(), verts[:, 0].max(), verts[:, 1].max())
+    assert ext == pytest.approx((-1.2, 1.8, 3.2, 2.7), abs=1e-12)
+    # the Minkowski sum of the rectangle with a disc of the margin: every vertex lies exactly
+    # 0.2 away from the rectangle, and the corners are round (not the outer rectangle's corner)
+    flat = Box([-1.0, 2.0], [3.0, 2.5])
+    assert np.allclose(flat.distance(verts), 0.2, atol=1e-12)
+    outline = rounded.get_path()
     assert not outline.contains_point((-1.19, 1.81))
     assert outline.contains_point((-1.0 - 0.2 * 0.7, 2.0 - 0.2 * 0.7))
+    area = 0.5 * abs(
+        np.dot(verts[:, 0], np.roll(verts[:, 1], 1)) - np.dot(verts[:, 1], np.roll(verts[:, 0], 1))
+    )
+    assert area == pytest.approx(4.4 * 0.9 - (4 - math.pi) * 0.04, rel=1e-4)
 
 
 def test_union_projects_to_its_members() -> None:
@@ -185,7 +193,7 @@ def test_draw_task_draws_every_set_and_the_margin() -> None:
     (tgt,) = out["target"]
     assert tgt.center == pytest.approx((1.0, 0.0)) and tgt.radius == pytest.approx(0.3)
     (inflated,) = out["inflated"]
-    assert isinstance(inflated, patches.FancyBboxPatch)
+    assert isinstance(inflated, patches.Polygon) and inflated.get_linestyle() == "--"
     assert ax.get_xlabel() == "p" and ax.get_ylabel() == "v"
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     assert x0 < -2.0 and x1 > 1.3 and y0 < -0.5 and y1 > 1.1
@@ -391,3 +399,53 @@ def test_rgb_array_rendering_does_not_load_pyplot() -> None:
         "assert 'matplotlib.pyplot' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+TASK_FILES = sorted((Path(__file__).parents[1] / "examples" / "tasks").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", TASK_FILES, ids=[p.stem for p in TASK_FILES])
+def test_task_file_envs_render(path: Path) -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("spt_dgpq/Task-v0", task=str(path), render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(0)
+    frame = env.render()
+    assert isinstance(frame, np.ndarray) and frame.shape == (480, 480, 3)
+    inner = env.unwrapped
+    assert len(inner._render_states) == 2
+    assert env.metadata["render_fps"] == max(1, min(120, round(1 / inner.dynamics.dt)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(inner)
+    env.close()
+
+
+def test_human_mode_with_a_non_interactive_backend_warns() -> None:
+    code = (
+        "import warnings, gymnasium as gym, spt_dgpq\n"
+        "env = gym.make('spt_dgpq/DCMotor-v0', render_mode='human')\n"
+        "with warnings.catch_warnings(record=True) as seen:\n"
+        "    warnings.simplefilter('always')\n"
+        "    env.reset(seed=0); env.step(0); env.step(1)\n"
+        "msgs = [str(w.message) for w in seen if 'render_mode' in str(w.message)]\n"
+        "assert len(msgs) == 1 and 'not interactive' in msgs[0], msgs\n"
+        "env.close()\n"
+    )
+    env = {**os.environ, "DISPLAY": ":0", "MPLBACKEND": "Agg"}
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, env=env)
+
+
+def test_rgb_array_list_and_the_task_name_in_the_frame_title() -> None:
+    env = gym.make("spt_dgpq/DCMotor-v0", render_mode="rgb_array_list")
+    env.reset(seed=0)
+    env.step(0)
+    env.step(1)
+    frames = env.render()
+    assert len(frames) == 3 and all(f.shape == (480, 480, 3) for f in frames)
+    path = Path(__file__).parents[1] / "examples" / "tasks" / "double_integrator.toml"
+    env = gym.make("spt_dgpq/Task-v0", task=str(path), render_mode="rgb_array")
+    env.reset(seed=0)
+    env.render()
+    assert env.unwrapped._renderer.picture.text.get_text() == "double-integrator · t = 0"

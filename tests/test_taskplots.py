@@ -332,3 +332,14 @@ def test_cli_evaluate_plots(tmp_path: Path) -> None:
     assert f"wrote 4 figures (PNG + SVG) to {figs}" in res.output
     res = runner.invoke(main, ["evaluate", str(out), "--episodes", "3"])
     assert res.exit_code == 0 and "figures" not in res.output
+
+
+def test_env_name_for_titles() -> None:
+    import gymnasium as gym
+
+    from spt_dgpq.analysis._figures import env_name
+
+    path = Path(__file__).parents[1] / "examples" / "tasks" / "double_integrator.toml"
+    assert env_name(gym.make("spt_dgpq/Task-v0", task=str(path))) == "double-integrator"
+    assert env_name(gym.make("spt_dgpq/DCMotor-v0")) == "spt_dgpq/DCMotor-v0"
+    assert env_name(small_env()) == "ReachAvoidEnv"

@@ -20,6 +20,7 @@ __all__ = [
     "Record",
     "axes_pairs",
     "component_labels",
+    "env_name",
     "figure_legend",
     "line_handle",
     "new_figure",
@@ -79,6 +80,16 @@ def unwrap_task(env_or_task: Any) -> tuple[ReachAvoidTask, ReachAvoidEnv | None]
             f"(got {type(env_or_task).__name__})"
         )
     return inner.task, inner
+
+
+def env_name(env_or_task: Any) -> str:
+    """A display name: a task file's ``name``, else the env's registered id, else its class."""
+    inner = getattr(env_or_task, "unwrapped", env_or_task)
+    name = getattr(getattr(inner, "task_spec", None), "name", None)
+    if name:
+        return str(name)
+    spec = getattr(inner, "spec", None)
+    return str(getattr(spec, "id", None) or type(inner).__name__)
 
 
 def component_labels(

@@ -37,6 +37,7 @@ from spt_dgpq.analysis._figures import (
     Record,
     axes_pairs,
     component_labels,
+    env_name,
     figure_legend,
     line_handle,
     new_figure,
@@ -391,7 +392,7 @@ def draw_evaluation_figures(
     n_trajectories: int = 50,
     n_optimal: int = 4,
     gap_map: bool = True,
-    gap_resolution: int = 15,
+    gap_resolution: int = 12,
     jobs: int = 1,
     max_nodes: int = 1_000_000,
     title: str = "",
@@ -399,11 +400,14 @@ def draw_evaluation_figures(
     """The figures of one evaluated policy (``spt-dgpq evaluate --plots``).
 
     Rolls the policy out from the first ``n_trajectories`` starts, runs the oracle on the
-    first ``n_optimal`` of them and calls :func:`draw_compare_figures` with one method.
+    first ``n_optimal`` of them and calls :func:`draw_compare_figures` with one method (the
+    gap map of a 2-D task runs the oracle on ``gap_resolution ** 2`` starts more). The titles
+    start with ``title``, by default the task file's name or the env id.
 
     Returns:
         The written paths.
     """
+    title = title or env_name(env)
     pts = as_real_array(starts, "starts")
     if pts.ndim != 2 or pts.shape[0] == 0:
         raise ConfigError(f"starts: expected a non-empty (n, d) array (got {pts.shape})")

@@ -250,7 +250,8 @@ def train(
     is_flag=True,
     help="Also draw state-space figures (PNG + SVG) into RUN_DIR/eval/figures/: greedy "
     "trajectories from the first 50 starts by outcome, exact optimal vs learned for 4 starts "
-    "and, for a 2-D task, the gap to the exact optimum over a 15 x 15 grid of starts.",
+    "and, for a 2-D task, the gap to the exact optimum over a 12 x 12 grid of starts (the "
+    "oracle runs on every cell: seconds to minutes).",
 )
 @task_option
 def evaluate_cmd(
@@ -310,7 +311,7 @@ def evaluate_cmd(
             figures = []
             if plots:
                 fig_dir = out_dir / FIGURES_DIR
-                figures = draw_evaluation_figures(env, agent, starts, fig_dir, title=cfg.env_id)
+                figures = draw_evaluation_figures(env, agent, starts, fig_dir)
     finally:
         env.close()
     click.echo(f"evaluated {model_path} on {cfg.env_id}: {res.n_episodes} episodes, seed {seed}")

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spt_dgpq._checks import as_real_array
+from spt_dgpq._checks import FloatArray, as_real_array
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.drawing.shapes import (
     Cloud,
@@ -35,6 +35,7 @@ __all__ = [
     "draw_task",
     "draw_trajectory",
     "outcome_of",
+    "rounded_rectangle",
     "state_labels",
 ]
 
@@ -100,10 +101,8 @@ def _artists_of(ax: Any, shape: Shape, style: Mapping[str, Any], zorder: float) 
         (x0, y0), (x1, y1) = shape.low, shape.high
         patch: Any
         if shape.rounding > 0.0:
-            box = patches.BoxStyle.Round(pad=shape.rounding, rounding_size=shape.rounding)
-            patch = patches.FancyBboxPatch(
-                (x0, y0), x1 - x0, y1 - y0, boxstyle=box, mutation_scale=1.0, zorder=zorder, **style
-            )
+            outline = rounded_rectangle(shape.low, shape.high, shape.rounding)
+            patch = patches.Polygon(outline, closed=True, zorder=zorder, **style)
         else:
             patch = patches.Rectangle((x0, y0), x1 - x0, y1 - y0, zorder=zorder, **style)
         return [ax.add_patch(patch)]
@@ -126,6 +125,25 @@ def _artists_of(ax: Any, shape: Shape, style: Mapping[str, Any], zorder: float) 
         pts = shape.points
         return [ax.scatter(pts[:, 0], pts[:, 1], s=2.0, color=color, linewidths=0, zorder=zorder)]
     return _level_artists(ax, shape, style, zorder)
+
+
+def rounded_rectangle(
+    low: tuple[float, float], high: tuple[float, float], radius: float, points: int = 33
+) -> FloatArray:
+    """The outline ``(n, 2)`` of ``low .. high`` grown by ``radius`` with round corners.
+
+    That is the boundary of the rectangle's Minkowski sum with a disc of ``radius`` (every
+    vertex lies exactly ``radius`` away from the rectangle); each corner is an arc sampled at
+    ``points`` angles (chord error ``<= radius * (1 - cos(pi / (4 (points - 1))))``).
+    """
+    (x0, y0), (x1, y1) = low, high
+    corners = ((x1, y0, -0.5), (x1, y1, 0.0), (x0, y1, 0.5), (x0, y0, 1.0))
+    arcs = []
+    for cx, cy, start in corners:  # counter-clockwise, each corner a quarter circle
+        t = np.pi * (start + np.linspace(0.0, 0.5, points))
+        arcs.append(np.column_stack([cx + radius * np.cos(t), cy + radius * np.sin(t)]))
+    out: FloatArray = np.concatenate(arcs)
+    return out
 
 
 def _level_artists(ax: Any, shape: Level, style: Mapping[str, Any], zorder: float) -> list[Any]:
