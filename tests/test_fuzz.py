@@ -16,7 +16,7 @@ folders), the bounds (any numbers), and task files (mutated task dicts and TOML 
 ``TaskSpec.from_dict``, ``load_task`` and ``gymnasium.make("spt_dgpq/Task-v0", task=...)``).
 The number of inputs tried is printed at the end of the module (run with ``-s`` to see it,
 or set ``SPT_DGPQ_FUZZ_REPORT`` to a file; ``SPT_DGPQ_FUZZ_EXAMPLES`` sets the examples per
-test, 150 by default: about 4,500 inputs, 3,200 of them rejected, in about a minute on two
+test, 150 by default: about 4,500 inputs, 3,000 of them rejected, in about a minute on two
 loaded cores).
 
 No exception other than the documented ones is tolerated: every bug this suite has found
@@ -863,14 +863,14 @@ bound_number = st.one_of(
 
 @FUZZ
 @given(
-    eps=bound_number,
-    gamma=bound_number,
-    horizon=bound_number,
-    d_max=bound_number,
-    r_max=bound_number,
+    eps=mostly(st.floats(0.0, 1.0), bound_number),
+    gamma=mostly(st.floats(0.5, 0.99999), bound_number),
+    horizon=mostly(st.integers(1, 10**6), bound_number),
+    d_max=mostly(st.floats(0.1, 100.0), bound_number),
+    r_max=mostly(st.floats(1.0, 1e300), bound_number),
 )
 def test_bounds(eps: Any, gamma: Any, horizon: Any, d_max: Any, r_max: Any) -> None:
-
+    got = {}
     for name, call in (
         ("r_max_lower_bound", lambda: bounds.r_max_lower_bound(d_max, gamma, horizon)),
         ("log10_r_max_lower_bound", lambda: bounds.log10_r_max_lower_bound(d_max, gamma, horizon)),
@@ -880,6 +880,12 @@ def test_bounds(eps: Any, gamma: Any, horizon: Any, d_max: Any, r_max: Any) -> N
         value = getattr(out, "eps_rec", out)
         if value is not None:
             assert not math.isnan(value), (name, eps, gamma, horizon, d_max, r_max)
+            got[name] = value
+    lower, log10 = got.get("r_max_lower_bound"), got.get("log10_r_max_lower_bound")
+    if lower is not None and log10 is not None:
+        assert math.isfinite(log10)  # the logarithm is always representable
+        if 0.0 < lower < math.inf:
+            assert log10 == pytest.approx(math.log10(lower), rel=1e-9, abs=1e-9)
 
 
 # --------------------------------------------------------------------------- task files

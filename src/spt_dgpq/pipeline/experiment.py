@@ -235,14 +235,8 @@ class _Trained:
 _RESUMABLE_FIELDS = ("steps", "checkpoint_every")
 
 
-def _identity_difference(saved: SPTDGPQ, reference: SPTDGPQ, run_id: Any) -> str | None:
-    """How a loaded checkpoint/model differs from the run it is meant for (``None``: same).
-
-    Args:
-        saved: The loaded agent (its ``run_id``, ``seed``, ``config`` and ``experiment``).
-        reference: An untrained agent built from the run's config.
-        run_id: The run id recorded in ``config.json`` (``None`` for older directories).
-    """
+def _settings_difference(saved: SPTDGPQ, reference: SPTDGPQ) -> str | None:
+    """The first of seed, learner setting and experiment field that differs (``None``: none)."""
     if saved.seed != reference.seed:
         return f"seed {saved.seed!r} there, {reference.seed!r} here"
     mine, theirs = asdict(reference.config), asdict(saved.config)
@@ -254,11 +248,29 @@ def _identity_difference(saved: SPTDGPQ, reference: SPTDGPQ, run_id: Any) -> str
         b = {k: v for k, v in reference.experiment.items() if k not in _RESUMABLE_FIELDS}
         if a != b:
             return _difference(a, b)
-    if run_id is not None and saved.run_id != run_id:
-        return f"run id {str(saved.run_id)[:12]} there, {str(run_id)[:12]} in config.json"
-    if run_id is None and saved.run_id is not None:
-        return f"run id {str(saved.run_id)[:12]} there, none in config.json"
     return None
+
+
+def _identity_difference(saved: SPTDGPQ, reference: SPTDGPQ, run_id: Any) -> str | None:
+    """How a loaded checkpoint/model differs from the run it is meant for (``None``: same).
+
+    With run ids on both sides (format 3, run directories of this version) they decide: the
+    same id is the same run, even if a later library resolves some default differently. Older
+    files (no run id) are compared by seed and resolved learner config.
+
+    Args:
+        saved: The loaded agent (its ``run_id``, ``seed``, ``config`` and ``experiment``).
+        reference: An untrained agent built from the run's config.
+        run_id: The run id recorded in ``config.json`` (``None`` for older directories).
+    """
+    if run_id is not None and saved.run_id == run_id:
+        return None
+    why = _settings_difference(saved, reference)
+    if why is not None or (run_id is None and saved.run_id is None):
+        return why
+    there = "none" if saved.run_id is None else str(saved.run_id)[:12]
+    here = "none" if run_id is None else str(run_id)[:12]
+    return f"run id {there} there, {here} in config.json"
 
 
 def check_run_identity(
