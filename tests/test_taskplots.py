@@ -343,3 +343,16 @@ def test_env_name_for_titles() -> None:
     assert env_name(gym.make("spt_dgpq/Task-v0", task=str(path))) == "double-integrator"
     assert env_name(gym.make("spt_dgpq/DCMotor-v0")) == "spt_dgpq/DCMotor-v0"
     assert env_name(small_env()) == "ReachAvoidEnv"
+
+
+def test_view_shows_paths_up_to_the_first_reach_not_the_tail_after_it() -> None:
+    env = small_env()
+    recs = [
+        {"states": [[-0.8, 0.0], [-0.1, 0.0], [50.0, 0.0]], "reach_time": 1, "end": "horizon"},
+        {"states": [[-0.9, 0.1], [3.0, 0.1]], "reach_time": None, "end": "horizon"},
+    ]
+    ax = taskplots.figure_state_space(env, recs).axes[0]
+    x0, x1 = ax.get_xlim()
+    assert 3.0 < x1 < 50.0 and x0 < -1.0
+    tail = [ln for ln in ax.lines if ln.get_alpha() == 0.25]
+    assert len(tail) == 1 and tail[0].get_xdata()[-1] == 50.0  # drawn, clipped by the view

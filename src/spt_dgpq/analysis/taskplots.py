@@ -61,6 +61,7 @@ from spt_dgpq.analysis.rollouts import rollout_trajectories
 from spt_dgpq.drawing import (
     OUTCOME_COLORS,
     OUTCOME_LABELS,
+    AxesPair,
     check_axes,
     draw_task,
     draw_trajectory,
@@ -91,6 +92,22 @@ FIGURES_DIR = "figures"
 _OPTIMAL_COLOR = "black"
 
 
+def _shown_points(
+    paths: Sequence[FloatArray], records: Sequence[Record], pair: AxesPair
+) -> FloatArray | None:
+    """The projected points the view must show: each path up to its first reach.
+
+    What a policy does after reaching (rollouts run the full horizon; the faint tail) may
+    leave the view, as in the time-series figures.
+    """
+    parts = []
+    for states, rec in zip(paths, records, strict=True):
+        reach = rec.get("reach_time")
+        cut = states.shape[0] if reach is None else min(int(reach) + 1, states.shape[0])
+        parts.append(states[:cut, list(pair)])
+    return np.concatenate(parts) if parts else None
+
+
 # ---------------------------------------------------------------------- trajectories by outcome
 def figure_state_space(
     env_or_task: Any,
@@ -110,7 +127,7 @@ def figure_state_space(
     fig = new_figure(len(pairs), 1, width, panel_height(task, pairs, width))
     panels = fig.subplots(1, len(pairs), squeeze=False)[0]
     for ax, pair in zip(panels, pairs, strict=True):
-        pts = np.concatenate([p[:, list(pair)] for p in paths]) if paths else None
+        pts = _shown_points(paths, trajectories, pair)
         draw_task(ax, task, pair, names, points=pts)
         for states, rec, outcome in zip(paths, trajectories, outcomes, strict=True):
             reach = rec.get("reach_time")
@@ -210,10 +227,11 @@ def figure_optimal_vs_learned(
     for k, ax in enumerate(grid.flat[:n]):
         res = optimal[k]
         paths = [trajectory_states(recs[k], task.dim) for recs in learned.values()]
-        pts = [p[:, list(pair)] for p in paths]
+        shown = _shown_points(paths, [recs[k] for recs in learned.values()], pair)
         if res is not None:
-            pts.append(np.asarray(res.states)[:, list(pair)])
-        draw_task(ax, task, pair, names, points=np.concatenate(pts) if pts else None)
+            witness = np.asarray(res.states)[:, list(pair)]
+            shown = witness if shown is None else np.concatenate([shown, witness])
+        draw_task(ax, task, pair, names, points=shown)
         texts = [_optimum_text(res, task.horizon)]
         for m, (method, recs) in enumerate(learned.items()):
             draw_trajectory(
