@@ -221,7 +221,7 @@ def test_optimal_vs_learned_draws_the_oracle_witness_beside_the_policy() -> None
     states = np.asarray(learned[0]["states"])
     cut = len(states) if learned[0]["reach_time"] is None else learned[0]["reach_time"] + 1
     np.testing.assert_allclose(np.column_stack(solid[0].get_data()), states[:cut])
-    assert f"optimum {opt.steps}" in ax.get_title()
+    assert ax.get_title().startswith(f"start 1: optimum {opt.steps}\npush ")
     assert "infeasible within T = 12" in fig.axes[1].get_title()
     assert not [ln for ln in _lines(fig.axes[1]) if ln.get_linestyle() == "--"]
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import os
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -232,17 +233,18 @@ def figure_optimal_vs_learned(
             witness = np.asarray(res.states)[:, list(pair)]
             shown = witness if shown is None else np.concatenate([shown, witness])
         draw_task(ax, task, pair, names, points=shown)
-        texts = [_optimum_text(res, task.horizon)]
+        texts = []
         for m, (method, recs) in enumerate(learned.items()):
-            draw_trajectory(
-                ax, paths[m], pair, color=f"C{m}", reach_time=recs[k].get("reach_time"), lw=1.4
-            )
+            width = 1.4 + 1.2 * (len(learned) - 1 - m)  # the first widest: coinciding paths show
+            reach = recs[k].get("reach_time")
+            draw_trajectory(ax, paths[m], pair, color=f"C{m}", reach_time=reach, lw=width)
             texts.append(_learned_text(method, recs[k]))
         if res is not None and res.steps is not None:
             draw_trajectory(
                 ax, np.asarray(res.states), pair, color=_OPTIMAL_COLOR, lw=1.4, linestyle="--"
             )
-        ax.set_title(f"start {k + 1}: " + " · ".join(texts), fontsize=8)
+        head = f"start {k + 1}: {_optimum_text(res, task.horizon)}"
+        ax.set_title(head + "\n" + textwrap.fill(" · ".join(texts), 62), fontsize=8)
         ax.grid(True, alpha=0.25)
     handles = [line_handle(_OPTIMAL_COLOR, "exact optimum (oracle witness)", linestyle="--")]
     handles += [line_handle(f"C{m}", str(method)) for m, method in enumerate(learned)]
