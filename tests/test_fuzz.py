@@ -617,7 +617,7 @@ action_value = st.one_of(
         st.sampled_from([np.int64, np.int8, np.uint16, np.float64, np.bool_, np.complex64]),
         st.sampled_from([(), (1,), (2,)]),
     ),
-    st.sampled_from([np.int64(1), np.int32(2), np.float32(1.0), 1 + 0j]),
+    st.sampled_from([np.int64(1), np.int32(2), np.float32(1.0), 1 + 0j, np.bool_(True)]),
 )
 
 

@@ -598,7 +598,10 @@ POOL_SCRIPT = """
 import os, sys, time
 from spt_dgpq._pool import PARENT_ENV, process_pool
 pool = process_pool(2)
-print(pool.submit(os.getenv, PARENT_ENV).result(), flush=True)
+seen = set()
+while len(seen) < 2:  # until both workers run (their initializer started the watch)
+    seen |= {f.result() for f in [pool.submit(os.getenv, PARENT_ENV) for _ in range(4)]}
+print(" ".join(sorted(seen)), flush=True)
 futs = [pool.submit(time.sleep, 120) for _ in range(2)]
 time.sleep(120)
 """
@@ -610,15 +613,15 @@ def test_process_pool_workers_watch_their_parent(reaped: list[Any]) -> None:
     proc = subprocess.Popen([sys.executable, "-c", POOL_SCRIPT], stdout=subprocess.PIPE)
     reaped.append(proc)
     assert proc.stdout is not None
-    worker, parent = (int(v) for v in proc.stdout.readline().decode().split(":"))
-    assert parent == proc.pid
-    wait_for(lambda: len(children(proc.pid) - {worker}) >= 1, proc, "the second worker")
-    workers = children(proc.pid)
+    pairs = [item.split(":") for item in proc.stdout.readline().decode().split()]
+    workers = {int(w) for w, _ in pairs}
+    assert len(workers) == 2 and {int(p) for _, p in pairs} == {proc.pid}
+    assert workers <= children(proc.pid)
     t0 = time.monotonic()
     proc.kill()
     proc.wait()
     while any(alive(w) for w in workers):
-        assert time.monotonic() - t0 < 5.0, "pool workers outlived their parent"
+        assert time.monotonic() - t0 < 2.0, "pool workers outlived their parent"
         time.sleep(0.05)
 
 
@@ -751,7 +754,9 @@ def test_dynamics_returning_a_wrong_shape_is_a_one_line_error(out: Any, config_e
     assert "\n" not in str(info.value)
 
 
-@pytest.mark.parametrize("action", [1.7, 1.0, np.float64(1.0), "1", None, [1], np.array([1])])
+@pytest.mark.parametrize(
+    "action", [1.7, 1.0, np.float64(1.0), "1", None, [1], np.array([1]), np.bool_(True)]
+)
 def test_non_integer_actions_are_rejected(action: Any, config_error: Any) -> None:
     env = gym.make(PITCH).unwrapped
     env.reset(seed=0)

@@ -297,10 +297,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
 
     def _action_index(self, action: Any) -> int:
         """``action`` as an index in ``[0, k)``, accepted as ``Discrete.contains`` does."""
-        if isinstance(action, (int, np.integer)) and not isinstance(action, bool):
+        if isinstance(action, (int, np.integer)):  # (a Python bool too, as Discrete does)
             a = int(action)
-        elif isinstance(action, (bool, np.bool_)):
-            a = int(action)  # Discrete.contains accepts bools (an int subclass)
         elif (
             isinstance(action, np.ndarray)
             and action.shape == ()
