@@ -107,6 +107,8 @@ def test_declared_bound_is_admissible_and_answers_are_exact(cls: type) -> None:
             feasible += 1
             assert h <= ref.steps, (x0.tolist(), h, ref.steps)
             assert res.lower_bound == res.steps
+            for t, x in enumerate(ref.states[1:-1], start=1):  # along the optimal path
+                assert root_bound(problem, x, 10) <= ref.steps - t, (x.tolist(), t)
     assert feasible >= 25
 
 
@@ -299,3 +301,21 @@ def test_good_declarations_prove_union_targets() -> None:
         res = min_reach_time(problem, np.array([-0.7, -0.7]))
         assert res.proved and res.steps == 16, (decl, res)  # (1.7 sqrt(2) - 0.2) / 0.1414
         assert isinstance(make_bound(problem[0], problem[1], problem[2], 40), DeclaredBound)
+
+
+def test_bound_is_admissible_from_random_states_around_the_obstacle() -> None:
+    task = short_task(horizon=8)
+    problem = (task, DubinsCar(1.0, 0.1), np.array([[-2.0], [0.0], [2.0]]))
+    rng = np.random.default_rng(11)
+    xs = np.stack(
+        [rng.uniform(0.0, 0.6, 300), rng.uniform(-0.35, 0.35, 300), rng.uniform(-3.1, 3.1, 300)],
+        axis=1,
+    )
+    xs = xs[~np.asarray(task.is_unsafe(xs)) & ~np.asarray(task.in_target(xs))][:120]
+    feasible = 0
+    for x in xs:
+        ref = brute_force_min_reach_time(problem, x, horizon=8)
+        if ref.steps is not None:
+            feasible += 1
+            assert root_bound(problem, x, 8) <= ref.steps, x.tolist()
+    assert feasible >= 20

@@ -159,12 +159,16 @@ class DeclaredBound:
         out: FloatArray = steps.min(axis=1)
         return out
 
-    def _gate_steps(self, xs: FloatArray) -> FloatArray:
-        """Fractional ``j`` from the obstacle gates of the current start (0 without)."""
+    def _gate_steps(self, xs: FloatArray, high: FloatArray | None = None) -> FloatArray:
+        """Fractional ``j`` from the obstacle gates of the current start (0 without).
+
+        From the states ``xs``, or from anywhere in the boxes ``[xs, high]``.
+        """
         steps = np.zeros(xs.shape[0])
         for idx, bound, gates, members in self._gates:
+            top = None if high is None else high[:, idx]
             with np.errstate(divide="ignore", invalid="ignore"):
-                length = gate_length(xs[:, idx], gates, members)
+                length = gate_length(xs[:, idx], gates, members, top)
                 steps = np.maximum(steps, np.where(length > 0.0, length / bound, 0.0))
         return steps
 
@@ -313,13 +317,18 @@ class DeclaredBound:
                 rows = test[hit]
                 h[active[rows]] = j
                 keep[rows] = False
+            if self._closed and j < limit and keep.any():
+                # not in the target by step j: at least j + ahead(B_j) steps in all
+                ok = np.flatnonzero(keep)
+                ahead = np.maximum(
+                    self._steps_from_boxes(lo[ok], hi[ok]), self._gate_steps(lo[ok], hi[ok])
+                )
+                later = np.minimum(j + np.maximum(np.ceil(ahead), 1.0), limit + 1)
+                first[active[ok]] = np.maximum(first[active[ok]], later.astype(np.int64))
+            keep &= first[active] <= limit
             active, lo, hi = active[keep], lo[keep], hi[keep]
         if active.size and limit > self._box_steps:
-            r = self._box_steps
-            more = r + np.maximum(np.ceil(self._steps_from_boxes(lo, hi)), 1.0)
-            cand = np.maximum(first[active], np.minimum(more, limit + 1).astype(np.int64))
-            ok = cand <= limit
-            h[active[ok]] = cand[ok]
+            h[active] = first[active]  # max over the propagated steps of j + ahead(B_j)
         return h, frac
 
 

@@ -66,62 +66,91 @@ def _reflect(member: Member) -> Member:
     return kind, np.array([p1[0], -p1[1]]), p2
 
 
-def _side_above(p: FloatArray, g: float, c: float, member: Member, base: FloatArray) -> FloatArray:
-    """Lower bound of ``min_{y >= c} |p - (g, y)| + dist((g, y), K)`` (``base`` = fallback)."""
-    z = np.empty_like(p)
+def _box_distance(z: FloatArray, lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Distances of the points ``z`` to the boxes ``[lo, hi]`` (rows), and ``+b`` slopes.
+
+    The slope is a lower estimate of the right derivative (``-1`` on the box).
+    """
+    diff = z - np.clip(z, lo, hi)
+    dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    slope = np.where(dist > 0.0, diff[:, 1] / np.maximum(dist, 1e-300), -1.0)
+    return dist, slope
+
+
+def _side_above(
+    lo: FloatArray, hi: FloatArray, g: float, c: float, member: Member, base: FloatArray
+) -> FloatArray:
+    """Lower bound of ``min_{y >= c} dist((g, y), P) + dist((g, y), K)`` (``base``: fallback).
+
+    ``P`` are the boxes ``[lo, hi]`` (points when ``lo == hi``); the function of ``y`` is
+    convex (a sum of distances to convex sets).
+    """
+    z = np.empty_like(lo)
     z[:, 0] = g
     z[:, 1] = c
-    off = z - p
-    dpz = np.sqrt(np.einsum("ij,ij->i", off, off))
+    dpz, dp = _box_distance(z, lo, hi)
     dzk, dk = member_distance(z, member)
-    slope = np.where(dpz > 0.0, off[:, 1] / np.maximum(dpz, 1e-300), -1.0) + dk
-    out: FloatArray = np.where(slope >= _TINY, dpz + dzk, base)
+    out: FloatArray = np.where(dp + dk >= _TINY, dpz + dzk, base)
     return out
 
 
-def _gate_bound(p: FloatArray, gate: Gate, member: Member, base: FloatArray) -> FloatArray:
+def _gate_bound(
+    lo: FloatArray, hi: FloatArray, gate: Gate, member: Member, base: FloatArray
+) -> FloatArray:
     """The best gate of one obstacle for one member (``base`` where no gate separates)."""
     e_lo, e_hi = gate
     kind, p1, p2 = member
     k_lo = p1 - p2[0] if kind == "ball" else p1
     k_hi = p1 + p2[0] if kind == "ball" else p2
     best = base.copy()
+    flip = np.array([1.0, -1.0])
     for axis in (0, 1):
         other = 1 - axis
         swap = [axis, other]
-        pa = p[:, swap]  # gate coordinate first
+        la, ha = lo[:, swap], hi[:, swap]  # gate coordinate first
         mem: Member = (kind, p1[swap], p2[swap]) if kind == "box" else (kind, p1[swap], p2)
         width = e_hi[axis] - e_lo[axis]
         if width <= 4.0 * _TINY * (1.0 + abs(e_hi[axis])):
             continue
         for g in (e_lo[axis] + width * 1e-9, e_hi[axis] - width * 1e-9):
-            valid = ((pa[:, 0] <= g) & (g <= k_lo[axis])) | ((pa[:, 0] >= g) & (g >= k_hi[axis]))
+            valid = ((ha[:, 0] <= g) & (g <= k_lo[axis])) | ((la[:, 0] >= g) & (g >= k_hi[axis]))
             if not valid.any():
                 continue
-            above = _side_above(pa, g, e_hi[other], mem, base)
-            refl = pa * np.array([1.0, -1.0])
-            below = _side_above(refl, g, -e_lo[other], _reflect(mem), base)
+            above = _side_above(la, ha, g, e_hi[other], mem, base)
+            below = _side_above(ha * flip, la * flip, g, -e_lo[other], _reflect(mem), base)
             best = np.where(valid, np.maximum(best, np.minimum(above, below)), best)
     return best
 
 
-def gate_length(p: FloatArray, gates: list[Gate], members: list[Member]) -> FloatArray:
+def gate_length(
+    p: FloatArray, gates: list[Gate], members: list[Member], high: FloatArray | None = None
+) -> FloatArray:
     """Lower bound ``(n,)`` on the length of a path from ``p`` ``(n, 2)`` to the target.
 
     Args:
-        p: Positions in the plane.
+        p: Positions in the plane (with ``high``: the lower corners of boxes of positions,
+            and the bound holds for paths from any point of each box).
         gates: The open boxes ``E`` the path avoids (see the module docstring).
         members: The target's members projected on the plane.
+        high: Upper corners of the boxes (``None``: points).
 
     Returns:
         The bound (``>= dist(p, target)``), scaled down by ``1e-9`` for rounding.
     """
+    lo = p
+    hi = p if high is None else high
     out = np.full(p.shape[0], np.inf)
     for member in members:
-        base, _ = member_distance(p, member)
+        kind, p1, p2 = member
+        if kind == "box":
+            gap = np.maximum(np.maximum(p1 - hi, lo - p2), 0.0)
+            base = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+        else:
+            near = np.clip(p1, lo, hi) - p1
+            base = np.maximum(np.sqrt(np.einsum("ij,ij->i", near, near)) - float(p2[0]), 0.0)
         best = base
         for gate in gates:
-            best = np.maximum(best, _gate_bound(p, gate, member, base))
+            best = np.maximum(best, _gate_bound(lo, hi, gate, member, base))
         out = np.minimum(out, best)
     res: FloatArray = out * (1.0 - _TINY)
     return res
