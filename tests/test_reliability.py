@@ -485,6 +485,31 @@ def test_load_without_env_never_imports_a_module_named_by_the_file(
     assert "evil_mod" not in sys.modules
 
 
+def test_load_in_a_fresh_process_next_to_a_planted_module(
+    tmp_path: Path, motor_model: Path
+) -> None:
+    """As in the issue: ``python -c`` in the model's folder (which is then on sys.path)."""
+    (tmp_path / "evil_mod.py").write_text(EVIL.format(marker=str(tmp_path / "MARKER")))
+    shutil.copy(motor_model, tmp_path / "model.zip")
+    _rewrite_meta(tmp_path / "model.zip", lambda m: m.update(env_id="evil_mod:Env"))
+    code = (
+        "import sys\n"
+        "from spt_dgpq import SaveFileError\n"
+        "from spt_dgpq.learner import SPTDGPQ\n"
+        "try:\n"
+        "    SPTDGPQ.load('model.zip')\n"
+        "except SaveFileError as exc:\n"
+        "    print(exc)\n"
+        "print('evil_mod' in sys.modules)\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
+    assert res.returncode == 0, res.stderr
+    assert "not a registered env id" in res.stdout and res.stdout.strip().endswith("False")
+    assert not (tmp_path / "MARKER").exists()
+
+
 def test_run_dir_env_id_never_imports_a_module(planted: Path) -> None:
     run = train_run(planted / "run")
     record = read_run_config(run)
