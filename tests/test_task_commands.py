@@ -253,14 +253,14 @@ def test_compare_table_resume_and_mismatch(tiny: Path, tmp_path: Path) -> None:
     user_error(run(*other, "--out", out, "--no-figures"), "steps=150 there", "steps=160 here")
 
 
-def test_compare_methods_option(tiny: Path, tmp_path: Path) -> None:
-    user_error(run("compare", "--task", tiny, "--methods", "nope"), "methods: unknown method")
+def test_compare_on_an_env_id_with_a_method_subset(tmp_path: Path) -> None:
+    user_error(run("compare", "--env", "spt_dgpq/AircraftPitch-v0", "--methods", "nope"), "methods")
     out = tmp_path / "one"
-    ok(
+    res = ok(
         run(
             "compare",
-            "--task",
-            tiny,
+            "--env",
+            "spt_dgpq/AircraftPitch-v0",
             "--steps",
             100,
             "--seeds",
@@ -271,14 +271,21 @@ def test_compare_methods_option(tiny: Path, tmp_path: Path) -> None:
             1,
             "--methods",
             "dgpq-paper",
+            "--set",
+            "lipschitz=0.5",
             "--out",
             out,
+            "--no-figures",
             "--no-progress",
         )
     )
     rows = read_csv(out / "compare.csv")
     assert [r["method"] for r in rows] == ["dgpq-paper", "dgpq-paper", "optimum", "optimum"]
-    assert (out / "figures").is_dir() or not (out / "figures").exists()
+    learner = read_run_config(out / "runs" / "dgpq-paper" / "seed0")["experiment"]["learner"]
+    assert learner == {"lipschitz": 0.5, "deploy": "optimistic"}
+    user_error(run("compare", "--env", "spt_dgpq/AircraftPitch-v0", "--set", "lipshitz=1"), "--set")
+    assert "AircraftPitch-v0" in (out / "compare.md").read_text(encoding="utf-8")
+    assert "DGPQ (paper)" in res.stdout and not (out / "figures").exists()
 
 
 # --------------------------------------------------------------------------- train / evaluate

@@ -10,7 +10,7 @@ from typing import Any, TypeVar
 import click
 
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.cli._app import main, parse_env_kwargs, split_list
+from spt_dgpq.cli._app import main, parse_env_kwargs, parse_overrides, split_list
 from spt_dgpq.envs.factory import DEFAULT_ENV
 from spt_dgpq.envs.taskfile import (
     TASK_ENV_ID,
@@ -189,6 +189,13 @@ def oracle(
     help="Progress bar over the runs [default: a bar on a terminal, else one line per run].",
 )
 @click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="A learner setting (DGPQConfig field) for both SPT-DGPQ methods, e.g. lipschitz=0.1.",
+)
+@click.option(
     "--figures/--no-figures",
     default=True,
     show_default=True,
@@ -208,6 +215,7 @@ def compare(
     out: Path | None,
     progress: bool | None,
     figures: bool = True,
+    settings: tuple[str, ...] = (),
 ) -> None:
     """Compare the learners with library defaults and the exact optimum on one task.
 
@@ -229,6 +237,7 @@ def compare(
         max_nodes=max_nodes,
         methods=split_list(methods),
         figures=figures,
+        learner=parse_overrides(settings),
     )
     res = run_compare(cfg, out, progress=progress, echo=lambda line: click.echo(line, err=True))
     click.echo(res["table_md"])

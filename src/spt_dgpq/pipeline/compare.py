@@ -143,6 +143,8 @@ class CompareConfig:
         max_nodes: The oracle's per-start node budget.
         methods: Keys of :data:`METHODS` (``None``: all; ``dqn`` only with ``[peers]``).
         figures: Draw the state-space figures (with a gap map for a 2-D task).
+        learner: DGPQConfig settings for every SPT-DGPQ method (under each method's own
+            settings; e.g. a tuned ``lipschitz`` for your task). DQN is not affected.
     """
 
     env_id: str
@@ -156,6 +158,7 @@ class CompareConfig:
     max_nodes: int = 1_000_000
     methods: tuple[str, ...] | None = None
     figures: bool = True
+    learner: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         integer(self.steps, "steps", 1)
@@ -171,6 +174,7 @@ class CompareConfig:
                 if m not in _BY_KEY:
                     raise ConfigError(f"methods: unknown method {m!r}; use {', '.join(_BY_KEY)}")
         object.__setattr__(self, "env_kwargs", plain_json(self.env_kwargs))
+        object.__setattr__(self, "learner", plain_json(self.learner))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly settings."""
@@ -223,7 +227,7 @@ def make_runs(cfg: CompareConfig, out: Path, methods: Sequence[CompareMethod]) -
                 env_id=cfg.env_id,
                 reward="spt",
                 env_kwargs=cfg.env_kwargs,
-                learner=dict(m.learner),
+                learner={**cfg.learner, **m.learner} if m.algo == "spt-dgpq" else dict(m.learner),
                 seed=k,
                 steps=cfg.steps,
                 eval_episodes=cfg.starts,
