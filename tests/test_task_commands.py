@@ -276,9 +276,10 @@ def test_compare_on_an_env_id_with_a_method_subset(tmp_path: Path) -> None:
             "--out",
             out,
             "--no-figures",
-            "--no-progress",
+            "--progress",
         )
     )
+    assert "compare" in res.stderr and "2/2" in res.stderr  # the bar over the runs
     rows = read_csv(out / "compare.csv")
     assert [r["method"] for r in rows] == ["dgpq-paper", "dgpq-paper", "optimum", "optimum"]
     learner = read_run_config(out / "runs" / "dgpq-paper" / "seed0")["experiment"]["learner"]

@@ -473,6 +473,19 @@ def test_task_v0_overrides_and_reward(tmp_path: Path) -> None:
     assert type(env.unwrapped.reward_fn).__name__ == "PhiReward"  # type: ignore[attr-defined]
 
 
+def test_task_v0_renders_and_vectorises() -> None:
+    env = gym.make(TASK_ENV_ID, task=str(EXAMPLES / "planar_gates.toml"), render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(0)
+    frame = env.render()
+    assert isinstance(frame, np.ndarray) and frame.ndim == 3 and frame.shape[2] == 3
+    sb3 = pytest.importorskip("stable_baselines3.common.env_util")
+    vec = sb3.make_vec_env(
+        TASK_ENV_ID, n_envs=2, env_kwargs={"task": str(EXAMPLES / "dc_motor.toml")}
+    )
+    assert vec.reset().shape == (2, 4)
+
+
 def test_max_episode_steps_must_match_the_horizon(tmp_path: Path) -> None:
     with pytest.raises(
         ConfigError, match=r"^max_episode_steps: 50 differs from the task horizon T = 100"
