@@ -637,6 +637,19 @@ def test_user_code_errors_are_one_line(car_task: Path) -> None:
         load_task(car_task)
 
 
+def test_user_code_from_an_importable_module(tmp_path: Path) -> None:
+    text = (EXAMPLES / "inverted_pendulum.toml").read_text(encoding="utf-8")
+    text = text.replace('type = "pendulum"', 'code = "spt_dgpq.envs.dynamics:PendulumDynamics"')
+    text = text.replace("g = 10.0\ndt = 0.05\nmax_speed = 8.0", "[dynamics.kwargs]\ng = 10.0")
+    spec = load_task(write(tmp_path, text, "pend.toml"))
+    assert spec.uses_code and spec.source is not None and spec.source["code_sha256"]
+    builtin = gym.make("spt_dgpq/InvertedPendulum-v0")
+    assert rollout(spec.make_env(), 1, 60) == rollout(builtin, 1, 60)
+    bad = write(tmp_path, text.replace("spt_dgpq.envs.dynamics", "no_such_module_xyz"), "b.toml")
+    with pytest.raises(ConfigError, match=r"dynamics.code: cannot import module 'no_such"):
+        load_task(bad)
+
+
 def test_user_dynamics_reach_spawn_workers(car_task: Path) -> None:
     env = load_task(car_task).make_env()
     starts = np.array([[-1.0], [-0.75], [-0.5]])
