@@ -285,6 +285,12 @@ def test_compare_on_an_env_id_with_a_method_subset(tmp_path: Path) -> None:
     learner = read_run_config(out / "runs" / "dgpq-paper" / "seed0")["experiment"]["learner"]
     assert learner == {"lipschitz": 0.5, "deploy": "optimistic"}
     user_error(run("compare", "--env", "spt_dgpq/AircraftPitch-v0", "--set", "lipshitz=1"), "--set")
+    bad = tmp_path / "bad"
+    user_error(
+        run("compare", "--env", "spt_dgpq/AircraftPitch-v0", "--set", "lipschitz=-1", "--out", bad),
+        "learner.lipschitz",
+    )
+    assert not bad.exists()  # validated before any directory is made
     assert "AircraftPitch-v0" in (out / "compare.md").read_text(encoding="utf-8")
     assert "DGPQ (paper)" in res.stdout and not (out / "figures").exists()
 

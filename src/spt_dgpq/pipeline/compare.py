@@ -79,6 +79,8 @@ __all__ = [
     "CompareMethod",
     "CompareRun",
     "compare_table",
+    "experiment",
+    "make_runs",
     "resolve_methods",
     "run_compare",
 ]
@@ -218,26 +220,33 @@ def resolve_methods(cfg: CompareConfig) -> tuple[list[CompareMethod], list[str]]
     ]
 
 
+def experiment(cfg: CompareConfig, method: CompareMethod, seed: int) -> ExperimentConfig:
+    """The :class:`~spt_dgpq.pipeline.config.ExperimentConfig` of one method and seed."""
+    learner = (
+        {**cfg.learner, **method.learner} if method.algo == "spt-dgpq" else dict(method.learner)
+    )
+    return ExperimentConfig(
+        env_id=cfg.env_id,
+        reward="spt",
+        env_kwargs=cfg.env_kwargs,
+        learner=learner,
+        seed=seed,
+        steps=cfg.steps,
+        eval_episodes=cfg.starts,
+        log_interval=500,  # fixed: a changed --steps is named as such in errors
+        algo=method.algo,
+        trajectories=min(cfg.starts, 20),
+        stability=False,
+    )
+
+
 def make_runs(cfg: CompareConfig, out: Path, methods: Sequence[CompareMethod]) -> list[CompareRun]:
     """Every (method, seed) run, with its run directory and experiment."""
-    runs = []
-    for m in methods:
-        for k in range(cfg.seed, cfg.seed + cfg.seeds):
-            exp = ExperimentConfig(
-                env_id=cfg.env_id,
-                reward="spt",
-                env_kwargs=cfg.env_kwargs,
-                learner={**cfg.learner, **m.learner} if m.algo == "spt-dgpq" else dict(m.learner),
-                seed=k,
-                steps=cfg.steps,
-                eval_episodes=cfg.starts,
-                log_interval=500,  # fixed: a changed --steps is named as such in errors
-                algo=m.algo,
-                trajectories=min(cfg.starts, 20),
-                stability=False,
-            )
-            runs.append(CompareRun(m.key, k, out / "runs" / m.key / f"seed{k}", exp))
-    return runs
+    return [
+        CompareRun(m.key, k, out / "runs" / m.key / f"seed{k}", experiment(cfg, m, k))
+        for m in methods
+        for k in range(cfg.seed, cfg.seed + cfg.seeds)
+    ]
 
 
 # ---------------------------------------------------------------------- workers (spawned)
@@ -608,6 +617,8 @@ def run_compare(
     t0 = time.perf_counter()
     say = echo or (lambda m: print(m, file=sys.stderr))
     methods, warns = resolve_methods(cfg)
+    for m in methods:  # bad env or learner settings fail here, before any directory is made
+        experiment(cfg, m, cfg.seed).validate()
     for w in warns:
         say(f"note: {w}")
     out = make_run_dir(
