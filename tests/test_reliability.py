@@ -209,7 +209,7 @@ def test_two_train_processes_into_one_out(tmp_path: Path, reaped: list[Any]) -> 
     out = tmp_path / "c"
     common = ["--env", MOTOR, "--out", str(out), "--log-interval", "500", "--no-progress"]
     first = subprocess.Popen(
-        spt_cmd("train", "--steps", "15000", "--seed", "0", *common),
+        spt_cmd("train", "--steps", "30000", "--seed", "0", *common),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
     )
@@ -231,7 +231,7 @@ def test_two_train_processes_into_one_out(tmp_path: Path, reaped: list[Any]) -> 
     rows = (out / "progress.csv").read_text().splitlines()
     assert sum(r.startswith("time/") for r in rows) == 1  # one header: one writer
     steps = [int(r.split(",")[0]) for r in rows[1:]]
-    assert steps == sorted(steps) and steps[-1] == 15000
+    assert steps == sorted(steps) and steps[-1] == 30000
     assert not (out / LOCK_FILE).exists()
 
 
