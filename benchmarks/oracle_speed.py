@@ -9,7 +9,8 @@ For each setting, ``--starts`` starts are drawn with ``task.sample_initial`` and
 :func:`spt_dgpq.analysis.oracle.min_reach_times` computes the minimum reach time of each.
 Settings: the paper's case study (DC motor, actions ``{-2, -1, 1, 2}``, ``T = 30``), the full
 DC motor (6 actions, ``T = 100``), aircraft pitch and the inverted pendulum (defaults), and two
-user-style plants at ``T = 80`` with a per-start budget of 2 million nodes:
+user-style plants at ``T = 80`` with per-start node budgets (100,000 for the Dubins car, 2
+million for the two masses, the budget of the measurements in issue 12):
 
 * ``dubins``: the Dubins car of ``examples/tasks/dubins_car.py`` (a user ``Dynamics`` that
   declares its step bounds; speed 1 m/s, ``dt = 0.1`` s, turn rates ``{-2, 0, 2}`` rad/s), from
@@ -21,7 +22,9 @@ user-style plants at ``T = 80`` with a per-start budget of 2 million nodes:
   masses, past the ball obstacle centred ``(0.7, 0, 0.3, 0.5)`` of radius 0.25.
 
 Per row: starts, proved (optimal, or infeasible within ``T``, with a proof), proved
-infeasible, unproved (node budget), feasible %, mean optimal steps, wall seconds. With
+infeasible, unproved (node budget), feasible %, mean optimal steps, wall seconds and CPU
+seconds (this process and its pool workers: the figure that does not depend on what else
+runs on a shared machine). With
 ``--baseline REV`` each setting also runs, on its first ``--baseline-starts`` starts, with the
 oracle of git revision ``REV`` (extracted with ``git archive`` into a temporary directory and
 run in a subprocess) and with the current one, for a same-run comparison.
@@ -40,6 +43,7 @@ import json
 import math
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -78,7 +82,8 @@ __all__ = ["Row", "dubins_env", "main", "two_mass_env"]
 
 FloatArray = NDArray[np.float64]
 _ANY_HEADING = (-4.0, 4.0)  # covers every wrapped heading
-_USER_NODES = 2_000_000  # per-start budget of the user-style rows (as measured in issue 12)
+_USER_NODES = 2_000_000  # per-start budget of the two-mass row (as measured in issue 12)
+_DUBINS_NODES = 100_000  # per-start budget of the Dubins row (98 % are proved within it)
 
 
 def dubins_env() -> ReachAvoidEnv:
@@ -125,7 +130,7 @@ SETTINGS: dict[str, tuple[str, Callable[[], ReachAvoidEnv], dict[str, Any]]] = {
     "dubins": ("Dubins car (user Dynamics), 3 turn rates, T=80", dubins_env, {}),
     "two-mass": ("two masses (4-D linear), 3 forces, T=80", two_mass_env, {}),
 }
-_BUDGETS = {"dubins": _USER_NODES, "two-mass": _USER_NODES}
+_BUDGETS = {"dubins": _DUBINS_NODES, "two-mass": _USER_NODES}
 DEFAULT_SETTINGS = ["case-study", "dc-motor", "aircraft-pitch", "pendulum", "dubins", "two-mass"]
 
 # (setting, horizon, where the starts come from) for the brute-force comparison
@@ -157,6 +162,7 @@ class Row:
     mean_steps: float
     wall_s: float
     brute_s: float | None = None
+    cpu_s: float = float("nan")
 
     def markdown(self) -> str:
         """The Markdown table row."""
@@ -167,24 +173,35 @@ class Row:
         return (
             f"| {self.setting} | {self.starts} | {self.proved} | {self.infeasible} | "
             f"{self.unproved} | {100 * self.feasible:.1f} | {mean} | {self.wall_s:.2f} | "
-            f"{self.wall_s / self.starts * 1e3:.1f} | {brute} | {speed} |"
+            f"{self.cpu_s:.2f} | {self.wall_s / self.starts * 1e3:.1f} | {brute} | {speed} |"
         )
 
 
 HEADER = (
     "| setting | starts | proved | proved infeasible | unproved | feasible % | "
-    "mean optimal steps | wall s | ms/start | brute force s | speed-up |\n"
-    "|---|---|---|---|---|---|---|---|---|---|---|"
+    "mean optimal steps | wall s | CPU s | ms/start | brute force s | speed-up |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|---|"
 )
 
 
-def _row(label: str, results: list[Any], wall: float, brute_s: float | None = None) -> Row:
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (the pool's workers)."""
+    me, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _row(
+    label: str, results: list[Any], wall: float, brute_s: float | None = None, cpu: float = 0.0
+) -> Row:
     steps = [r.steps for r in results if r.steps is not None]
     proved = sum(bool(r.proved) for r in results)
     infeasible = sum(bool(r.proved and r.steps is None) for r in results)
     mean = float(np.mean(steps)) if steps else float("nan")
     n = len(results)
-    return Row(label, n, proved, infeasible, n - proved, len(steps) / n, mean, wall, brute_s)
+    return Row(label, n, proved, infeasible, n - proved, len(steps) / n, mean, wall, brute_s, cpu)
 
 
 def _starts(env: ReachAvoidEnv, n: int, seed: int, where: str) -> FloatArray:
@@ -213,9 +230,9 @@ def run_setting(key: str, n: int, jobs: int, seed: int, first: int | None = None
     label, make, _ = SETTINGS[key]
     env = make()
     starts = _starts(env, n, seed, "initial set")[:first]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     results = min_reach_times(env, starts, jobs=jobs, **_options(key))
-    return _row(label, results, time.perf_counter() - t0)
+    return _row(label, results, time.perf_counter() - t0, cpu=_cpu() - c0)
 
 
 def run_brute(key: str, horizon: int, where: str, n: int, seed: int) -> Row:
@@ -223,9 +240,9 @@ def run_brute(key: str, horizon: int, where: str, n: int, seed: int) -> Row:
     label, make, _ = SETTINGS[key]
     env = make()
     starts = _starts(env, n, seed, where)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     results = min_reach_times(env, starts, horizon=horizon)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _cpu() - c0
     t0 = time.perf_counter()
     brute = [brute_force_min_reach_time(env, x, horizon=horizon) for x in starts]
     brute_s = time.perf_counter() - t0
@@ -233,7 +250,7 @@ def run_brute(key: str, horizon: int, where: str, n: int, seed: int) -> Row:
         if a.steps != b.steps:
             raise SystemExit(f"MISMATCH at {x.tolist()}: oracle {a.steps}, brute force {b.steps}")
     name = label.rsplit("T=", 1)[0] + f"T={horizon} ({where})"
-    return _row(name, results, wall, brute_s)
+    return _row(name, results, wall, brute_s, cpu)
 
 
 def run_baseline(rev: str, key: str, n: int, first: int, jobs: int, seed: int) -> Row:
