@@ -35,7 +35,7 @@ from spt_dgpq.analysis.oracle import api as oracle_api
 from spt_dgpq.cli import main
 from spt_dgpq.envs import ReachAvoidEnv
 from spt_dgpq.envs.dynamics import LinearSystem
-from spt_dgpq.learner import SPTDGPQ, persist
+from spt_dgpq.learner import SPTDGPQ, persist, savefile
 from spt_dgpq.pipeline import ExperimentConfig, run_experiment
 from spt_dgpq.pipeline.experiment import config_from_record, resume_experiment
 from spt_dgpq.pipeline.lock import LOCK_FILE
@@ -901,7 +901,7 @@ def test_zip_members_are_limited_before_decompression(tmp_path: Path) -> None:
 def test_arrays_member_limit(
     tmp_path: Path, motor_model: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(persist, "MAX_ARRAYS_BYTES", 1000)
+    monkeypatch.setattr(savefile, "MAX_ARRAYS_BYTES", 1000)  # the container reader's limit
     with pytest.raises(SaveFileError, match=r"arrays.npz: decompresses to .* more than the limit"):
         SPTDGPQ.load(motor_model)
 

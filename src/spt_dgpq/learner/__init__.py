@@ -3,7 +3,8 @@
 Modules, bottom-up: :mod:`~spt_dgpq.learner.config` (:class:`DGPQConfig`, per-benchmark
 defaults), :mod:`~spt_dgpq.learner.gp` (sparse online GP), :mod:`~spt_dgpq.learner.qtable`
 (Lipschitz upper and lower tables, with the compiled inner loops in ``_kernels``),
-:mod:`~spt_dgpq.learner.persist` (save format, checkpoints, training log) and
+:mod:`~spt_dgpq.learner.savefile` (the zip container), :mod:`~spt_dgpq.learner.logger`
+(training counters and log), :mod:`~spt_dgpq.learner.persist` (save format, checkpoints) and
 :mod:`~spt_dgpq.learner.agent` (:class:`SPTDGPQ`). The DQN peer,
 :mod:`spt_dgpq.learner.peers`, is not imported here: it needs the optional ``[peers]`` extra
 (imported lazily inside it), so import it explicitly.

@@ -40,12 +40,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
 from numpy.typing import ArrayLike
 
 from spt_dgpq._checks import FloatArray, IntArray, as_real_array, integer, optional_integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner._envinfo import env_id_of, only_passive_wrappers, tie_gamma
 from spt_dgpq.learner.config import (
     BENCHMARK_DEFAULTS,
     DGPQConfig,
@@ -75,13 +75,6 @@ __all__ = [
 ]
 
 Callback = Callable[["SPTDGPQ"], bool | None]
-
-
-def _env_id(env: gym.Env[Any, Any]) -> tuple[str | None, dict[str, Any]]:
-    spec = getattr(env, "spec", None) or getattr(env.unwrapped, "spec", None)
-    if spec is None:
-        return None, {}
-    return spec.id, dict(spec.kwargs or {})
 
 
 class SPTDGPQ:
@@ -129,7 +122,7 @@ class SPTDGPQ:
         ):
             raise ConfigError("env: SPT-DGPQ needs a 1-D Box observation space")
         self.env = env
-        self.env_id, self.env_kwargs = _env_id(env)
+        self.env_id, self.env_kwargs = env_id_of(env)
         base = dict(benchmark_defaults(env, self.env_id))
         cfg = asdict(config) if config is not None else {}
         if config is None:
@@ -146,7 +139,7 @@ class SPTDGPQ:
             cfg["length_scale"] = kernel.length_scale
             cfg["amplitude"] = kernel.amplitude
         cfg.update(kwargs)
-        _tie_gamma(cfg, env, config is not None or gamma is not None or "gamma" in kwargs)
+        tie_gamma(cfg, env, config is not None or gamma is not None or "gamma" in kwargs)
         self.config = DGPQConfig.from_dict(cfg)
         self.seed = seed
         self.verbose = int(verbose)
@@ -204,7 +197,7 @@ class SPTDGPQ:
         self._episode_started = False
         # fast path: skip the checker/order wrappers of gym.make (they only validate)
         self._step_env: gym.Env[Any, Any] = self.env
-        if self._ra_env is not None and _only_passive_wrappers(self.env):
+        if self._ra_env is not None and only_passive_wrappers(self.env):
             self._step_env = self._ra_env
 
     def _feature_scales(self) -> tuple[FloatArray, FloatArray]:
@@ -682,34 +675,3 @@ class SPTDGPQ:
             f"SPTDGPQ(env={self.env_id or type(self.env.unwrapped).__name__}, "
             f"table={self.table.size}, steps={self.num_timesteps})"
         )
-
-
-# ---------------------------------------------------------------------- helpers
-def _tie_gamma(cfg: dict[str, Any], env: gym.Env[Any, Any], given: bool) -> None:
-    """The learner's ``gamma`` is the one the env's SPT reward derived ``r_max`` with.
-
-    Left unset it takes the reward's; set to another value it is a one-line error (Eq. 8's
-    ``r_max`` would silently belong to another discount). An explicit ``r_max`` is exempt.
-    """
-    reward = getattr(env.unwrapped, "reward_fn", None)
-    if not isinstance(reward, SPTReward) or reward.to_dict().get("r_max") is not None:
-        return
-    if not given:
-        cfg["gamma"] = reward.gamma
-        return
-    g = cfg.get("gamma", DGPQConfig.gamma)
-    if isinstance(g, (int, float)) and not isinstance(g, bool) and float(g) != reward.gamma:
-        raise ConfigError(
-            f"gamma: {g} differs from gamma = {reward.gamma} of the env's SPT reward, whose "
-            f"r_max (Eq. 8) is derived with it; make the env with reward_kwargs={{'gamma': {g}}} "
-            "(as `spt-dgpq train --set gamma=...` does) or leave gamma unset to use the reward's"
-        )
-
-
-def _only_passive_wrappers(env: gym.Env[Any, Any]) -> bool:
-    e: Any = env
-    while isinstance(e, gym.Wrapper):
-        if not isinstance(e, (OrderEnforcing, PassiveEnvChecker)):
-            return False
-        e = e.env
-    return True

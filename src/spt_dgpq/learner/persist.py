@@ -1,12 +1,13 @@
-"""The agent's save format, both ways, its checkpoints, and the training log writer.
+"""The :class:`~spt_dgpq.learner.agent.SPTDGPQ` save format, both ways, and its checkpoints.
 
 A saved agent is a zip of ``metadata.json`` (settings, counters, generator state and the
-scalar entries of the table/GP state dicts) and ``arrays.npz`` (their arrays); no pickle. A
-checkpoint is the same file plus a ``checkpoint`` entry in the metadata holding the
-resumption state (the environment's ``np_random`` state, the step target and interval of the
-interrupted :meth:`~spt_dgpq.learner.agent.SPTDGPQ.learn` call). :class:`TrainingStats`
-holds the training counters that are both saved and logged; :class:`Logger` writes the
-training log (CSV, optional TensorBoard, stdout).
+scalar entries of the table/GP state dicts) and ``arrays.npz`` (their arrays); no pickle (the
+container: :mod:`spt_dgpq.learner.savefile`). A checkpoint is the same file plus a
+``checkpoint`` entry in the metadata holding the resumption state (the environment's
+``np_random`` state, the step target and interval of the interrupted
+:meth:`~spt_dgpq.learner.agent.SPTDGPQ.learn` call). The training counters and log writer
+(:class:`TrainingStats`, :class:`Logger`) live in :mod:`spt_dgpq.learner.logger` and are
+re-exported here.
 
 Version history of :data:`SAVE_VERSION`: 1 = optimistic table, GPs, learner state; 2 = adds the
 lower table (version-1 files load with an empty one); 3 = adds ``identity``: the run id, the
@@ -33,15 +34,11 @@ public attributes only.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import os
-import zipfile
-import zlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -49,10 +46,24 @@ import gymnasium as gym
 import numpy as np
 
 from spt_dgpq._errors import ConfigError, SaveFileError
-from spt_dgpq._io import atomic_write_bytes, exit_if_orphaned, open_no_follow, read_zip_member
 from spt_dgpq._version import __version__
-from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.config import DGPQConfig
+from spt_dgpq.learner.logger import Logger, TrainingStats
+from spt_dgpq.learner.savefile import (
+    MAX_ARRAYS_BYTES,
+    MAX_METADATA_BYTES,
+    SAVE_FORMAT,
+    SAVE_VERSION,
+    check_format,
+    env_fingerprint,
+    join_state,
+    jsonable,
+    one_line,
+    read_save,
+    split_state,
+    write_container,
+    zip_target,
+)
 
 if TYPE_CHECKING:  # the agent imports this module; only the type is needed here
     from spt_dgpq.learner.agent import SPTDGPQ
@@ -80,14 +91,8 @@ __all__ = [
     "write_agent",
 ]
 
-SAVE_FORMAT = "spt-dgpq-agent"
-SAVE_VERSION = 3
 #: Default checkpoint file name inside ``log_dir`` (see :meth:`SPTDGPQ.learn`).
 CHECKPOINT_FILE = "checkpoint.zip"
-#: Largest decompressed ``metadata.json`` that is read (checked before decompressing).
-MAX_METADATA_BYTES = 64 * 2**20
-#: Largest decompressed ``arrays.npz`` (and sum of its members) that is read.
-MAX_ARRAYS_BYTES = 1024 * 2**20
 
 _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
     "PCG64": np.random.PCG64,
@@ -100,225 +105,7 @@ _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
 _Agent = TypeVar("_Agent", bound="SPTDGPQ")
 
 
-# ---------------------------------------------------------------------- training counters
-@dataclass
-class TrainingStats:
-    """Counters of a training run (all cumulative).
-
-    ``non_finite`` and ``out_of_bounds`` count the episodes that the environment ended because
-    the dynamics produced NaN/inf or left the task's declared ``state_bounds``; training goes
-    on with a fresh episode after either.
-    """
-
-    timesteps: int = 0
-    episodes: int = 0
-    successes: int = 0
-    collisions: int = 0
-    gp_updates: int = 0
-    attempted_updates: int = 0
-    successful_updates: int = 0
-    resets: int = 0
-    non_finite: int = 0
-    out_of_bounds: int = 0
-    wall_time: float = 0.0
-    recent_reach_times: list[int] = field(default_factory=list)
-
-    def as_row(self, agent: SPTDGPQ) -> dict[str, float | int]:
-        """A flat record for CSV / TensorBoard logging."""
-        window = self.recent_reach_times[-100:]
-        return {
-            "time/timesteps": self.timesteps,
-            "time/episodes": self.episodes,
-            "time/wall_s": round(self.wall_time, 4),
-            "time/steps_per_s": round(self.timesteps / self.wall_time, 1)
-            if self.wall_time
-            else 0.0,
-            "rollout/success_rate_100": (
-                round(float(np.mean([t >= 0 for t in window])), 4) if window else 0.0
-            ),
-            "train/table_size": agent.table.size,
-            "train/lower_table_size": agent.lower.size,
-            "train/gp_basis_total": sum(g.n_basis for g in agent.gps),
-            "train/gp_updates": self.gp_updates,
-            "train/attempted_updates": self.attempted_updates,
-            "train/successful_updates": self.successful_updates,
-            "train/resets": self.resets,
-            "safety/collisions": self.collisions,
-            "safety/non_finite": self.non_finite,
-            "safety/out_of_bounds": self.out_of_bounds,
-            "rollout/successes": self.successes,
-        }
-
-
-# ---------------------------------------------------------------------- state dicts
-def jsonable(value: Any) -> Any:
-    """``value`` if it serialises to JSON, else a JSON-friendly copy.
-
-    Mappings and sequences are converted recursively, arrays to lists, anything else to its
-    ``repr``.
-    """
-    try:
-        json.dumps(value)
-        return value
-    except TypeError:
-        if isinstance(value, dict):
-            return {str(k): jsonable(v) for k, v in value.items()}
-        if isinstance(value, (list, tuple)):
-            return [jsonable(v) for v in value]
-        if isinstance(value, np.ndarray):
-            return value.tolist()
-        return repr(value)
-
-
-def split_state(
-    key: str, value: Any, arrays: dict[str, np.ndarray], scalars: dict[str, Any]
-) -> None:
-    """File one state-dict entry under ``key``.
-
-    Arrays go into ``arrays``, the rest into ``scalars`` (numpy scalars as Python ones).
-    """
-    if isinstance(value, np.ndarray):
-        arrays[key] = value
-    elif isinstance(value, (np.integer, np.floating)):
-        scalars[key] = value.item()
-    else:
-        scalars[key] = value
-
-
-def join_state(
-    prefix: str, arrays: dict[str, np.ndarray], scalars: dict[str, Any]
-) -> dict[str, Any]:
-    """The state dict filed under ``prefix`` by :func:`split_state`, prefix removed.
-
-    Raises:
-        KeyError: Nothing is filed under ``prefix``.
-    """
-    out: dict[str, Any] = {k[len(prefix) :]: v for k, v in scalars.items() if k.startswith(prefix)}
-    out.update({k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)})
-    if not out:
-        raise KeyError(f"no entries for {prefix!r}")
-    return out
-
-
-# ---------------------------------------------------------------------- the file
-def _check_format(meta: Any, path: Path) -> None:
-    if not isinstance(meta, dict) or meta.get("format") != SAVE_FORMAT:
-        raise SaveFileError(
-            f"{path}: not an spt-dgpq agent file (format {meta.get('format')!r})"
-            if isinstance(meta, dict)
-            else f"{path}: not an spt-dgpq agent file"
-        )
-    version = meta.get("format_version")
-    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-        raise SaveFileError(f"{path}: invalid format_version {version!r}; re-save the agent")
-    if version > SAVE_VERSION:
-        raise SaveFileError(
-            f"{path}: format version {version!r} is newer than this library's {SAVE_VERSION}; "
-            "upgrade spt-dgpq to load it"
-        )
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
-def _read_members(path: Path) -> tuple[Any, bytes]:
-    """``(metadata, raw arrays.npz)``, each member refused before decompression if too big."""
-    with zipfile.ZipFile(path) as zf:
-        names = set(zf.namelist())
-        if "metadata.json" not in names or "arrays.npz" not in names:
-            raise SaveFileError(
-                f"{path}: not an spt-dgpq agent file (missing metadata.json/arrays.npz)"
-            )
-        meta_raw = read_zip_member(zf, "metadata.json", MAX_METADATA_BYTES)
-        raw = read_zip_member(zf, "arrays.npz", MAX_ARRAYS_BYTES)
-    return json.loads(meta_raw.decode("utf-8")), raw
-
-
-def _read_arrays(raw: bytes, path: Path) -> dict[str, np.ndarray]:
-    try:
-        with zipfile.ZipFile(io.BytesIO(raw)) as inner:
-            total = sum(info.file_size for info in inner.infolist())
-        if total > MAX_ARRAYS_BYTES:
-            raise SaveFileError(
-                f"{path}: arrays.npz decompresses to {total} bytes, more than the limit of "
-                f"{MAX_ARRAYS_BYTES}; not loaded"
-            )
-        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
-            return {k: npz[k] for k in npz.files}
-    except SaveFileError:
-        raise
-    except (
-        ValueError,
-        OSError,
-        EOFError,
-        zipfile.BadZipFile,
-        zlib.error,
-        MemoryError,
-        NotImplementedError,
-        RuntimeError,
-    ) as exc:
-        raise SaveFileError(
-            f"{path}: arrays.npz is corrupt ({_one_line(exc)}); re-save the agent"
-        ) from None
-
-
-def read_save(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Read a saved agent's metadata and arrays (``.zip`` is appended if ``path`` is missing).
-
-    Each member's decompressed size is limited (:data:`MAX_METADATA_BYTES`,
-    :data:`MAX_ARRAYS_BYTES`) before it is decompressed; no pickle is loaded.
-
-    Raises:
-        SaveFileError: Missing, corrupt, oversized, foreign or newer-format file.
-    """
-    if not path.exists() and path.with_suffix(".zip").exists():
-        path = path.with_suffix(".zip")
-    if path.is_dir():
-        raise SaveFileError(
-            f"path: no saved agent at {path} (a directory); pass a file written by save()"
-        )
-    if not path.is_file():
-        raise SaveFileError(f"path: no saved agent at {path}; check the file name")
-    try:
-        meta, raw = _read_members(path)
-    except SaveFileError:
-        raise
-    except ConfigError as exc:  # a member over its size limit
-        raise SaveFileError(f"{path}: {exc}; not loaded") from None
-    except zipfile.BadZipFile:
-        raise SaveFileError(f"{path}: not a zip file or truncated; re-save the agent") from None
-    except (UnicodeDecodeError, json.JSONDecodeError):
-        raise SaveFileError(f"{path}: metadata.json is corrupt; re-save the agent") from None
-    except (
-        OSError,
-        zipfile.LargeZipFile,
-        EOFError,
-        zlib.error,
-        RuntimeError,
-        NotImplementedError,
-        ValueError,
-        MemoryError,
-    ) as exc:
-        raise SaveFileError(f"{path}: unreadable ({_one_line(exc)}); re-save the agent") from None
-    _check_format(meta, path)
-    return meta, _read_arrays(raw, path)
-
-
 # ---------------------------------------------------------------------- identity
-def env_fingerprint(env: gym.Env[Any, Any]) -> dict[str, Any] | None:
-    """The reach-avoid problem of ``env`` (task and action values) as JSON, or ``None``."""
-    inner = getattr(env, "unwrapped", None)
-    if not isinstance(inner, ReachAvoidEnv):
-        return None
-    try:
-        record = {"task": inner.task.to_dict(), "actions": inner.controls.tolist()}
-        out: dict[str, Any] = json.loads(json.dumps(jsonable(record)))
-    except (TypeError, ValueError, AttributeError, ConfigError):
-        return None
-    return out
-
-
 def agent_identity(agent: SPTDGPQ) -> dict[str, Any]:
     """What identifies the run an agent belongs to (saved as ``identity``, format 3).
 
@@ -367,25 +154,12 @@ def agent_metadata(agent: SPTDGPQ) -> dict[str, Any]:
     }
 
 
-def _target(path: str | os.PathLike[str]) -> Path:
-    """The file :func:`write_agent` writes: ``path`` with ``.zip`` appended if missing."""
-    p = Path(path)
-    hint = "pass a file name such as"
-    if p.is_dir():
-        raise ConfigError(f"path: {p} is a directory; {hint} {p / 'model.zip'}")
-    if p.suffix != ".zip":
-        p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
-    if p.is_dir():
-        raise ConfigError(f"path: {p} is a directory; {hint} {p / 'model.zip'}")
-    return p
-
-
 def _check_loadable(
     agent: SPTDGPQ, meta: dict[str, Any], arrays: dict[str, np.ndarray], p: Path
 ) -> None:
     """Load ``meta`` and ``arrays`` back onto ``agent.env``; refuse what would not load."""
     try:
-        _check_format(meta, p)
+        check_format(meta, p)
         _from_saved(type(agent), meta, arrays, p, agent.env, allow_other_env=True)
         if "checkpoint" in meta:
             _resumption(meta["checkpoint"], p)
@@ -415,7 +189,7 @@ def write_agent(agent: SPTDGPQ, path: str | os.PathLike[str], meta: dict[str, An
         SaveFileError: The state would not load back (e.g. non-finite values); nothing is
             written.
     """
-    p = _target(path)
+    p = zip_target(path)
     arrays: dict[str, np.ndarray] = {}
     scalars: dict[str, Any] = {}
     for key, tvalue in agent.table.state_dict().items():
@@ -429,16 +203,9 @@ def write_agent(agent: SPTDGPQ, path: str | os.PathLike[str], meta: dict[str, An
     try:
         text = json.dumps(meta, indent=2, sort_keys=True)
     except (TypeError, ValueError) as exc:
-        raise SaveFileError(f"{p}: not saved: metadata is not JSON ({_one_line(exc)})") from None
+        raise SaveFileError(f"{p}: not saved: metadata is not JSON ({one_line(exc)})") from None
     _check_loadable(agent, json.loads(text), arrays, p)
-    npz = io.BytesIO()
-    np.savez(npz, **arrays)  # type: ignore[arg-type]
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("metadata.json", text)
-        zf.writestr("arrays.npz", npz.getvalue())
-    atomic_write_bytes(p, buf.getvalue())
-    return p
+    return write_container(p, text, arrays)
 
 
 def save_agent(agent: SPTDGPQ, path: str | os.PathLike[str]) -> Path:
@@ -578,7 +345,7 @@ def _from_saved(
         IndexError,
     ) as exc:
         raise SaveFileError(
-            f"{path}: corrupt or foreign metadata ({type(exc).__name__}: {_one_line(exc)}); "
+            f"{path}: corrupt or foreign metadata ({type(exc).__name__}: {one_line(exc)}); "
             "re-save the agent"
         ) from None
 
@@ -601,7 +368,7 @@ def _saved_env(meta: dict[str, Any], path: str | os.PathLike[str]) -> gym.Env[An
         return gym.make(env_id, **kwargs)
     except gym.error.Error as exc:
         raise SaveFileError(
-            f"env: cannot re-make {env_id!r} ({_one_line(exc)}); pass env= to load()"
+            f"env: cannot re-make {env_id!r} ({one_line(exc)}); pass env= to load()"
         ) from None
 
 
@@ -713,75 +480,3 @@ def _restore(
     except (ConfigError, KeyError, TypeError, ValueError) as exc:
         raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None
     return agent
-
-
-# ---------------------------------------------------------------------- training log
-class Logger:
-    """CSV (+ optional TensorBoard, + stdout) training log.
-
-    Args:
-        log_dir: Directory of ``progress.csv`` (``None``: no CSV).
-        tb_dir: TensorBoard directory (``None``: none; needs ``tensorboardX``).
-        verbose: Print each row to stdout when non-zero.
-        append: Append to an existing non-empty ``progress.csv`` (no second header).
-
-    Raises:
-        ConfigError: ``tb_dir`` given without ``tensorboardX`` installed.
-    """
-
-    def __init__(
-        self,
-        log_dir: str | os.PathLike[str] | None,
-        tb_dir: str | os.PathLike[str] | None,
-        verbose: int,
-        append: bool = False,
-    ) -> None:
-        self.verbose = verbose
-        self._file: Any = None
-        self._writer: Any = None
-        self._tb: Any = None
-        self._header_done = False
-        if log_dir is not None:
-            d = Path(log_dir)
-            d.mkdir(parents=True, exist_ok=True)
-            self._path = d / "progress.csv"
-            has_rows = (
-                append
-                and self._path.is_file()
-                and not self._path.is_symlink()
-                and self._path.stat().st_size > 0
-            )
-            self._file = open_no_follow(self._path, append=has_rows)  # never through a link
-            self._header_done = has_rows
-        if tb_dir is not None:
-            try:  # optional dependency (the [tensorboard] extra), imported only when asked for
-                from tensorboardX import SummaryWriter
-            except ImportError:
-                raise ConfigError(
-                    "tensorboard_log: needs tensorboardX; pip install 'spt-dgpq[tensorboard]'"
-                ) from None
-            self._tb = SummaryWriter(str(tb_dir))
-
-    def write(self, row: dict[str, float | int]) -> None:
-        """Write one row (the keys of the first row fix the CSV columns)."""
-        if self._file is not None:
-            exit_if_orphaned()  # a pool worker whose parent died writes nothing more
-            if self._writer is None:
-                self._writer = csv.DictWriter(self._file, fieldnames=list(row))
-                if not self._header_done:
-                    self._writer.writeheader()
-            self._writer.writerow(row)
-            self._file.flush()
-        if self._tb is not None:
-            step = int(row["time/timesteps"])
-            for k, v in row.items():
-                self._tb.add_scalar(k, v, step)
-        if self.verbose:
-            print(" ".join(f"{k.split('/')[-1]}={v}" for k, v in row.items()))
-
-    def close(self) -> None:
-        """Close the CSV file and the TensorBoard writer."""
-        if self._file is not None:
-            self._file.close()
-        if self._tb is not None:
-            self._tb.close()

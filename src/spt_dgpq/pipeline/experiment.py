@@ -18,8 +18,6 @@ bit-identical model arrays, ``episodes.csv`` and metrics in any process, on any 
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import os
 import time
@@ -29,9 +27,8 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from spt_dgpq._checks import FloatArray
 from spt_dgpq._errors import ConfigError, SaveFileError
-from spt_dgpq._io import atomic_write_json, atomic_write_text
+from spt_dgpq._io import atomic_write_json
 from spt_dgpq._version import __version__
 from spt_dgpq.analysis.evaluation import EvaluationResult, Policy, evaluate
 from spt_dgpq.analysis.rollouts import rollout_trajectories
@@ -40,6 +37,8 @@ from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.learner.peers import resolve_dqn_hyperparams, train_dqn
 from spt_dgpq.pipeline.config import ExperimentConfig, as_config, config_hash, hash_fields
+from spt_dgpq.pipeline.curve import Curve
+from spt_dgpq.pipeline.identity import check_run_identity, difference
 from spt_dgpq.pipeline.lock import writer_lock
 from spt_dgpq.pipeline.rundir import (
     CHECKPOINT_FILE,
@@ -77,8 +76,6 @@ __all__ = [
     "run_experiment",
     "trim_progress",
 ]
-
-_CURVE_COLUMNS = ("step", "success_rate", "collision_rate", "mean_reach_time", "stable_rate")
 
 
 def is_finished(
@@ -141,81 +138,6 @@ def config_from_record(record: Mapping[str, Any], where: str = "RUN_DIR") -> Exp
         ) from None
 
 
-def _difference(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:
-    """``key=old there, key=new here`` for the first differing field (nested in learner)."""
-    for key in sorted(set(old) | set(new)):
-        a, b = old.get(key), new.get(key)
-        if a == b:
-            continue
-        if isinstance(a, Mapping) and isinstance(b, Mapping):
-            for sub in sorted(set(a) | set(b)):
-                if a.get(sub) != b.get(sub):
-                    return f"{key}.{sub}={a.get(sub)!r} there, {sub}={b.get(sub)!r} here"
-        return f"{key}={a!r} there, {key}={b!r} here"
-    return "same settings, different hash"
-
-
-@dataclass
-class _Curve:
-    """Learning-curve checkpoints: greedy evaluation on fixed starts, timed apart."""
-
-    env: Any
-    starts: FloatArray
-    seed: int
-    path: Path
-    points: list[dict[str, Any]] = field(default_factory=list)
-    excluded_wall: float = 0.0
-    excluded_cpu: float = 0.0
-
-    def add(self, step: int, policy: Policy) -> None:
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = evaluate(policy, self.env, seed=self.seed, starts=self.starts)
-        self.points.append(
-            {
-                "step": int(step),
-                "success_rate": res.success_rate,
-                "collision_rate": res.collision_rate,
-                "mean_reach_time": res.mean_reach_time,
-                "stable_rate": res.stable_rate,
-            }
-        )
-        atomic_write_text(self.path, _curve_csv(self.points))
-        self.excluded_wall += time.perf_counter() - t0
-        self.excluded_cpu += time.process_time() - c0
-
-    def restore(self, upto: int) -> None:
-        """Reload the points up to step ``upto`` (resume from a checkpoint)."""
-        self.points = [p for p in _read_curve(self.path) if p["step"] <= upto]
-
-
-def _curve_csv(points: list[dict[str, Any]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(_CURVE_COLUMNS)
-    for p in points:
-        w.writerow(["" if p[c] is None else p[c] for c in _CURVE_COLUMNS])
-    return buf.getvalue()
-
-
-def _read_curve(path: Path) -> list[dict[str, Any]]:
-    try:
-        rows = list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
-    except (OSError, UnicodeDecodeError, csv.Error):
-        return []
-    out = []
-    for r in rows:
-        try:
-            out.append(
-                {
-                    "step": int(r["step"]),
-                    **{c: None if r[c] == "" else float(r[c]) for c in _CURVE_COLUMNS[1:]},
-                }
-            )
-        except (KeyError, ValueError):
-            return []
-    return out
-
-
 @dataclass
 class _Trained:
     """What training produced."""
@@ -229,68 +151,6 @@ class _Trained:
     resumed_from: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
-
-
-#: Experiment fields a resume may change (``train --resume --steps``); the rest is the run.
-_RESUMABLE_FIELDS = ("steps", "checkpoint_every")
-
-
-def _settings_difference(saved: SPTDGPQ, reference: SPTDGPQ) -> str | None:
-    """The first of seed, learner setting and experiment field that differs (``None``: none)."""
-    if saved.seed != reference.seed:
-        return f"seed {saved.seed!r} there, {reference.seed!r} here"
-    mine, theirs = asdict(reference.config), asdict(saved.config)
-    for key in sorted(mine):
-        if mine[key] != theirs.get(key):
-            return f"learner {key}={theirs.get(key)!r} there, {mine[key]!r} here"
-    if saved.experiment is not None and reference.experiment is not None:
-        a = {k: v for k, v in saved.experiment.items() if k not in _RESUMABLE_FIELDS}
-        b = {k: v for k, v in reference.experiment.items() if k not in _RESUMABLE_FIELDS}
-        if a != b:
-            return _difference(a, b)
-    return None
-
-
-def _identity_difference(saved: SPTDGPQ, reference: SPTDGPQ, run_id: Any) -> str | None:
-    """How a loaded checkpoint/model differs from the run it is meant for (``None``: same).
-
-    With run ids on both sides (format 3, run directories of this version) they decide: the
-    same id is the same run, even if a later library resolves some default differently. Older
-    files (no run id) are compared by seed and resolved learner config.
-
-    Args:
-        saved: The loaded agent (its ``run_id``, ``seed``, ``config`` and ``experiment``).
-        reference: An untrained agent built from the run's config.
-        run_id: The run id recorded in ``config.json`` (``None`` for older directories).
-    """
-    if run_id is not None and saved.run_id == run_id:
-        return None
-    why = _settings_difference(saved, reference)
-    if why is not None or (run_id is None and saved.run_id is None):
-        return why
-    there = "none" if saved.run_id is None else str(saved.run_id)[:12]
-    here = "none" if run_id is None else str(run_id)[:12]
-    return f"run id {there} there, {here} in config.json"
-
-
-def check_run_identity(
-    saved: SPTDGPQ,
-    reference: SPTDGPQ,
-    run_id: Any,
-    path: Path,
-    field_name: str = "RUN_DIR",
-) -> None:
-    """Refuse a checkpoint or model that belongs to another run than ``reference``'s.
-
-    Raises:
-        ConfigError: Another run id, seed, learner setting or experiment (named).
-    """
-    why = _identity_difference(saved, reference, run_id)
-    if why is not None:
-        raise ConfigError(
-            f"{field_name}: {path} belongs to another run ({why}); remove it to start the run "
-            "over, or use the run directory it came from"
-        )
 
 
 def _load_checkpoint(
@@ -321,7 +181,7 @@ def _train_spt_dgpq(
     agent: SPTDGPQ,
     d: Path,
     record: dict[str, Any],
-    curve: _Curve | None,
+    curve: Curve | None,
     progress_bar: bool,
     field_name: str,
 ) -> _Trained:
@@ -385,7 +245,7 @@ def _train_spt_dgpq(
 
 
 def _train_dqn(
-    cfg: ExperimentConfig, env: Any, d: Path, record: dict[str, Any], curve: _Curve | None
+    cfg: ExperimentConfig, env: Any, d: Path, record: dict[str, Any], curve: Curve | None
 ) -> _Trained:
     write_run_metadata(d, record)
     (d / CURVE_FILE).unlink(missing_ok=True)
@@ -487,14 +347,14 @@ def _evaluate_run(
     return res, time.perf_counter() - t0
 
 
-def _make_curve(cfg: ExperimentConfig, d: Path) -> _Curve | None:
+def _make_curve(cfg: ExperimentConfig, d: Path) -> Curve | None:
     if cfg.curve_every == 0:
         return None
     env = make_env(cfg.env_id, cfg.reward, cfg.resolved_env_kwargs)
     inner = env.unwrapped
     assert isinstance(inner, ReachAvoidEnv)
     seed = cfg.resolved_curve_seed
-    return _Curve(env, held_out_starts(inner.task, seed, cfg.curve_episodes), seed, d / CURVE_FILE)
+    return Curve(env, held_out_starts(inner.task, seed, cfg.curve_episodes), seed, d / CURVE_FILE)
 
 
 def check_same_experiment(
@@ -517,7 +377,7 @@ def check_same_experiment(
         return
     try:
         other = hash_fields(config_from_record(read_json_object(d / CONFIG_FILE) or {}))
-        why = _difference(other, hash_fields(cfg))
+        why = difference(other, hash_fields(cfg))
     except ConfigError:
         why = f"config hash {stored_hash[:12]} != {h[:12]}"
     raise ConfigError(f"{field_name}: {d} holds a different experiment ({why}); {hint}")
