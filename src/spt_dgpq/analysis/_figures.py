@@ -150,6 +150,7 @@ def figure_legend(fig: Any, ax: Any, extra: Sequence[Any] = ()) -> None:
 
 def line_handle(color: str, label: str, **style: Any) -> Any:
     """A legend entry for a line of ``color``."""
+    # matplotlib (about a second to import) loads only when a figure is drawn, not with the library
     from matplotlib.lines import Line2D
 
     return Line2D([], [], color=color, label=label, **style)

@@ -225,6 +225,7 @@ def figure_gap_map(
     title: str = "",
 ) -> Any:
     """The figure of :func:`plot_gap_map` (not saved)."""
+    # matplotlib (about a second to import) loads only when a figure is drawn, not with the library
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 

@@ -53,6 +53,7 @@ def save_figure(fig: Any, stem: str | os.PathLike[str]) -> list[Path]:
     Returns:
         The written paths.
     """
+    # matplotlib (about a second to import) loads only when a figure is drawn, not with the library
     import matplotlib
 
     base = Path(stem)
@@ -107,6 +108,7 @@ def plot_learning_curves(
     Returns:
         The written PNG and SVG paths.
     """
+    # matplotlib (about a second to import) loads only when a figure is drawn, not with the library
     from matplotlib.figure import Figure
 
     benchmarks = list(curves)
@@ -177,6 +179,7 @@ def plot_trajectories(
     Returns:
         The written PNG and SVG paths.
     """
+    # matplotlib (about a second to import) loads only when a figure is drawn, not with the library
     from matplotlib.figure import Figure
 
     d = len(labels)
