@@ -25,8 +25,9 @@ import pytest
 from click.testing import CliRunner, Result
 
 from spt_dgpq.cli import main
-from spt_dgpq.envs import _taskcode, load_task
+from spt_dgpq.envs import TASK_ENV_ID, _taskcode, load_task
 from spt_dgpq.learner.peers import peers_available
+from spt_dgpq.pipeline.compare import CompareConfig, compare_session, execute_tasks, run_compare
 from spt_dgpq.pipeline.rundir import eval_seed, held_out_starts, read_run_config
 
 TINY = """
@@ -237,11 +238,18 @@ def test_compare_table_resume_and_mismatch(tiny: Path, tmp_path: Path) -> None:
     )
     assert "SPT-DGPQ (default)" in md and "DGPQ (paper)" in md and "exact optimum" in md
     assert "SPT-DGPQ (default)" in res.stdout
-    # every run saw the same held-out starts as the oracle
+    # every run saw the same held-out starts as the oracle; the counts are those of the records
     for k in (0, 1):
         oracle = read_csv(out / "oracle" / f"seed{k}.csv")
         episodes = read_csv(out / "runs" / "spt-dgpq" / f"seed{k}" / "episodes.csv")
         assert [o["x0"] for o in oracle] == [e["start"] for e in episodes]
+        (row,) = [r for r in rows if r["method"] == "spt-dgpq" and r["seed"] == str(k)]
+        wins = sum(e["outcome"] == "success" for e in episodes)
+        assert int(row["successes"]) == wins
+        assert float(row["success_pct"]) == pytest.approx(100.0 * wins / len(episodes))
+        infeasible = sum(o["status"] == "infeasible" for o in oracle)
+        assert int(row["feasible_starts"]) == len(oracle) - infeasible
+        assert int(row["unproved_optima"]) == sum(o["status"] == "unproved" for o in oracle)
     results = json.loads((out / "results.json").read_text(encoding="utf-8"))
     assert results["config"]["steps"] == 150 and len(results["rows"]) == len(rows)
     # resumable: the same command re-runs nothing
@@ -270,7 +278,7 @@ def test_compare_on_an_env_id_with_a_method_subset(tmp_path: Path) -> None:
             "--jobs",
             1,
             "--methods",
-            "dgpq-paper",
+            "dgpq-paper,dgpq-printed",
             "--set",
             "lipschitz=0.5",
             "--out",
@@ -279,11 +287,18 @@ def test_compare_on_an_env_id_with_a_method_subset(tmp_path: Path) -> None:
             "--progress",
         )
     )
-    assert "compare" in res.stderr and "2/2" in res.stderr  # the bar over the runs
+    assert "compare" in res.stderr and "3/3" in res.stderr  # the bar over the runs
     rows = read_csv(out / "compare.csv")
-    assert [r["method"] for r in rows] == ["dgpq-paper", "dgpq-paper", "optimum", "optimum"]
+    assert [r["method"] for r in rows] == [
+        *["dgpq-paper"] * 2,
+        *["dgpq-printed"] * 2,
+        *["optimum"] * 2,
+    ]
     learner = read_run_config(out / "runs" / "dgpq-paper" / "seed0")["experiment"]["learner"]
     assert learner == {"lipschitz": 0.5, "deploy": "optimistic"}
+    printed = read_run_config(out / "runs" / "dgpq-printed" / "seed0")["experiment"]["learner"]
+    assert printed == {"lipschitz": 0.5, "algorithm": "printed", "deploy": "optimistic"}
+    assert "Alg. 1 as printed (paper)" in res.stdout
     user_error(run("compare", "--env", "spt_dgpq/AircraftPitch-v0", "--set", "lipshitz=1"), "--set")
     bad = tmp_path / "bad"
     user_error(
@@ -293,6 +308,51 @@ def test_compare_on_an_env_id_with_a_method_subset(tmp_path: Path) -> None:
     assert not bad.exists()  # validated before any directory is made
     assert "AircraftPitch-v0" in (out / "compare.md").read_text(encoding="utf-8")
     assert "DGPQ (paper)" in res.stdout and not (out / "figures").exists()
+
+
+def test_compare_session_partial_rows_then_resume(tiny: Path, tmp_path: Path) -> None:
+    """The plan API (what the generality suite uses): per-seed rows of what is finished."""
+    cfg = CompareConfig(
+        env_id=TASK_ENV_ID,
+        env_kwargs=load_task(tiny).env_kwargs(),
+        label="tiny",
+        steps=120,
+        seeds=2,
+        starts=3,
+        jobs=1,
+        methods=("spt-dgpq", "dgpq-printed"),
+        figures=False,
+    )
+    out = tmp_path / "plan"
+    with compare_session(cfg, out, echo=lambda m: None) as plan:
+        assert sorted(t.key for t in plan.tasks) == [
+            "dgpq-printed/seed0",
+            "dgpq-printed/seed1",
+            "oracle/seed0",
+            "oracle/seed1",
+            "spt-dgpq/seed0",
+            "spt-dgpq/seed1",
+        ]
+        first = [t for t in plan.tasks if t.key in ("oracle/seed0", "spt-dgpq/seed0")]
+        failed = execute_tasks(first, 1, lambda t: plan.record(t.key, t.result))
+        assert failed == [] and not plan.done
+        rows = plan.seed_rows()
+        assert [(r["method"], r["seed"]) for r in rows] == [("spt-dgpq", 0), ("optimum", 0)]
+        assert rows[0]["starts"] == 3 and rows[1]["proved_optima"] == 3
+    res = run_compare(cfg, out, progress=False, echo=lambda m: None)
+    assert {"spt-dgpq/seed0", "oracle/seed0"} <= set(res["reused"])
+    assert sorted(res["trained"]) == [
+        "dgpq-printed/seed0",
+        "dgpq-printed/seed1",
+        "oracle/seed1",
+        "spt-dgpq/seed1",
+    ]
+    assert [r["method"] for r in res["rows"]] == [
+        *["spt-dgpq"] * 3,
+        *["dgpq-printed"] * 3,
+        *["optimum"] * 3,
+    ]
+    assert rows[0] == res["rows"][0]  # the same row, before and after
 
 
 # --------------------------------------------------------------------------- train / evaluate

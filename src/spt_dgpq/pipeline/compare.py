@@ -32,18 +32,16 @@ from __future__ import annotations
 import csv
 import importlib
 import importlib.util
-import io
 import json
-import math
 import os
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from tqdm.auto import tqdm
 
 from spt_dgpq._checks import integer, plain_json
@@ -51,12 +49,21 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_json, atomic_write_text
 from spt_dgpq._pool import PoolTask, run_tasks
 from spt_dgpq._version import __version__
-from spt_dgpq.analysis.evaluation import EpisodeRecord, read_records
+from spt_dgpq.analysis.evaluation import read_records
 from spt_dgpq.analysis.oracle import min_reach_times
 from spt_dgpq.envs.factory import make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.learner.peers import PEERS_MISSING_MESSAGE, peers_available
+from spt_dgpq.pipeline.compare_table import (
+    COLUMNS,
+    OPTIMUM,
+    compare_table,
+    csv_table,
+    mean_row,
+    optimum_row,
+    run_row,
+)
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.experiment import check_same_experiment, is_finished, run_experiment
 from spt_dgpq.pipeline.lock import writer_lock
@@ -74,12 +81,18 @@ from spt_dgpq.pipeline.rundir import (
 )
 
 __all__ = [
+    "COLUMNS",
+    "DEFAULT_METHODS",
     "METHODS",
     "CompareConfig",
     "CompareMethod",
+    "ComparePlan",
     "CompareRun",
+    "compare_session",
     "compare_table",
+    "execute_tasks",
     "experiment",
+    "finish_compare",
     "make_runs",
     "resolve_methods",
     "run_compare",
@@ -96,6 +109,8 @@ class CompareMethod:
         algo: ``"spt-dgpq"`` or ``"dqn"`` (:data:`~spt_dgpq.pipeline.config.ALGOS`).
         learner: Learner settings on top of the library defaults.
         needs_peers: Needs the ``[peers]`` extra (skipped with a note when missing).
+        default: Run when no ``methods`` are given (``False``: only on request, e.g.
+            ``--methods dgpq-printed``).
     """
 
     key: str
@@ -103,30 +118,28 @@ class CompareMethod:
     algo: str
     learner: Mapping[str, Any] = field(default_factory=dict)
     needs_peers: bool = False
+    default: bool = True
 
 
 #: The compared methods, in table order. To add a learner (e.g. a new default with
 #: ``algorithm="dgpq"``), add a row: a key, a label, the algo and its learner settings.
+#: ``dgpq-printed`` (the SPT paper's Algorithm 1 exactly as printed, with the paper's output
+#: policy) is a measurement of the paper, not a user's choice: it runs only on request.
 METHODS: tuple[CompareMethod, ...] = (
     CompareMethod("spt-dgpq", "SPT-DGPQ (default)", "spt-dgpq", {}),
     CompareMethod("dgpq-paper", "DGPQ (paper)", "spt-dgpq", {"deploy": "optimistic"}),
+    CompareMethod(
+        "dgpq-printed",
+        "Alg. 1 as printed (paper)",
+        "spt-dgpq",
+        {"algorithm": "printed", "deploy": "optimistic"},
+        default=False,
+    ),
     CompareMethod("dqn", "SB3 DQN", "dqn", {}, needs_peers=True),
 )
 _BY_KEY = {m.key: m for m in METHODS}
-_OPTIMUM = "optimum"
-COLUMNS = (
-    "method",
-    "label",
-    "seed",
-    "success_pct",
-    "collision_pct",
-    "mean_reach_time",
-    "time_over_optimum",
-    "train_s",
-    "starts",
-    "ratio_episodes",
-    "proved_optima",
-)
+#: The methods run when none are given.
+DEFAULT_METHODS: tuple[str, ...] = tuple(m.key for m in METHODS if m.default)
 
 
 @dataclass(frozen=True)
@@ -143,7 +156,8 @@ class CompareConfig:
         starts: Held-out starts per seed (every method and the oracle see the same ones).
         jobs: Worker processes.
         max_nodes: The oracle's per-start node budget.
-        methods: Keys of :data:`METHODS` (``None``: all; ``dqn`` only with ``[peers]``).
+        methods: Keys of :data:`METHODS` (``None``: :data:`DEFAULT_METHODS`; ``dqn`` only
+            with ``[peers]``).
         figures: Draw the state-space figures (with a gap map for a 2-D task).
         learner: DGPQConfig settings for every SPT-DGPQ method (under each method's own
             settings; e.g. a tuned ``lipschitz`` for your task). DQN is not affected.
@@ -163,6 +177,7 @@ class CompareConfig:
     learner: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        """Validate the settings (one-line :class:`ConfigError` naming the field)."""
         integer(self.steps, "steps", 1)
         integer(self.seeds, "seeds", 1)
         integer(self.seed, "seed", 0)
@@ -210,10 +225,11 @@ def resolve_methods(cfg: CompareConfig) -> tuple[list[CompareMethod], list[str]]
         if any(m.needs_peers for m in chosen) and not peers_available():
             raise ConfigError(PEERS_MISSING_MESSAGE)
         return chosen, []
+    defaults = [m for m in METHODS if m.default]
     if peers_available():
-        return list(METHODS), []
-    kept = [m for m in METHODS if not m.needs_peers]
-    skipped = [m.label for m in METHODS if m.needs_peers]
+        return defaults, []
+    kept = [m for m in defaults if not m.needs_peers]
+    skipped = [m.label for m in defaults if m.needs_peers]
     return kept, [
         f"skipped {', '.join(skipped)}: the [peers] extra is not installed "
         "(pip install 'spt-dgpq[peers]')"
@@ -313,117 +329,7 @@ def oracle_one(cfg: CompareConfig, seed: int, out: Path) -> dict[str, Any]:
     return {"rows": rows, "summary": summary}
 
 
-# ---------------------------------------------------------------------- rows and the table
-def _mean(values: Sequence[float | None]) -> float | None:
-    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
-    return float(np.mean(vals)) if vals else None
-
-
-def run_row(
-    method: CompareMethod,
-    seed: int,
-    metrics: dict[str, Any],
-    records: list[EpisodeRecord],
-    oracle: list[dict[str, Any]],
-) -> dict[str, Any]:
-    """One table row: a method's evaluation on the held-out starts of one seed.
-
-    Raises:
-        ConfigError: The run was evaluated on other starts than the oracle solved.
-    """
-    if len(records) != len(oracle):
-        raise ConfigError(
-            f"out: {method.key}/seed{seed} has {len(records)} episodes, the oracle "
-            f"{len(oracle)} starts; use a new --out"
-        )
-    ratios, times = [], []
-    for rec, opt in zip(records, oracle, strict=True):
-        x0 = np.array([float(v) for v in str(opt["x0"]).split()])
-        if not np.allclose(np.asarray(rec.start, dtype=float), x0, rtol=0, atol=1e-6):
-            raise ConfigError(f"out: {method.key}/seed{seed} was evaluated on other starts")
-        if rec.outcome != "success" or rec.reach_time is None:
-            continue
-        times.append(float(rec.reach_time))
-        if opt["status"] == "proved" and opt["optimal"]:
-            ratios.append(rec.reach_time / opt["optimal"])
-    ev = metrics["eval"]
-    return {
-        "method": method.key,
-        "label": method.label,
-        "seed": seed,
-        "success_pct": 100.0 * float(ev["success_rate"]),
-        "collision_pct": 100.0 * float(ev["collision_rate"]),
-        "mean_reach_time": _mean(times),
-        "time_over_optimum": _mean(ratios),
-        "train_s": float(metrics["run_info"]["train_s"]),
-        "starts": len(records),
-        "ratio_episodes": len(ratios),
-        "proved_optima": sum(o["status"] == "proved" for o in oracle),
-    }
-
-
-def optimum_row(seed: int, oracle: dict[str, Any]) -> dict[str, Any]:
-    """The exact optimum's row of one seed (``train_s`` is the oracle's wall time)."""
-    s = oracle["summary"]
-    n = int(s["starts"])
-    return {
-        "method": _OPTIMUM,
-        "label": "exact optimum",
-        "seed": seed,
-        "success_pct": 100.0 * s["proved"] / n,
-        "collision_pct": 0.0,
-        "mean_reach_time": s["mean_optimal"],
-        "time_over_optimum": 1.0 if s["proved"] else None,
-        "train_s": float(s["wall_s"]),
-        "starts": n,
-        "ratio_episodes": int(s["proved"]),
-        "proved_optima": int(s["proved"]),
-    }
-
-
-def mean_row(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The mean over seeds of one method's rows."""
-    out = dict(rows[0])
-    out["seed"] = "mean"
-    for key in ("success_pct", "collision_pct", "mean_reach_time", "time_over_optimum", "train_s"):
-        out[key] = _mean([r[key] for r in rows])
-    for key in ("starts", "ratio_episodes", "proved_optima"):
-        out[key] = int(sum(r[key] for r in rows))
-    return out
-
-
-def _fmt(v: Any, nd: int) -> str:
-    return "-" if v is None else f"{v:.{nd}f}"
-
-
-def compare_table(rows: Sequence[dict[str, Any]], notes: Sequence[str] = ()) -> str:
-    """The markdown table of :func:`run_compare` (rows in order, then the notes)."""
-    lines = [
-        "| method | seed | success % | collision % | mean reach time | time / optimum | train s |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        label = f"**{r['label']}**" if r["seed"] == "mean" else r["label"]
-        lines.append(
-            f"| {label} | {r['seed']} | {_fmt(r['success_pct'], 1)} | "
-            f"{_fmt(r['collision_pct'], 1)} | {_fmt(r['mean_reach_time'], 2)} | "
-            f"{_fmt(r['time_over_optimum'], 3)} | {_fmt(r['train_s'], 1)} |"
-        )
-    text = "\n".join(lines) + "\n"
-    if notes:
-        text += "\n" + "\n".join(f"* {n}" for n in notes) + "\n"
-    return text
-
-
-def _csv(rows: Sequence[dict[str, Any]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for r in rows:
-        w.writerow(["" if r[c] is None else r[c] for c in COLUMNS])
-    return buf.getvalue()
-
-
+# ---------------------------------------------------------------------- notes
 def _notes(cfg: CompareConfig, oracles: dict[int, dict[str, Any]], warns: list[str]) -> list[str]:
     proved = sum(o["summary"]["proved"] for o in oracles.values())
     unproved = sum(o["summary"]["unproved"] for o in oracles.values())
@@ -551,44 +457,199 @@ def _pool_tasks(
     return tasks
 
 
-def _execute(
+@dataclass
+class ComparePlan:
+    """A comparison being run: its settings, directory and what is done or still to do.
+
+    Made by :func:`compare_session`; :meth:`record` stores the result of one of
+    :attr:`tasks`, :meth:`rows` tabulates what is done so far, :func:`finish_compare` writes
+    the tables. A caller may run the tasks of several plans on one process pool (the
+    generality suite does).
+
+    Attributes:
+        cfg: The settings.
+        out: The output directory (locked while the session is open).
+        methods: The methods run.
+        warnings: Notes on skipped methods.
+        runs: Every (method, seed) run.
+        metrics: ``metrics.json`` of every finished run, by :attr:`CompareRun.name`.
+        oracles: The oracle result (``rows``, ``summary``) of every finished seed.
+        reused: Names of the runs and oracle seeds that were already done.
+        tasks: The pool tasks still to run (keys ``<method>/seed<k>``, ``oracle/seed<k>``).
+        started: ``time.perf_counter()`` at the start.
+    """
+
+    cfg: CompareConfig
+    out: Path
+    methods: list[CompareMethod]
+    warnings: list[str]
+    runs: list[CompareRun]
+    metrics: dict[str, dict[str, Any]] = field(default_factory=dict)
+    oracles: dict[int, dict[str, Any]] = field(default_factory=dict)
+    reused: list[str] = field(default_factory=list)
+    tasks: list[PoolTask] = field(default_factory=list)
+    started: float = 0.0
+    _rows: dict[str, dict[str, Any]] = field(default_factory=dict, repr=False)
+
+    def record(self, key: str, result: dict[str, Any]) -> None:
+        """Store the result of the pool task ``key`` (one of :attr:`tasks`)."""
+        if key.startswith("oracle/seed"):
+            self.oracles[int(key.removeprefix("oracle/seed"))] = result
+        else:
+            self.metrics[key] = result
+
+    @property
+    def done(self) -> bool:
+        """Every run and every oracle seed has a result."""
+        return len(self.metrics) == len(self.runs) and len(self.oracles) == self.cfg.seeds
+
+    def seed_rows(self) -> list[dict[str, Any]]:
+        """Per-seed rows of every finished (method, seed) whose seed's oracle is done.
+
+        Methods in table order, then the optimum rows of the finished oracle seeds; no mean
+        rows. The rows are computed once per run (the records are read from disk).
+        """
+        out: list[dict[str, Any]] = []
+        by_key = {m.key: m for m in self.methods}
+        for r in self.runs:
+            if r.name not in self.metrics or r.seed not in self.oracles:
+                continue
+            if r.name not in self._rows:
+                records = read_records(r.run_dir / EPISODES_FILE)
+                oracle = self.oracles[r.seed]["rows"]
+                self._rows[r.name] = run_row(
+                    by_key[r.method], r.seed, self.metrics[r.name], records, oracle
+                )
+            out.append(self._rows[r.name])
+        return out + [optimum_row(k, self.oracles[k]) for k in sorted(self.oracles)]
+
+    def rows(self) -> list[dict[str, Any]]:
+        """The table rows (per seed and mean, methods then the optimum); needs :attr:`done`."""
+        per_seed = self.seed_rows()
+        rows: list[dict[str, Any]] = []
+        for key in [m.key for m in self.methods] + [OPTIMUM]:
+            mine = [r for r in per_seed if r["method"] == key]
+            rows += [*mine, mean_row(mine)] if mine else []
+        return rows
+
+
+def _open_plan(
+    cfg: CompareConfig, out: Path, methods: list[CompareMethod], warns: list[str]
+) -> ComparePlan:
+    plan = ComparePlan(cfg, out, methods, warns, make_runs(cfg, out, methods))
+    plan.started = time.perf_counter()
+    for r in plan.runs:
+        done = _finished(r)
+        if done is not None:
+            plan.metrics[r.name] = done
+    for k in range(cfg.seed, cfg.seed + cfg.seeds):
+        hit = cached_oracle(cfg, k, out)
+        if hit is not None:
+            plan.oracles[k] = hit
+    plan.reused = sorted(plan.metrics) + [f"oracle/seed{k}" for k in sorted(plan.oracles)]
+    atomic_write_json(
+        out / "config.json",
+        {
+            "command": "compare",
+            **cfg.to_dict(),
+            "methods_run": [m.key for m in methods],
+            "spt_dgpq_version": __version__,
+            "versions": package_versions(),
+        },
+    )
+    plan.tasks = _pool_tasks(cfg, out, plan.runs, plan.metrics, plan.oracles)
+    return plan
+
+
+@contextmanager
+def compare_session(
+    cfg: CompareConfig,
+    out_dir: str | os.PathLike[str] | None = None,
+    echo: Callable[[str], None] | None = None,
+) -> Iterator[ComparePlan]:
+    """Validate, claim and lock the output directory, and plan what is left to run.
+
+    Every method's settings are validated before any directory is made. Inside the ``with``
+    block the directory is locked; finished runs and oracle seeds are already in the plan.
+
+    Args:
+        cfg: The settings.
+        out_dir: Output directory (``None``: ``runs/compare__<label>``).
+        echo: Receives notes (``None``: stderr).
+
+    Yields:
+        The :class:`ComparePlan`.
+
+    Raises:
+        ConfigError: Bad settings, a locked or inconsistent output directory.
+    """
+    say = echo or (lambda m: print(m, file=sys.stderr))
+    methods, warns = resolve_methods(cfg)
+    for m in methods:  # bad env or learner settings fail here, before any directory is made
+        experiment(cfg, m, cfg.seed).validate()
+    for w in warns:
+        say(f"note: {w}")
+    out = make_run_dir(
+        out_dir if out_dir is not None else Path("runs") / f"compare__{cfg.label}", "compare"
+    )
+    with writer_lock(out, "spt-dgpq compare", "--out"):
+        yield _open_plan(cfg, out, methods, warns)
+
+
+def execute_tasks(
     tasks: list[PoolTask],
     jobs: int,
-    metrics: dict[str, dict[str, Any]],
-    oracles: dict[int, dict[str, Any]],
-    bar: _Progress,
-) -> None:
+    on_done: Callable[[PoolTask], None],
+    fail_fast: bool = True,
+) -> list[PoolTask]:
+    """Run pool tasks; ``on_done`` gets each finished one (in this process).
+
+    Returns:
+        The failed tasks (empty when all succeeded, or with ``fail_fast`` the first one).
+    """
+
     def on_event(kind: str, task: PoolTask) -> None:
-        if kind != "ok":
-            return
-        if task.key.startswith("oracle/seed"):
-            oracles[int(task.key.removeprefix("oracle/seed"))] = task.result
-        else:
-            metrics[task.key] = task.result
-        bar.done(task.key, task.seconds)
+        if kind == "ok":
+            on_done(task)
 
-    run_tasks(tasks, jobs, max_retries=1, on_event=on_event, fail_fast=True)
-    failed = [t for t in tasks if t.status == "failed"]
-    if failed:
-        raise ConfigError(f"{failed[0].key}: {failed[0].errors[-1]}")
+    run_tasks(tasks, jobs, max_retries=1, on_event=on_event, fail_fast=fail_fast)
+    return [t for t in tasks if t.status == "failed"]
 
 
-def _table_rows(
-    cfg: CompareConfig,
-    methods: Sequence[CompareMethod],
-    runs: Sequence[CompareRun],
-    metrics: dict[str, dict[str, Any]],
-    oracles: dict[int, dict[str, Any]],
-) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = []
-    for m in methods:
-        mine = []
-        for r in (r for r in runs if r.method == m.key):
-            records = read_records(r.run_dir / EPISODES_FILE)
-            mine.append(run_row(m, r.seed, metrics[r.name], records, oracles[r.seed]["rows"]))
-        rows += [*mine, mean_row(mine)]
-    opt = [optimum_row(k, oracles[k]) for k in sorted(oracles)]
-    return [*rows, *opt, mean_row(opt)]
+def finish_compare(plan: ComparePlan, echo: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Write the table, CSV, figures and ``results.json`` of a :attr:`~ComparePlan.done` plan.
+
+    Returns:
+        As :func:`run_compare`.
+    """
+    say = echo or (lambda m: print(m, file=sys.stderr))
+    cfg, out = plan.cfg, plan.out
+    rows = plan.rows()
+    table = compare_table(rows, _notes(cfg, plan.oracles, plan.warnings))
+    title = f"# spt-dgpq compare: {cfg.label}\n\n"
+    files = [
+        atomic_write_text(out / "compare.md", title + table),
+        atomic_write_text(out / "compare.csv", csv_table(rows)),
+    ]
+    files += _draw_figures(out, cfg, plan.methods, say)
+    wall = time.perf_counter() - plan.started
+    summaries = {str(k): o["summary"] for k, o in sorted(plan.oracles.items())}
+    files.append(
+        atomic_write_json(
+            out / "results.json",
+            {"config": cfg.to_dict(), "rows": rows, "oracle": summaries, "wall_time_s": wall},
+        )
+    )
+    return {
+        "out_dir": out,
+        "rows": rows,
+        "table_md": table,
+        "warnings": plan.warnings,
+        "trained": sorted(t.key for t in plan.tasks),
+        "reused": plan.reused,
+        "files": files,
+        "wall_time_s": wall,
+    }
 
 
 def run_compare(
@@ -614,68 +675,18 @@ def run_compare(
     Raises:
         ConfigError: Bad settings, a locked or inconsistent output directory, a failed run.
     """
-    t0 = time.perf_counter()
     say = echo or (lambda m: print(m, file=sys.stderr))
-    methods, warns = resolve_methods(cfg)
-    for m in methods:  # bad env or learner settings fail here, before any directory is made
-        experiment(cfg, m, cfg.seed).validate()
-    for w in warns:
-        say(f"note: {w}")
-    out = make_run_dir(
-        out_dir if out_dir is not None else Path("runs") / f"compare__{cfg.label}", "compare"
-    )
-    with writer_lock(out, "spt-dgpq compare", "--out"):
-        runs = make_runs(cfg, out, methods)
-        metrics: dict[str, dict[str, Any]] = {}
-        for r in runs:
-            done = _finished(r)
-            if done is not None:
-                metrics[r.name] = done
-        oracles: dict[int, dict[str, Any]] = {}
-        for k in range(cfg.seed, cfg.seed + cfg.seeds):
-            hit = cached_oracle(cfg, k, out)
-            if hit is not None:
-                oracles[k] = hit
-        reused = sorted(metrics) + [f"oracle/seed{k}" for k in sorted(oracles)]
-        atomic_write_json(
-            out / "config.json",
-            {
-                "command": "compare",
-                **cfg.to_dict(),
-                "methods_run": [m.key for m in methods],
-                "spt_dgpq_version": __version__,
-                "versions": package_versions(),
-            },
-        )
-        tasks = _pool_tasks(cfg, out, runs, metrics, oracles)
-        bar = _Progress(len(reused) + len(tasks), len(reused), progress, say)
+    with compare_session(cfg, out_dir, say) as plan:
+        bar = _Progress(len(plan.reused) + len(plan.tasks), len(plan.reused), progress, say)
+
+        def on_done(task: PoolTask) -> None:
+            plan.record(task.key, task.result)
+            bar.done(task.key, task.seconds)
+
         try:
-            _execute(tasks, cfg.jobs, metrics, oracles, bar)
+            failed = execute_tasks(plan.tasks, cfg.jobs, on_done)
         finally:
             bar.bar.close()
-        rows = _table_rows(cfg, methods, runs, metrics, oracles)
-        table = compare_table(rows, _notes(cfg, oracles, warns))
-        title = f"# spt-dgpq compare: {cfg.label}\n\n"
-        files = [
-            atomic_write_text(out / "compare.md", title + table),
-            atomic_write_text(out / "compare.csv", _csv(rows)),
-        ]
-        files += _draw_figures(out, cfg, methods, say)
-        wall = time.perf_counter() - t0
-        summaries = {str(k): o["summary"] for k, o in sorted(oracles.items())}
-        files.append(
-            atomic_write_json(
-                out / "results.json",
-                {"config": cfg.to_dict(), "rows": rows, "oracle": summaries, "wall_time_s": wall},
-            )
-        )
-    return {
-        "out_dir": out,
-        "rows": rows,
-        "table_md": table,
-        "warnings": warns,
-        "trained": sorted(t.key for t in tasks),
-        "reused": reused,
-        "files": files,
-        "wall_time_s": wall,
-    }
+        if failed:
+            raise ConfigError(f"{failed[0].key}: {failed[0].errors[-1]}")
+        return finish_compare(plan, say)
