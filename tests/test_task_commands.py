@@ -19,6 +19,7 @@ import csv
 import json
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -27,6 +28,7 @@ from click.testing import CliRunner, Result
 from spt_dgpq.cli import main
 from spt_dgpq.envs import TASK_ENV_ID, _taskcode, load_task
 from spt_dgpq.learner.peers import peers_available
+from spt_dgpq.pipeline import compare as compare_module
 from spt_dgpq.pipeline.compare import CompareConfig, compare_session, execute_tasks, run_compare
 from spt_dgpq.pipeline.rundir import eval_seed, held_out_starts, read_run_config
 
@@ -353,6 +355,40 @@ def test_compare_session_partial_rows_then_resume(tiny: Path, tmp_path: Path) ->
         *["optimum"] * 3,
     ]
     assert rows[0] == res["rows"][0]  # the same row, before and after
+
+
+def test_compare_oracle_continues_a_killed_seed(
+    tiny: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An oracle seed saves its rows every 50 starts; a killed one continues from there."""
+    cfg = CompareConfig(
+        env_id=TASK_ENV_ID, env_kwargs=load_task(tiny).env_kwargs(), starts=120, seeds=1
+    )
+    solve = compare_module.min_reach_times
+    asked: list[int] = []
+    die_at = [2]
+
+    def counting(env: Any, starts: Any, **kw: Any) -> Any:
+        asked.append(len(starts))
+        if len(asked) == die_at[0]:
+            raise KeyboardInterrupt  # the worker dies in this chunk
+        return solve(env, starts, **kw)
+
+    monkeypatch.setattr(compare_module, "min_reach_times", counting)
+    out = tmp_path / "killed"
+    with pytest.raises(KeyboardInterrupt):
+        compare_module.oracle_one(cfg, 0, out)
+    assert len(read_csv(out / "oracle" / "seed0.partial.csv")) == 50
+    assert compare_module.cached_oracle(cfg, 0, out) is None
+    asked.clear()
+    die_at[0] = 0  # never
+    again = compare_module.oracle_one(cfg, 0, out)
+    assert asked == [50, 20]  # only the starts after the saved 50
+    assert not (out / "oracle" / "seed0.partial.csv").exists()
+    fresh = compare_module.oracle_one(cfg, 0, tmp_path / "fresh")
+    assert again["rows"] == fresh["rows"]
+    assert [r["start"] for r in again["rows"]] == list(range(120))
+    assert compare_module.cached_oracle(cfg, 0, out) is not None
 
 
 # --------------------------------------------------------------------------- train / evaluate
