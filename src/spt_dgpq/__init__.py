@@ -30,11 +30,13 @@ from spt_dgpq.envs import (
 )
 from spt_dgpq.learner import (
     SPTDGPQ,
+    CPaceConfig,
     DGPQConfig,
     LipschitzLowerTable,
     LipschitzQTable,
     RBFKernel,
     SparseOnlineGP,
+    SPTCPace,
 )
 from spt_dgpq.rewards import DistanceReward, PhiReward, Reward, SPTReward
 from spt_dgpq.sets import Ball, Box, StateSet
@@ -48,6 +50,7 @@ __all__ = [
     "AircraftPitchEnv",
     "Ball",
     "Box",
+    "CPaceConfig",
     "ConfigError",
     "DCMotorEnv",
     "DGPQConfig",
@@ -64,6 +67,7 @@ __all__ = [
     "ReachAvoidEnv",
     "ReachAvoidTask",
     "Reward",
+    "SPTCPace",
     "SPTReward",
     "SaveFileError",
     "SetUnion",

@@ -1,0 +1,216 @@
+"""The deploy-time safety rule of :class:`~spt_dgpq.learner.cpace.SPTCPace` (compiled).
+
+An action ``b`` at features ``x`` is *shielded out* when, under the learned one-step model
+(the displacement ``y_k - x_k`` of the stored sample ``k`` of the action nearest to the
+current point), it leads into the task's known unsafe set (inflated by the safety margin),
+or when no sequence of ``depth - 1`` further actions avoids it under the same model. The
+search merges states per (unit feature cell, remaining depth) and stops after ``max_nodes``
+expansions; an action never tried near a state and an exhausted budget count as safe
+("unknown is not known unsafe"), so the rule only removes actions the data says lead to a
+collision. The unsafe set is given as arrays of balls ``(c, r)`` and boxes ``(lo, hi)`` in
+raw state units (a ``Union`` flattened); the signed distances are the exact ones of
+:class:`~spt_dgpq.sets.Ball` and :class:`~spt_dgpq.sets.Box`.
+
+Compiled with numba like :mod:`~spt_dgpq.learner._cpace_kernels` (same fallback rule).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from spt_dgpq._checks import FloatArray, IntArray
+from spt_dgpq.learner import _cpace_kernels as _ck
+from spt_dgpq.learner._cpace_kernels import BIG, NUMBA_ENABLED, Int8Array, views
+from spt_dgpq.learner._kernels import njit_kernel
+
+__all__ = ["PYTHON", "shield"]
+
+
+def _unsafe_raw(xr: FloatArray, balls: FloatArray, boxes: FloatArray, margin: float) -> bool:
+    """Whether a raw state is within ``margin`` of the unsafe set (signed distance)."""
+    d = xr.shape[0]
+    best = BIG
+    for m in range(balls.shape[0]):
+        s = 0.0
+        for k in range(d):
+            t = xr[k] - balls[m, k]
+            s += t * t
+        v = np.sqrt(s) - balls[m, d]
+        if v < best:
+            best = v
+    for m in range(boxes.shape[0]):
+        out = 0.0
+        inside = -BIG
+        for k in range(d):
+            g = max(boxes[m, k] - xr[k], xr[k] - boxes[m, d + k])
+            if g > 0:
+                out += g * g
+            if g > inside:
+                inside = g
+        v = np.sqrt(out) if out > 0 else inside
+        if v < best:
+            best = v
+    return bool(best <= margin)
+
+
+def _visit(vkeys: IntArray, vused: Int8Array, x: FloatArray, depth: int, d: int) -> bool:
+    """Insert (unit cell of ``x``, depth) into the visited set; False if it was there."""
+    mask = vused.shape[0] - 1
+    h = np.uint64(14695981039346656037)
+    for k in range(d):
+        c = np.int64(np.floor(x[k]))
+        h = (h ^ np.uint64(c & 0xFFFFFFFFFFFF)) * np.uint64(1099511628211)
+    h = (h ^ np.uint64(depth)) * np.uint64(1099511628211)
+    s = np.int64(h & np.uint64(mask))
+    for _ in range(vused.shape[0]):
+        if vused[s] == 0:
+            vused[s] = 1
+            for k in range(d):
+                vkeys[s, k] = np.int64(np.floor(x[k]))
+            vkeys[s, d] = depth
+            return True
+        same = vkeys[s, d] == depth
+        if same:
+            for k in range(d):
+                if vkeys[s, k] != np.int64(np.floor(x[k])):
+                    same = False
+                    break
+        if same:
+            return False
+        s = (s + 1) & mask
+    return True
+
+
+def _model_step(
+    G: tuple[Any, ...],
+    x: FloatArray,
+    k: int,
+    offset: FloatArray,
+    unit: FloatArray,
+    xr: FloatArray,
+) -> FloatArray:
+    """``x + y_k - x_k`` (features); its raw state goes into ``xr``."""
+    X, Y = G[0], G[1]
+    d = X.shape[1]
+    x1 = np.empty(d)
+    for t in range(d):
+        x1[t] = x[t] + Y[k, t] - X[k, t]
+        xr[t] = x1[t] * unit[t] + offset[t]
+    return x1
+
+
+def _safe_rec(
+    G: tuple[Any, ...],
+    H: tuple[Any, ...],
+    R: float,
+    x: FloatArray,
+    depth: int,
+    A: int,
+    sets: tuple[FloatArray, FloatArray, float],
+    scale: tuple[FloatArray, FloatArray],
+    xr: FloatArray,
+    vkeys: IntArray,
+    vused: Int8Array,
+    budget: IntArray,
+) -> bool:
+    """Whether some action sequence of ``depth`` steps from ``x`` avoids the unsafe set."""
+    if depth == 0:
+        return True
+    budget[0] -= 1
+    if budget[0] < 0:
+        return True
+    d = G[0].shape[1]
+    for b in range(A):
+        k, _ = _ck.nearest(G[0], H, H[3], x, b, R)
+        if k < 0:
+            return True  # an action never tried near here: unknown, not known unsafe
+        x1 = _model_step(G, x, k, scale[0], scale[1], xr)
+        if _unsafe_raw(xr, sets[0], sets[1], sets[2]):
+            continue
+        if not _visit(vkeys, vused, x1, depth - 1, d):
+            continue  # an equivalent state was (or is being) explored
+        if _safe_rec(G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget):
+            return True
+    return False
+
+
+def shield(
+    fb: FloatArray,
+    ib: IntArray,
+    bb: Int8Array,
+    meta: IntArray,
+    par: FloatArray,
+    x: FloatArray,
+    depth: int,
+    balls: FloatArray,
+    boxes: FloatArray,
+    margin: float,
+    offset: FloatArray,
+    unit: FloatArray,
+    out_safe: IntArray,
+    max_nodes: int,
+) -> None:
+    """``out_safe[b] = 1`` unless action ``b`` at features ``x`` is known to be unsafe.
+
+    Args:
+        fb: The learner's float64 buffer (see :mod:`~spt_dgpq.learner._cpace_kernels`).
+        ib: Its int64 buffer.
+        bb: Its int8 buffer.
+        meta: Its dimensions.
+        par: The learner's parameters (``par[7]`` is the neighbour radius).
+        x: Features ``(d,)``.
+        depth: Steps of the look-ahead (``>= 1``).
+        balls: Unsafe balls ``(nb, d + 1)``: centre, radius (raw units).
+        boxes: Unsafe boxes ``(nx, 2 d)``: lower corner, upper corner (raw units).
+        margin: The task's safety margin (raw units).
+        offset: Features to raw states: ``raw = x * unit + offset``.
+        unit: See ``offset``.
+        out_safe: Output ``(A,)``, 1 (allowed) or 0 (shielded out).
+        max_nodes: Expansion budget per action.
+    """
+    G, H = views(fb, ib, bb, meta)
+    A = meta[2]
+    d = G[0].shape[1]
+    R = par[7]
+    xr = np.empty(d)
+    size = 1
+    while size < 4 * max_nodes:
+        size *= 2
+    vkeys = np.empty((size, d + 1), np.int64)
+    vused = np.zeros(size, np.int8)
+    budget = np.empty(1, np.int64)
+    sets = (balls, boxes, margin)
+    scale = (offset, unit)
+    for b in range(A):
+        k, _ = _ck.nearest(G[0], H, H[3], x, b, R)
+        if k < 0:
+            out_safe[b] = 1
+            continue
+        x1 = _model_step(G, x, k, offset, unit, xr)
+        vused[:] = 0
+        budget[0] = max_nodes
+        if _unsafe_raw(xr, balls, boxes, margin):
+            out_safe[b] = 0
+        elif _safe_rec(G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget):
+            out_safe[b] = 1
+        else:
+            out_safe[b] = 0
+
+
+#: The uncompiled functions, by name.
+PYTHON: dict[str, Callable[..., Any]] = {
+    "_unsafe_raw": _unsafe_raw,
+    "_visit": _visit,
+    "_model_step": _model_step,
+    "_safe_rec": _safe_rec,
+    "shield": shield,
+}
+
+if NUMBA_ENABLED:
+    for _name, _fn in PYTHON.items():
+        globals()[_name] = njit_kernel(_fn)
+else:  # pragma: no cover - the numba-free install
+    shield = _ck._quiet(PYTHON["shield"])

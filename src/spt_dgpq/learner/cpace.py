@@ -1,0 +1,669 @@
+"""SPT-CPACE: the optimistic Lipschitz fixed point over all stored transitions.
+
+A sample-based alternative to DGPQ's one-backup-per-visit table, after C-PACE (Pazis & Parr,
+AAAI 2013) with one nearest neighbour, on the paper's SPT reward (Eq. 9, unchanged):
+
+1. **warm-up**: random actions for about ``2 T`` steps (to the next episode end); their
+   transitions set the feature units and the neighbour radius
+   (:func:`~spt_dgpq.learner.cpace_config.derive_settings`), then all of them are stored;
+2. every later step is greedy on the optimistic values ``Q(s, b)`` (ties at random with the
+   learner's generator), stores the transition and restores the fixed point of
+   :mod:`~spt_dgpq.learner._cpace_kernels` by prioritised sweeping (at most
+   ``max_backups_per_step`` backups, the rest stays queued), so that a value learnt at the
+   target reaches every stored state that leads there within a few steps, not one
+   discount factor per visit;
+3. the optimism is bounded by what the task says: a value never exceeds ``gamma^(h - 1)``,
+   ``h`` the fewest steps to the target at the largest per-step change seen (times
+   ``cap_slack``), nor ``gamma^h`` of the state the nearest sample of the action moves to
+   ("directed optimism"): states far from the target lose their optimism in proportion to
+   their distance instead of luring exploration away;
+4. deployment (:meth:`SPTCPace.predict`) is greedy on the pessimistic values (a Lipschitz
+   lower envelope of the same fixed point with ``L_lo``) where one exceeds ``lower_floor``,
+   else on the optimistic values; actions the learned one-step model says lead into the
+   known unsafe set within ``shield_depth`` steps are removed first
+   (:mod:`~spt_dgpq.learner._cpace_shield`).
+
+Values are normalised (rewards divided by ``r_max``: reaching now is worth 1); features are
+``(s - offset) * inv_unit`` of the state part of the observation. One seed makes a run
+bit-identical (all randomness comes from the learner's generator and the env's seeded
+reset). What is kept from the paper and what is lost: ``docs/learner.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import ArrayLike
+
+from spt_dgpq._checks import (
+    FloatArray,
+    IntArray,
+    as_real_array,
+    finite_real,
+    integer,
+    optional_integer,
+)
+from spt_dgpq._errors import ConfigError
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner import _cpace_kernels as K
+from spt_dgpq.learner import _cpace_shield
+from spt_dgpq.learner._envinfo import env_id_of, only_passive_wrappers
+from spt_dgpq.learner.cpace_config import (
+    CPaceConfig,
+    DerivedSettings,
+    derive_settings,
+    unsafe_arrays,
+)
+from spt_dgpq.learner.cpace_state import CPaceStats, Warmup, alloc_buffers
+from spt_dgpq.learner.logger import Logger
+from spt_dgpq.learner.persist import CHECKPOINT_FILE
+from spt_dgpq.rewards import SPTReward
+
+__all__ = ["SPTCPace"]
+
+Callback = Callable[["SPTCPace"], bool | None]
+
+
+class SPTCPace:
+    """The SPT-CPACE learner with a Stable-Baselines3-shaped API.
+
+    ``SPTCPace(env, seed=0).learn(40_000).predict(obs)``; ``save`` / ``load`` /
+    ``save_checkpoint`` / ``load_checkpoint`` as :class:`~spt_dgpq.learner.agent.SPTDGPQ`.
+
+    Args:
+        env: A :class:`~spt_dgpq.envs.ReachAvoidEnv` (possibly wrapped) with the SPT reward,
+            or a registered id.
+        seed: Seeds the learner's generator (warm-up actions, tie-breaking) and the env's
+            first reset.
+        config: A full :class:`CPaceConfig` (keyword arguments override its fields).
+        verbose: 0 silent, 1 prints a line per ``log_interval``.
+        tensorboard_log: Directory for TensorBoard scalars (needs ``tensorboardX``).
+        **kwargs: :class:`CPaceConfig` fields.
+
+    Raises:
+        ConfigError: Not a reach-avoid env with the SPT reward, an invalid setting, or a
+            shield on an unsafe set that is not made of balls and boxes (one line, named).
+    """
+
+    #: Step count at which the current (or checkpointed) :meth:`learn` call ends.
+    target_timesteps: int | None = None
+    #: Checkpoint interval of the current (or checkpointed) :meth:`learn` call.
+    checkpoint_every: int | None = None
+
+    def __init__(
+        self,
+        env: gym.Env[Any, Any] | str,
+        seed: int | None = None,
+        config: CPaceConfig | None = None,
+        verbose: int = 0,
+        tensorboard_log: str | os.PathLike[str] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(env, str):
+            env = gym.make(env)
+        inner = env.unwrapped
+        if not isinstance(inner, ReachAvoidEnv):
+            raise ConfigError(
+                "env: SPT-CPACE needs a spt_dgpq ReachAvoidEnv (its task's sets derive the "
+                f"settings); got {type(inner).__name__}"
+            )
+        if not isinstance(inner.action_space, gym.spaces.Discrete):
+            raise ConfigError(
+                f"env: SPT-CPACE needs a Discrete action space (got {inner.action_space})"
+            )
+        if not isinstance(inner.reward_fn, SPTReward):
+            raise ConfigError(
+                "env: SPT-CPACE needs the SPT reward (reward='spt', Eq. 9); got "
+                f"{type(inner.reward_fn).__name__}"
+            )
+        spec = asdict(config) if config is not None else {}
+        spec.update(kwargs)
+        self.config = CPaceConfig.from_dict(spec)
+        self.env = env
+        self.inner = inner
+        self.env_id, self.env_kwargs = env_id_of(env)
+        self.seed = None if seed is None else integer(seed, "seed", 0)
+        self.verbose = int(verbose)
+        self.tensorboard_log = tensorboard_log
+        self.n_actions = int(inner.action_space.n)  # Discrete, checked above
+        self.obs_dim = int(inner.observation_space.shape[0])  # type: ignore[index]
+        self.dim = int(inner.task.dim)
+        self.gamma = float(inner.reward_fn.gamma)
+        self.reward_scale = float(inner.reward_fn.r_max)
+        unsafe = unsafe_arrays(inner.task.unsafe, self.dim)
+        if unsafe is None and self.config.shield_depth > 0:
+            raise ConfigError(
+                "shield_depth: the deploy shield needs an unsafe set of Ball/Box sets (or "
+                f"Unions of them), got {type(inner.task.unsafe).__name__}; pass shield_depth=0"
+            )
+        self._unsafe = unsafe
+        self.rng = np.random.default_rng(self.seed)
+        self.stats = CPaceStats()
+        self.num_timesteps = 0
+        self.settings: DerivedSettings | None = None
+        self.warmup = Warmup(self.dim)
+        self.n = 0
+        self.capacity = 0
+        self.hash_slots = 0
+        self.umax_seen = np.ones(self.dim)
+        self.buffers: dict[str, np.ndarray] = {}
+        self.par = np.zeros(9)
+        #: The run this agent belongs to (set by the pipeline; saved with it).
+        self.run_id: str | None = None
+        #: The pipeline's experiment record of the run (``None`` outside the pipeline).
+        self.experiment: dict[str, Any] | None = None
+        self._obs: FloatArray | None = None
+        self._cur_q: FloatArray | None = None
+        self._prev_a = -1
+        self._needs_reset = True
+        self._episode_started = False
+        self._step_env: gym.Env[Any, Any] = inner if only_passive_wrappers(env) else env
+        self._last_d = np.full(self.n_actions, K.BIG)
+        self._last_dc = np.full(self.n_actions, K.BIG)
+
+    # ------------------------------------------------------------------ storage
+    def _make_par(self) -> None:
+        st = self.settings
+        assert st is not None
+        cfg = self.config
+        self.par = np.array(
+            [
+                self.gamma,
+                st.L,
+                st.L_lo,
+                cfg.collision_value,
+                cfg.tol,
+                1.0 if cfg.model_cap else 0.0,
+                st.L * cfg.collision_cone,
+                st.R,
+                1.0 if cfg.deploy == "sample" else 0.0,
+            ]
+        )
+
+    def _alloc(self, capacity: int, slots: int) -> None:
+        """(Re)allocate for ``capacity`` samples and ``slots`` hash slots, keeping the state."""
+        st = self.settings
+        assert st is not None
+        self.buffers, self.capacity, self.hash_slots = alloc_buffers(
+            self.buffers, self.n, capacity, slots, self.n_actions, st, self.par
+        )
+
+    @property
+    def _fb(self) -> tuple[FloatArray, IntArray, np.ndarray, IntArray]:
+        b = self.buffers
+        return b["fb"], b["ib"], b["bb"], b["meta"]
+
+    def features(self, obs: ArrayLike) -> FloatArray:
+        """Features ``(..., d)`` of observations ``(..., obs_dim)`` (after the warm-up)."""
+        st = self.settings
+        if st is None:
+            raise ConfigError("features: not available before the warm-up has ended; call learn")
+        arr = np.asarray(obs, dtype=np.float64)[..., : self.dim]
+        out: FloatArray = (arr - st.offset) * st.inv_unit
+        return out
+
+    def values(self, obs: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """``(optimistic Q, pessimistic Q)`` of every action at one observation, ``(A,)``.
+
+        Before the warm-up has ended: 1 (optimistic) and ``NEG`` (unknown) for every action.
+        """
+        A = self.n_actions
+        if self.settings is None or self.n == 0:
+            self._last_d = np.full(A, K.BIG)
+            self._last_dc = np.full(A, K.BIG)
+            return np.ones(A), np.full(A, K.NEG)
+        x = self.features(obs)
+        oq, ol, od, odc = np.empty(A), np.empty(A), np.empty(A), np.empty(A)
+        K.step_query(*self._fb, self.par, x, oq, ol, od, odc)
+        self._last_d = od
+        self._last_dc = odc
+        return oq, ol
+
+    # ------------------------------------------------------------------ deploy
+    def _shield(self, observation: FloatArray) -> IntArray:
+        st = self.settings
+        assert st is not None and self._unsafe is not None
+        ok = np.zeros(self.n_actions, np.int64)
+        _cpace_shield.shield(
+            *self._fb,
+            self.par,
+            self.features(observation),
+            int(self.config.shield_depth),
+            self._unsafe[0],
+            self._unsafe[1],
+            float(self.inner.task.safety_margin),
+            st.offset,
+            st.unit,
+            ok,
+            int(self.config.shield_nodes),
+        )
+        return ok
+
+    def policy_values(self, observation: ArrayLike) -> FloatArray:
+        """The values :meth:`predict` is greedy on at one observation ``(A,)``.
+
+        Shielded-out and (with ``safety_radius``) collision-adjacent actions get ``NEG``; the
+        pessimistic values decide where their best exceeds ``lower_floor`` (deploy
+        ``"lower"``/``"sample"``), else the optimistic ones.
+        """
+        obs = np.asarray(observation, dtype=np.float64)
+        oq, ol = self.values(obs)
+        cfg = self.config
+        if cfg.shield_depth > 0 and self.n:
+            ok = self._shield(obs)
+            if ok.any():
+                ol = np.where(ok, ol, K.NEG)
+                oq = np.where(ok, oq, K.NEG)
+        if cfg.safety_radius > 0 and self.n:
+            if cfg.safety_rule == "relative":
+                bad = self._last_dc <= self._last_d + cfg.safety_radius
+            else:
+                bad = self._last_dc <= cfg.safety_radius
+            if bad.all():
+                bad = self._last_dc < self._last_dc.max()  # keep the farthest from collisions
+            ol = np.where(bad, K.NEG, ol)
+            oq = np.where(bad, K.NEG, oq)
+        if cfg.deploy in ("lower", "sample") and ol.max() > cfg.lower_floor:
+            return ol
+        return oq
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[IntArray, None]:
+        """Greedy action(s) on :meth:`policy_values` (SB3's signature).
+
+        Args:
+            observation: ``(obs_dim,)`` or a batch ``(n, obs_dim)``.
+            state: Ignored (no recurrent state).
+            episode_start: Ignored.
+            deterministic: Ties go to the lowest action index; otherwise they are broken at
+                random with the learner's generator.
+
+        Returns:
+            ``(actions, None)``: a 0-d array for one observation, ``(n,)`` for a batch.
+
+        Raises:
+            ConfigError: Wrong shape or non-finite observation.
+        """
+        obs = as_real_array(observation, "observation")
+        if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
+            raise ConfigError(
+                f"observation: expected shape ({self.obs_dim},) or (n, {self.obs_dim}), "
+                f"got {obs.shape}"
+            )
+        if not np.all(np.isfinite(obs)):
+            raise ConfigError("observation: contains NaN or inf")
+        rows = obs[None, :] if obs.ndim == 1 else obs
+        acts = np.empty(rows.shape[0], dtype=np.int64)
+        for i, row in enumerate(rows):
+            v = self.policy_values(row)
+            ties = np.flatnonzero(v >= v.max())
+            pick = 0 if deterministic or ties.shape[0] == 1 else int(self.rng.integers(len(ties)))
+            acts[i] = ties[pick]
+        return (np.array(acts[0], dtype=np.int64) if obs.ndim == 1 else acts), None
+
+    # ------------------------------------------------------------------ learning
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: Callback | None = None,
+        progress_bar: bool = False,
+        log_dir: str | os.PathLike[str] | None = None,
+        log_interval: int = 1000,
+        reset_num_timesteps: bool = True,
+        checkpoint_every: int | None = None,
+        checkpoint_path: str | os.PathLike[str] | None = None,
+    ) -> SPTCPace:
+        """Train for ``total_timesteps`` environment steps (the arguments of SPTDGPQ.learn).
+
+        Checkpoints are taken at episode boundaries, once ``checkpoint_every`` steps have
+        passed since the last one; :meth:`load_checkpoint` followed by
+        ``learn(agent.target_timesteps - agent.num_timesteps, reset_num_timesteps=False)``
+        continues exactly as the uninterrupted run would have. Calling ``learn`` again on the
+        same object continues where it stopped (also mid-episode), exactly.
+
+        Args:
+            total_timesteps: Number of environment steps.
+            callback: Called as ``callback(agent)`` after every step; ``False`` stops training.
+            progress_bar: Show a tqdm progress bar.
+            log_dir: Write ``progress.csv`` here (a row every ``log_interval`` steps and a
+                final row); appended to with ``reset_num_timesteps=False``.
+            log_interval: Steps between log rows.
+            reset_num_timesteps: Start the step counter at 0 (``False`` continues it).
+            checkpoint_every: Take a checkpoint at the first episode end after this many steps.
+            checkpoint_path: The checkpoint file; default ``log_dir/checkpoint.zip``.
+
+        Returns:
+            ``self``.
+
+        Raises:
+            ConfigError: Invalid arguments (named).
+        """
+        total = integer(total_timesteps, "total_timesteps", 0)
+        log_every = integer(log_interval, "log_interval", 1)
+        every = optional_integer(checkpoint_every, "checkpoint_every", 1)
+        ckpt: Path | None = None
+        if every is not None:
+            if checkpoint_path is None and log_dir is None:
+                raise ConfigError(
+                    "checkpoint_path: needed with checkpoint_every (or pass log_dir to use "
+                    "log_dir/checkpoint.zip)"
+                )
+            ckpt = Path(checkpoint_path or Path(log_dir or ".") / CHECKPOINT_FILE)
+        elif checkpoint_path is not None:
+            raise ConfigError("checkpoint_path: given without checkpoint_every; pass both")
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+        self.target_timesteps = self.num_timesteps + total
+        self.checkpoint_every = every
+        logger = Logger(log_dir, self.tensorboard_log, self.verbose, append=not reset_num_timesteps)
+        bar = None
+        if progress_bar:
+            from tqdm.auto import tqdm  # imported on demand: it is slow to import
+
+            bar = tqdm(total=total, unit="step", desc="SPT-CPACE")
+        try:
+            self._run(total, callback, logger, bar, log_every, ckpt, every)
+        finally:
+            if bar is not None:
+                bar.close()
+            logger.close()
+        return self
+
+    def _reset_env(self) -> FloatArray:
+        if not self._episode_started and self.seed is not None:
+            obs, _ = self._step_env.reset(seed=self.seed)
+        else:
+            obs, _ = self._step_env.reset()
+        self._episode_started = True
+        self._cur_q = None
+        self._prev_a = -1
+        return np.asarray(obs, dtype=np.float64)
+
+    def _act(self, obs: FloatArray) -> int:
+        """The training action (one generator draw per step, warm-up or not)."""
+        u = self.rng.random()
+        if self.settings is None:
+            cfg = self.config
+            if self._prev_a < 0 or u < cfg.warmup_switch:
+                return int(self.rng.integers(self.n_actions))
+            return self._prev_a
+        if self._cur_q is None:
+            self._cur_q, _ = self.values(obs)
+        return int(K.argmax_tie(self._cur_q, u))
+
+    def _store(self, obs: FloatArray, a: int, r: float, obs2: FloatArray, dn: int) -> None:
+        """Add one transition (after the warm-up) and sweep; sets the next step's values."""
+        st = self.settings
+        assert st is not None
+        if self.n >= self.capacity:
+            self._alloc(2 * self.capacity, self.hash_slots)
+        if 2 * (int(self.buffers["hcount"][0]) + 2) > self.hash_slots:
+            self._alloc(self.capacity, 4 * self.hash_slots)
+        cq = np.empty(self.n_actions)
+        d = self.dim
+        self.stats.backups += int(
+            K.step_add_raw(
+                *self._fb,
+                self.par,
+                self.n,
+                obs,
+                a,
+                r,
+                obs2,
+                dn,
+                self.config.max_backups_per_step,
+                cq,
+                st.offset,
+                st.inv_unit,
+                self.umax_seen,
+                np.empty(d),
+                np.empty(d),
+            )
+        )
+        self.n += 1
+        self._cur_q = cq if dn == 0 else None
+
+    def _run(
+        self,
+        total: int,
+        callback: Callback | None,
+        logger: Logger,
+        bar: Any,
+        log_interval: int,
+        ckpt: Path | None,
+        every: int | None,
+    ) -> None:
+        env = self._step_env
+        stats = self.stats
+        start = time.perf_counter()
+        wall0 = stats.wall_time
+        next_ckpt = None if every is None else self.num_timesteps + every
+        if self._needs_reset or self._obs is None:
+            self._obs = self._reset_env()
+            self._needs_reset = False
+        obs = self._obs
+        r_scale = 1.0 / self.reward_scale
+        done_steps = 0
+        while done_steps < total:
+            a = self._act(obs)
+            obs2_raw, reward, term, trunc, info = env.step(a)
+            obs2 = np.asarray(obs2_raw, dtype=np.float64)
+            dn = 0
+            if term:
+                reason = info["termination_reason"]
+                dn = 1 if reason == "target" else (2 if reason == "unsafe" else 3)
+            self._cur_q = None
+            self._prev_a = a
+            if self.settings is None:
+                self.warmup.add(obs[: self.dim], a, float(reward) * r_scale, obs2[: self.dim], dn)
+                if self.warmup.size >= self._warmup_steps() and (term or trunc):
+                    self._finish_warmup()
+            else:
+                self._store(obs, a, float(reward) * r_scale, obs2, dn)
+            done_steps += 1
+            self.num_timesteps += 1
+            stats.timesteps += 1
+            if term or trunc:
+                self._end_episode(info, dn)
+                if next_ckpt is not None and ckpt is not None and self.num_timesteps >= next_ckpt:
+                    stats.wall_time = wall0 + time.perf_counter() - start
+                    self._obs = None
+                    self.save_checkpoint(ckpt)
+                    next_ckpt = self.num_timesteps + (every or 0)
+                obs2 = self._reset_env()
+            obs = obs2
+            self._obs = obs
+            if bar is not None and done_steps % 500 == 0:
+                bar.update(500)
+            if self.num_timesteps % log_interval == 0 or done_steps == total:
+                stats.wall_time = wall0 + time.perf_counter() - start
+                logger.write(stats.as_row(self))
+            if callback is not None and callback(self) is False:
+                break
+        stats.wall_time = wall0 + time.perf_counter() - start
+        if bar is not None:
+            bar.update(done_steps % 500)
+
+    def _warmup_steps(self) -> int:
+        w = self.config.warmup_steps
+        return int(w) if w is not None else 2 * int(self.inner.task.horizon)
+
+    def _end_episode(self, info: dict[str, Any], dn: int) -> None:
+        """Episode-end bookkeeping: counters, the caps if larger steps were seen, the drain."""
+        stats = self.stats
+        stats.record_episode(info, dn)
+        if self.settings is None:
+            return
+        cap_slack = self.config.cap_slack
+        umax = self.buffers["umax"]
+        if np.any(self.umax_seen > umax):
+            umax[:] = cap_slack * self.umax_seen
+            stats.cap_refreshes += 1
+            stats.refresh_queued += int(K.step_refresh(*self._fb, self.par, self.n))
+        if self.config.episode_backups > 0:
+            stats.backups += int(K.step_drain(*self._fb, self.par, self.config.episode_backups))
+
+    def _finish_warmup(self) -> None:
+        """Derive the settings from the warm-up and store its transitions."""
+        w = self.warmup
+        S, a, r, S2, dn = w.arrays()
+        st = derive_settings(self.inner.task, S, S2, self.gamma, self.config)
+        self.settings = st
+        self.umax_seen = np.ones(self.dim)
+        for k in range(S.shape[0]):
+            if dn[k] in (0, 1):
+                step = np.abs((S2[k] - st.offset) * st.inv_unit - (S[k] - st.offset) * st.inv_unit)
+                np.maximum(self.umax_seen, step, out=self.umax_seen)
+        self._make_par()
+        need = max(int(self.target_timesteps or 0) - self.num_timesteps + w.size + 1, w.size + 1)
+        self._alloc(need, 1024)
+        self.buffers["umax"][:] = self.config.cap_slack * self.umax_seen
+        cq = np.empty(self.n_actions)
+        for k in range(S.shape[0]):
+            if self.n >= self.capacity:
+                self._alloc(2 * self.capacity, self.hash_slots)
+            if 2 * (int(self.buffers["hcount"][0]) + 2) > self.hash_slots:
+                self._alloc(self.capacity, 4 * self.hash_slots)
+            x = (S[k] - st.offset) * st.inv_unit
+            y = (S2[k] - st.offset) * st.inv_unit
+            self.stats.backups += int(
+                K.step_add(
+                    *self._fb,
+                    self.par,
+                    self.n,
+                    x,
+                    int(a[k]),
+                    float(r[k]),
+                    y,
+                    int(dn[k]),
+                    self.config.max_backups_per_step,
+                    cq,
+                )
+            )
+            self.n += 1
+        self.warmup = Warmup(self.dim)
+
+    def solve(self, tol: float = 1e-12) -> int:
+        """Sweep the stored samples to their fixed point within ``tol`` (normalised value).
+
+        Training keeps the fixed point only approximately (``tol`` and the per-step backup
+        budget of the config); this re-queues every sample and backs up until no value moves
+        by more than ``tol``, so that afterwards every value is within ``tol / (1 - gamma)``
+        of the exact fixed point on the stored samples. Deterministic; the next
+        :meth:`learn` continues from the solved values.
+
+        Returns:
+            The number of backups done.
+        """
+        tol = finite_real(tol, "tol")
+        if tol < 0:
+            raise ConfigError(f"tol: must be >= 0 (got {tol})")
+        if self.settings is None:
+            return 0
+        par = self.par.copy()
+        par[4] = tol
+        K.step_requeue_all(*self._fb, self.n)
+        chunk = 10_000_000
+        work = chunk
+        total = 0
+        while work == chunk:
+            work = int(K.step_drain(*self._fb, par, chunk))
+            total += work
+        self.stats.backups += total
+        return total
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Save to a zip of ``metadata.json`` + ``arrays.npz`` (no pickle), atomically.
+
+        What would be written is loaded back first; nothing is written if that fails.
+
+        Args:
+            path: Target file; ``.zip`` is appended if missing.
+
+        Returns:
+            The written path.
+
+        Raises:
+            ConfigError: ``path`` is a directory or cannot be written.
+            SaveFileError: The state would not load back (nothing written).
+        """
+        from spt_dgpq.learner import cpace_persist  # a real cycle: it builds SPTCPace objects
+
+        return cpace_persist.save_cpace(self, path)
+
+    def save_checkpoint(self, path: str | os.PathLike[str]) -> Path:
+        """Write a resumable checkpoint at an episode boundary (also a valid model file)."""
+        from spt_dgpq.learner import cpace_persist  # a real cycle: it builds SPTCPace objects
+
+        return cpace_persist.save_cpace_checkpoint(self, path, self._episode_started)
+
+    @classmethod
+    def load(
+        cls,
+        path: str | os.PathLike[str],
+        env: gym.Env[Any, Any] | None = None,
+        *,
+        allow_other_env: bool = False,
+    ) -> SPTCPace:
+        """Load a saved agent (``env=None`` re-makes its registered env; nothing is imported).
+
+        Raises:
+            SaveFileError: Missing, corrupt, foreign, newer-format or SPT-DGPQ file, an
+                unregistered saved env id (without ``env``), or another env (without
+                ``allow_other_env``).
+        """
+        from spt_dgpq.learner import cpace_persist  # a real cycle: it builds SPTCPace objects
+
+        return cpace_persist.load_cpace(cls, path, env, allow_other_env)
+
+    @classmethod
+    def load_checkpoint(
+        cls, path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None
+    ) -> SPTCPace:
+        """Load a checkpoint; continue with ``learn(target - num_timesteps, False, ...)``.
+
+        Raises:
+            SaveFileError: As :meth:`load`, or a plain model file (no checkpoint state).
+        """
+        from spt_dgpq.learner import cpace_persist  # a real cycle: it builds SPTCPace objects
+
+        agent, resume = cpace_persist.load_cpace_checkpoint(cls, path, env)
+        agent.inner.np_random = resume.env_rng
+        agent.target_timesteps = resume.target_timesteps
+        agent.checkpoint_every = resume.checkpoint_every
+        agent._episode_started = resume.episode_started
+        return agent
+
+    # ------------------------------------------------------------------ info
+    def resolved_settings(self) -> dict[str, Any]:
+        """The derived settings (``None`` before the warm-up ends), JSON-friendly."""
+        return {
+            "gamma": self.gamma,
+            "reward_scale": self.reward_scale,
+            "n_actions": self.n_actions,
+            "obs_dim": self.obs_dim,
+            "derived": None if self.settings is None else self.settings.to_dict(),
+        }
+
+    def get_stats(self) -> dict[str, float | int]:
+        """Current training statistics (the same keys as ``progress.csv``)."""
+        return self.stats.as_row(self)
+
+    def __repr__(self) -> str:
+        return (
+            f"SPTCPace(env={self.env_id or type(self.inner).__name__}, samples={self.n}, "
+            f"steps={self.num_timesteps})"
+        )

@@ -1,0 +1,307 @@
+"""The state of :class:`~spt_dgpq.learner.cpace.SPTCPace`: counters, warm-up, sample buffers.
+
+:func:`alloc_buffers` (re)allocates the flat buffers of
+:mod:`~spt_dgpq.learner._cpace_kernels` from a *compact state* (:func:`compact_state`: the
+per-sample arrays cut to the ``n`` stored samples, the sweep queue in order, the caps'
+per-step bound), which is also what a saved file holds; the hash grid is always rebuilt from
+the samples (in insertion order, so its lists are the same as when the samples were added
+one by one). :func:`check_compact` validates a compact state read from a file (shapes,
+finiteness, index ranges, the reverse-edge lists), so a tampered file can never make a
+compiled kernel index out of bounds or loop forever.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from spt_dgpq._checks import FloatArray, IntArray
+from spt_dgpq.learner import _cpace_kernels as K
+from spt_dgpq.learner.cpace_config import DerivedSettings
+
+if TYPE_CHECKING:  # the agent imports this module; only the type is needed here
+    from spt_dgpq.learner.cpace import SPTCPace
+
+__all__ = [
+    "COMPACT_KEYS",
+    "CPaceStats",
+    "Warmup",
+    "alloc_buffers",
+    "check_compact",
+    "compact_state",
+]
+
+_NAMES_G = ("X", "Y", "act", "rew", "done", "cap", "q", "ql", "nn", "dd", "head", "enext",
+            "eprev", "queue", "inq", "qstate", "tlo", "thi", "umax", "buf", "ncd", "coll",
+            "ncoll")  # fmt: skip
+_NAMES_H = ("hkeys", "hused", "hfirst", "nextX", "nextY", "offs", "key", "hcount")
+#: Per-sample arrays of the compact state (first axis = the ``n`` samples).
+_PER_SAMPLE = ("X", "Y", "act", "rew", "done", "cap", "q", "ql", "nn", "dd", "head", "ncd")
+#: Every array of a compact state.
+COMPACT_KEYS = (*_PER_SAMPLE, "enext", "eprev", "coll", "queue_items", "umax")
+
+
+@dataclass
+class CPaceStats:
+    """Counters of a training run (cumulative)."""
+
+    timesteps: int = 0
+    episodes: int = 0
+    successes: int = 0
+    collisions: int = 0
+    non_finite: int = 0
+    out_of_bounds: int = 0
+    backups: int = 0
+    cap_refreshes: int = 0
+    refresh_queued: int = 0
+    wall_time: float = 0.0
+    recent_reach_times: list[int] = field(default_factory=list)
+
+    def record_episode(self, info: dict[str, Any], dn: int) -> None:
+        """Count one finished episode (``dn``: 1 target, 2 collision, 3 other end, 0 none)."""
+        self.episodes += 1
+        reason = info.get("termination_reason")
+        self.collisions += int(dn == 2)
+        self.non_finite += int(reason == "non_finite")
+        self.out_of_bounds += int(reason == "out_of_bounds")
+        if info.get("is_success"):
+            self.successes += 1
+            self.recent_reach_times.append(int(info.get("reach_time") or 0))
+        else:
+            self.recent_reach_times.append(-1)
+        if len(self.recent_reach_times) > 1000:
+            del self.recent_reach_times[:-100]
+
+    def as_row(self, agent: SPTCPace) -> dict[str, float | int]:
+        """A flat record for CSV / TensorBoard logging."""
+        window = self.recent_reach_times[-100:]
+        return {
+            "time/timesteps": self.timesteps,
+            "time/episodes": self.episodes,
+            "time/wall_s": round(self.wall_time, 4),
+            "time/steps_per_s": round(self.timesteps / self.wall_time, 1)
+            if self.wall_time
+            else 0.0,
+            "rollout/success_rate_100": (
+                round(float(np.mean([t >= 0 for t in window])), 4) if window else 0.0
+            ),
+            "train/samples": agent.n,
+            "train/backups": self.backups,
+            "train/cap_refreshes": self.cap_refreshes,
+            "safety/collisions": self.collisions,
+            "safety/non_finite": self.non_finite,
+            "safety/out_of_bounds": self.out_of_bounds,
+            "rollout/successes": self.successes,
+        }
+
+
+class Warmup:
+    """The warm-up transitions (state units), kept until the settings are derived.
+
+    Args:
+        dim: State dimension ``d``.
+    """
+
+    def __init__(self, dim: int) -> None:
+        self.dim = dim
+        self._rows: list[tuple[FloatArray, int, float, FloatArray, int]] = []
+
+    @property
+    def size(self) -> int:
+        """Transitions stored."""
+        return len(self._rows)
+
+    def add(self, s: FloatArray, a: int, r: float, s2: FloatArray, dn: int) -> None:
+        """Store one transition (``s, s2``: ``(d,)`` states; ``r``: normalised reward)."""
+        self._rows.append((np.array(s, np.float64), int(a), float(r), np.array(s2, np.float64), dn))
+
+    def arrays(self) -> tuple[FloatArray, IntArray, FloatArray, FloatArray, IntArray]:
+        """``(S (n, d), actions (n,), rewards (n,), S2 (n, d), done codes (n,))``."""
+        d = self.dim
+        rows = self._rows
+        S = np.array([w[0] for w in rows], np.float64).reshape(-1, d)
+        a = np.array([w[1] for w in rows], np.int64)
+        r = np.array([w[2] for w in rows], np.float64)
+        S2 = np.array([w[3] for w in rows], np.float64).reshape(-1, d)
+        dn = np.array([w[4] for w in rows], np.int64)
+        return S, a, r, S2, dn
+
+    @classmethod
+    def from_arrays(
+        cls, dim: int, S: FloatArray, a: IntArray, r: FloatArray, S2: FloatArray, dn: IntArray
+    ) -> Warmup:
+        """Inverse of :meth:`arrays`."""
+        w = cls(dim)
+        for k in range(S.shape[0]):
+            w.add(S[k], int(a[k]), float(r[k]), S2[k], int(dn[k]))
+        return w
+
+
+def _pow2(n: int) -> int:
+    return 1 << int(np.ceil(np.log2(max(n, 16))))
+
+
+def compact_state(buffers: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+    """The compact state of the first ``n`` samples (copies)."""
+    A = int(buffers["meta"][2])
+    out = {k: buffers[k][:n].copy() for k in _PER_SAMPLE}
+    out["enext"] = buffers["enext"][: n * A].copy()
+    out["eprev"] = buffers["eprev"][: n * A].copy()
+    out["coll"] = buffers["coll"][: int(buffers["ncoll"][0])].copy()
+    qs, queue = buffers["qstate"], buffers["queue"]
+    C = queue.shape[0]
+    out["queue_items"] = np.array(
+        [int(queue[(int(qs[0]) + t) % C]) for t in range(int(qs[2]))], np.int64
+    )
+    out["umax"] = buffers["umax"].copy()
+    return out
+
+
+def _grid_cells(state: dict[str, np.ndarray], R: float, A: int) -> int:
+    """Distinct hash keys the samples of ``state`` occupy."""
+    keys = [np.column_stack([np.floor(state["X"] * (1.0 / R)), state["act"]])]
+    boot = state["done"] == 0
+    keys.append(np.column_stack([np.floor(state["Y"][boot] * (1.0 / R)), np.full(boot.sum(), A)]))
+    allk = np.concatenate(keys)
+    return int(np.unique(allk, axis=0).shape[0]) if allk.shape[0] else 0
+
+
+def alloc_buffers(
+    state: dict[str, np.ndarray] | None,
+    n: int,
+    capacity: int,
+    slots: int,
+    A: int,
+    st: DerivedSettings,
+    par: FloatArray,
+) -> tuple[dict[str, np.ndarray], int, int]:
+    """Fresh buffers for ``capacity`` samples holding ``state`` (compact or full buffers).
+
+    Args:
+        state: A compact state (or the current buffers, which are compacted first), ``None``
+            or empty for none.
+        n: Samples in ``state``.
+        capacity: Samples the new buffers hold (``>= n + 1``).
+        slots: Hash slots wanted (rounded up to a power of two, enlarged if the samples need
+            more).
+        A: Number of actions.
+        st: The derived settings (target boxes, neighbour radius).
+        par: The kernels' parameter vector.
+
+    Returns:
+        ``(buffers, capacity, slots)``: the named views (plus ``fb``, ``ib``, ``bb``,
+        ``meta``).
+    """
+    if state and "fb" in state:
+        state = compact_state(state, n)
+    d = st.offset.shape[0]
+    M = st.tlo.shape[0]
+    NO = 3**d
+    C = max(int(capacity), n + 1)
+    S = _pow2(slots)
+    if state:
+        S = max(S, _pow2(4 * (_grid_cells(state, st.R, A) + 2)))
+    nf, ni, nb = K.layout(C, d, A, M, S, NO)
+    fb, ib, bb = np.zeros(nf), np.zeros(ni, np.int64), np.zeros(nb, np.int8)
+    meta = np.array([C, d, A, M, S, NO], np.int64)
+    G, H = K.views_py(fb, ib, bb, meta)
+    new: dict[str, np.ndarray] = dict(zip(_NAMES_G + _NAMES_H, G + H, strict=True))
+    for k in ("nn", "head", "enext", "eprev", "hfirst", "nextX", "nextY", "coll"):
+        new[k][:] = -1
+    new["dd"][:] = K.BIG
+    new["ncd"][:] = K.BIG
+    if state:
+        for k in _PER_SAMPLE:
+            new[k][:n] = state[k]
+        new["enext"][: n * A] = state["enext"]
+        new["eprev"][: n * A] = state["eprev"]
+        nc = state["coll"].shape[0]
+        new["coll"][:nc] = state["coll"]
+        new["ncoll"][0] = nc
+        items = state["queue_items"]
+        new["queue"][: items.shape[0]] = items
+        new["inq"][items] = 1
+        new["qstate"][:] = [0, items.shape[0] % C, items.shape[0]]
+        new["umax"][:] = state["umax"]
+    new["tlo"][:] = st.tlo
+    new["thi"][:] = st.thi
+    new["offs"][:] = np.array(np.meshgrid(*([[-1, 0, 1]] * d), indexing="ij")).reshape(d, -1).T
+    new.update(fb=fb, ib=ib, bb=bb, meta=meta)
+    K.step_rebuild_grid(fb, ib, bb, meta, par, n)
+    return new, C, S
+
+
+def _check_edges(state: dict[str, np.ndarray], n: int, A: int) -> str | None:
+    """The reverse-edge lists are consistent with ``nn`` (``None``) or what is wrong."""
+    nn = state["nn"].reshape(-1)
+    enext, eprev, head = state["enext"], state["eprev"], state["head"]
+    E = n * A
+    for name, arr, hi in (
+        ("nn", nn, n),
+        ("enext", enext, E),
+        ("eprev", eprev, E),
+        ("head", head, E),
+    ):
+        if arr.shape[0] and (arr.min() < -1 or arr.max() >= hi):
+            return f"{name} out of range"
+    linked = nn >= 0
+    if np.any(enext[~linked] != -1) or np.any(eprev[~linked] != -1):
+        return "an unlinked edge has list pointers"
+    nx = enext[linked]
+    e_ids = np.flatnonzero(linked)
+    has_next = nx >= 0
+    if np.any(nn[nx[has_next]] != nn[e_ids[has_next]]) or np.any(
+        eprev[nx[has_next]] != e_ids[has_next]
+    ):
+        return "enext/eprev disagree"
+    heads = head >= 0
+    if np.any(nn[head[heads]] != np.flatnonzero(heads)) or np.any(eprev[head[heads]] != -1):
+        return "head disagrees with nn"
+    first = e_ids[eprev[linked] == -1]
+    if not np.array_equal(np.sort(head[nn[first]]), np.sort(first)):
+        return "a list start is not its sample's head"
+    return None
+
+
+def check_compact(state: dict[str, np.ndarray], n: int, A: int, d: int) -> str | None:
+    """Validate a compact state read from a file: ``None`` if sound, else what is wrong."""
+    shapes: dict[str, tuple[int, ...]] = {
+        "X": (n, d), "Y": (n, d), "act": (n,), "rew": (n,), "done": (n,), "cap": (n,),
+        "q": (n,), "ql": (n,), "nn": (n, A), "dd": (n, A), "head": (n,), "ncd": (n, A),
+        "enext": (n * A,), "eprev": (n * A,), "umax": (d,),
+    }  # fmt: skip
+    for k in COMPACT_KEYS:
+        if k not in state:
+            return f"{k} missing"
+    for k, shape in shapes.items():
+        if state[k].shape != shape:
+            return f"{k} has shape {state[k].shape}, expected {shape}"
+    for k in ("X", "Y", "rew", "cap", "q", "ql", "umax"):
+        if state[k].dtype.kind != "f" or not np.all(np.isfinite(state[k])):
+            return f"{k} is not finite"
+    if np.any(state["umax"] <= 0):
+        return "umax must be > 0"
+    for k in ("act", "done", "nn", "head", "enext", "eprev", "coll", "queue_items"):
+        if state[k].dtype.kind not in "iu":
+            return f"{k} is not an integer array"
+    if n and (state["act"].min() < 0 or state["act"].max() >= A):
+        return "act out of range"
+    if not np.all(np.isin(state["done"], (0, 1, 2, 3))):
+        return "done codes must be 0-3"
+    why = _check_index_sets(state, n)
+    return why if why is not None else _check_edges(state, n, A)
+
+
+def _check_index_sets(state: dict[str, np.ndarray], n: int) -> str | None:
+    """``coll`` and ``queue_items`` hold distinct sample indices (collisions for ``coll``)."""
+    for k in ("coll", "queue_items"):
+        arr = state[k]
+        if arr.ndim != 1 or (arr.shape[0] and (arr.min() < 0 or arr.max() >= n)):
+            return f"{k} out of range"
+        if np.unique(arr).shape[0] != arr.shape[0]:
+            return f"{k} has repeats"
+    if np.any(state["done"][state["coll"]] != 2):
+        return "coll names a sample that is not a collision"
+    return None

@@ -1,0 +1,427 @@
+"""SPT-CPACE (:mod:`spt_dgpq.learner.cpace`): determinism, save/load, checkpoints, exactness.
+
+The exactness tests recompute the learner's fixed point by brute force in plain numpy on the
+same stored samples (all-pairs nearest neighbours, Jacobi value iteration to convergence)
+and compare it with the learner's incrementally maintained table; the compiled kernels are
+compared bit for bit with their uncompiled Python versions.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
+from spt_dgpq._errors import SaveFileError
+from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
+from spt_dgpq.learner import _cpace_kernels as K
+from spt_dgpq.learner import _cpace_shield
+from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.learner.cpace_config import CPaceConfig
+from spt_dgpq.learner.cpace_state import compact_state
+from spt_dgpq.sets import Ball, Box, Union
+from spt_dgpq.tasks import ReachAvoidTask
+
+MOTOR = "spt_dgpq/DCMotor-v0"
+
+
+def point_env(horizon: int = 30) -> ReachAvoidEnv:
+    """A 2-D damped point (4 accelerations), a Union obstacle between start and target.
+
+    The damping keeps a state from being revisited exactly (so nearest neighbours have no
+    exact distance ties, which the brute-force check would break differently).
+    """
+    task = ReachAvoidTask(
+        initial_set=Box([-1.0, -0.5], [-0.8, 0.5]),
+        target=Box([0.8, -0.3], [1.0, 0.3]),
+        unsafe=Union([Ball([0.0, 0.35], 0.2), Box([-0.1, -0.6], [0.1, -0.2])]),
+        horizon=horizon,
+    )
+    system = LinearSystem(np.diag([-0.3, -0.2]), np.eye(2), 0.1)
+    return ReachAvoidEnv(system, task, [[1, 0], [0, 1], [-1, 0], [0, -1]])
+
+
+def state_of(agent: SPTCPace) -> dict[str, Any]:
+    """Every piece of learner state, comparable with ``==`` / array equality."""
+    out: dict[str, Any] = {
+        "n": agent.n,
+        "num_timesteps": agent.num_timesteps,
+        "rng": agent.rng.bit_generator.state,
+        "stats": {k: v for k, v in vars(agent.stats).items() if k != "wall_time"},
+        "umax_seen": agent.umax_seen.tolist(),
+        "settings": None if agent.settings is None else agent.settings.to_dict(),
+    }
+    if agent.settings is not None:
+        out.update({f"s/{k}": v for k, v in compact_state(agent.buffers, agent.n).items()})
+    else:
+        out.update({f"w/{i}": v for i, v in enumerate(agent.warmup.arrays())})
+    return out
+
+
+def assert_same(a: SPTCPace, b: SPTCPace) -> None:
+    sa, sb = state_of(a), state_of(b)
+    assert set(sa) == set(sb)
+    for key, va in sa.items():
+        if isinstance(va, np.ndarray):
+            assert va.dtype == sb[key].dtype, key
+            np.testing.assert_array_equal(va, sb[key], err_msg=key)
+        else:
+            assert va == sb[key], key
+
+
+def probe_obs(agent: SPTCPace, n: int = 40, seed: int = 0) -> np.ndarray:
+    task = agent.inner.task
+    lo, hi = task.initial_set.bounding_box()
+    lo_t, hi_t = task.target.bounding_box()
+    lo, hi = np.minimum(lo, lo_t), np.maximum(hi, hi_t)
+    s = np.random.default_rng(seed).uniform(lo, hi, size=(n, task.dim))
+    extra = agent.obs_dim - task.dim
+    return np.hstack([s, np.zeros((n, extra))]).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def motor_agent() -> SPTCPace:
+    return SPTCPace(gym.make(MOTOR), seed=3).learn(2500)
+
+
+# --------------------------------------------------------------------------- config
+
+
+def test_defaults_are_the_c1_configuration() -> None:
+    cfg = CPaceConfig()
+    assert (cfg.unit_stat, cfg.lipschitz_factor, cfg.lower_factor, cfg.tol) == (
+        "max",
+        0.25,
+        3,
+        0.01,
+    )
+    assert (cfg.max_backups_per_step, cfg.episode_backups, cfg.nbr_radius_steps) == (50, 0, 10)
+    assert (cfg.shield_depth, cfg.shield_nodes, cfg.deploy, cfg.model_cap) == (
+        100,
+        500,
+        "lower",
+        True,
+    )
+    assert (cfg.cap_slack, cfg.safety_rule, cfg.safety_radius, cfg.collision_cone) == (
+        1.5, "relative", 0.0, 0.0,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"lipschitz_factor": 0}, "lipschitz_factor"),
+        ({"lipschitz_factor": float("nan")}, "lipschitz_factor"),
+        ({"lower_factor": "3"}, "lower_factor"),
+        ({"tol": -1e-3}, "tol"),
+        ({"cap_slack": 0.5}, "cap_slack"),
+        ({"warmup_switch": 1.5}, "warmup_switch"),
+        ({"warmup_steps": 0}, "warmup_steps"),
+        ({"max_backups_per_step": 2.5}, "max_backups_per_step"),
+        ({"shield_depth": -1}, "shield_depth"),
+        ({"shield_nodes": True}, "shield_nodes"),
+        ({"unit_stat": "min"}, "unit_stat"),
+        ({"deploy": "greedy"}, "deploy"),
+        ({"safety_rule": 1}, "safety_rule"),
+        ({"model_cap": "yes"}, "model_cap"),
+        ({"nbr_radius_steps": 0}, "nbr_radius_steps"),
+        ({"no_such_setting": 1}, "config"),
+    ],
+)
+def test_config_errors_are_one_line_naming_the_field(
+    kwargs: dict[str, Any], field: str, config_error: Any
+) -> None:
+    with config_error(field) as info:
+        CPaceConfig.from_dict(kwargs)
+    assert "\n" not in str(info.value)
+    with config_error(field):
+        SPTCPace(point_env(), seed=0, **kwargs)
+
+
+def test_env_requirements(config_error: Any) -> None:
+    with config_error("env"):
+        SPTCPace(gym.make(MOTOR, reward="distance"))
+    with config_error("env"):
+        SPTCPace(gym.make("CartPole-v1"))
+
+
+# --------------------------------------------------------------------------- determinism
+
+
+def test_same_seed_same_run_different_seed_other_run() -> None:
+    a = SPTCPace(point_env(), seed=7).learn(700)
+    b = SPTCPace(point_env(), seed=7).learn(700)
+    c = SPTCPace(point_env(), seed=8).learn(700)
+    assert a.settings is not None and a.n > 100
+    assert_same(a, b)
+    obs = probe_obs(a)
+    np.testing.assert_array_equal(a.predict(obs)[0], b.predict(obs)[0])
+    assert state_of(a)["rng"] != state_of(c)["rng"]
+    assert not np.array_equal(state_of(a)["s/q"][:100], state_of(c)["s/q"][:100])
+
+
+def test_learn_in_pieces_equals_one_call() -> None:
+    a = SPTCPace(point_env(), seed=1).learn(650)
+    b = SPTCPace(point_env(), seed=1)
+    for n in (37, 200, 13, 400):  # splits inside the warm-up and mid-episode
+        b.learn(n, reset_num_timesteps=False)
+    assert_same(a, b)
+
+
+def test_predict_shapes_and_batch(motor_agent: SPTCPace, config_error: Any) -> None:
+    obs = probe_obs(motor_agent, 25)
+    acts, state = motor_agent.predict(obs)
+    assert state is None and acts.shape == (25,) and acts.dtype == np.int64
+    one, _ = motor_agent.predict(obs[3])
+    assert one.shape == () and int(one) == acts[3]
+    assert all(0 <= a < motor_agent.n_actions for a in acts)
+    with config_error("observation"):
+        motor_agent.predict(np.zeros(motor_agent.obs_dim + 1))
+    with config_error("observation"):
+        motor_agent.predict(np.full(motor_agent.obs_dim, np.nan))
+
+
+def test_warm_up_agent_predicts_and_saves(tmp_path: Path) -> None:
+    agent = SPTCPace(point_env(), seed=2).learn(10)
+    assert agent.settings is None and agent.warmup.size == 10
+    assert agent.predict(probe_obs(agent, 3))[0].shape == (3,)
+    back = SPTCPace.load(agent.save(tmp_path / "w.zip"), env=point_env())
+    assert_same(agent, back)
+
+
+# --------------------------------------------------------------------------- save / load
+
+
+def test_save_load_round_trip_keeps_every_piece_of_state(
+    motor_agent: SPTCPace, tmp_path: Path
+) -> None:
+    path = motor_agent.save(tmp_path / "m")
+    assert path.name == "m.zip"
+    with zipfile.ZipFile(path) as zf:
+        meta = json.loads(zf.read("metadata.json"))
+    assert meta["format"] == "spt-cpace-agent" and meta["class"] == "SPTCPace"
+    assert meta["identity"]["env_id"] == MOTOR
+    back = SPTCPace.load(path)  # re-made from the registered id
+    assert_same(motor_agent, back)
+    obs = probe_obs(motor_agent)
+    np.testing.assert_array_equal(back.predict(obs)[0], motor_agent.predict(obs)[0])
+    for o in obs[:5]:
+        for va, vb in zip(back.values(o), motor_agent.values(o), strict=True):
+            np.testing.assert_array_equal(va, vb)
+    again = SPTCPace.load(back.save(tmp_path / "again.zip"))
+    assert_same(again, back)
+    # continuing two loaded copies gives the same learner
+    c1 = SPTCPace.load(path).learn(300, reset_num_timesteps=False)
+    c2 = SPTCPace.load(path).learn(300, reset_num_timesteps=False)
+    assert_same(c1, c2)
+    assert c1.num_timesteps == motor_agent.num_timesteps + 300
+
+
+def test_checkpoint_resume_equals_uninterrupted(tmp_path: Path) -> None:
+    ref = SPTCPace(gym.make(MOTOR), seed=4).learn(1800)
+    ck = tmp_path / "ck.zip"
+    copies: list[Path] = []
+    seen: set[int] = set()
+
+    def keep(agent: SPTCPace) -> None:
+        if ck.exists() and ck.stat().st_mtime_ns not in seen:
+            seen.add(ck.stat().st_mtime_ns)
+            copies.append(Path(shutil.copy(ck, tmp_path / f"copy{len(copies)}.zip")))
+
+    full = SPTCPace(gym.make(MOTOR), seed=4).learn(
+        1800, callback=keep, checkpoint_every=300, checkpoint_path=ck
+    )
+    assert_same(full, ref)  # checkpointing does not perturb the run
+    assert len(copies) >= 3
+    steps = [SPTCPace.load_checkpoint(c).num_timesteps for c in copies]
+    assert steps[0] < 400 < steps[-1]  # one during the warm-up (~200 steps), others later
+    for c in copies:
+        agent = SPTCPace.load_checkpoint(c)
+        assert agent.target_timesteps == 1800
+        agent.learn(agent.target_timesteps - agent.num_timesteps, reset_num_timesteps=False)
+        assert_same(agent, ref)
+        obs = probe_obs(ref, 20)
+        np.testing.assert_array_equal(agent.predict(obs)[0], ref.predict(obs)[0])
+
+
+def test_load_refusals(motor_agent: SPTCPace, tmp_path: Path) -> None:
+    path = motor_agent.save(tmp_path / "m.zip")
+    with pytest.raises(SaveFileError, match=r"^env: the model was saved for") as info:
+        SPTCPace.load(path, env=gym.make("spt_dgpq/AircraftPitch-v0"))
+    assert "\n" not in str(info.value)
+    with pytest.raises(SaveFileError, match="a model file, not a checkpoint"):
+        SPTCPace.load_checkpoint(path)
+    # a file of the other class, both ways
+    dgpq = SPTDGPQ(gym.make(MOTOR), seed=0).learn(50).save(tmp_path / "dgpq.zip")
+    with pytest.raises(SaveFileError, match="an SPT-DGPQ agent file") as info:
+        SPTCPace.load(dgpq)
+    assert "\n" not in str(info.value)
+    with pytest.raises(SaveFileError, match="not an spt-dgpq agent file"):
+        SPTDGPQ.load(path)
+    with pytest.raises(SaveFileError, match="no saved agent"):
+        SPTCPace.load(tmp_path / "missing.zip")
+
+
+def _rewrite(path: Path, out: Path, meta_edit: Any = None, array_edit: Any = None) -> Path:
+    with zipfile.ZipFile(path) as zf:
+        meta = json.loads(zf.read("metadata.json"))
+        with np.load(io.BytesIO(zf.read("arrays.npz")), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    if meta_edit is not None:
+        meta_edit(meta)
+    if array_edit is not None:
+        array_edit(arrays)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    with zipfile.ZipFile(out, "w") as zf:
+        zf.writestr("metadata.json", json.dumps(meta))
+        zf.writestr("arrays.npz", buf.getvalue())
+    return out
+
+
+def _set(key: str, value: Any) -> Any:
+    def edit(d: dict[str, Any]) -> None:
+        d[key] = value
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    ("meta_edit", "array_edit", "needle"),
+    [
+        (_set("format_version", 99), None, "newer than"),
+        (_set("format", "something"), None, "not an spt-dgpq agent file .format .something"),
+        (_set("n", 10**6), None, "corrupt learner state"),
+        (_set("config", {"tol": -1}), None, "invalid config"),
+        (_set("rng_state", {"bit_generator": "PCG64"}), None, "corrupt"),
+        (None, lambda a: a.__setitem__("s/nn", a["s/nn"] + 10**6), "nn out of range"),
+        (None, lambda a: a.__setitem__("s/q", a["s/q"] * np.nan), "q is not finite"),
+        (None, lambda a: a.__setitem__("s/queue_items", np.array([0, 0])), "repeats"),
+        (None, lambda a: a.__setitem__("s/enext", np.roll(a["s/enext"], 1)), "corrupt learner"),
+        (None, lambda a: a.pop("s/head"), "head missing"),
+    ],
+)
+def test_tampered_files_are_refused_in_one_line(
+    motor_agent: SPTCPace, tmp_path: Path, meta_edit: Any, array_edit: Any, needle: str
+) -> None:
+    path = motor_agent.save(tmp_path / "m.zip")
+    bad = _rewrite(path, tmp_path / "bad.zip", meta_edit, array_edit)
+    with pytest.raises(SaveFileError, match=needle) as info:
+        SPTCPace.load(bad)
+    assert "\n" not in str(info.value)
+
+
+def test_never_saves_what_load_would_refuse(motor_agent: SPTCPace, tmp_path: Path) -> None:
+    agent = SPTCPace.load(motor_agent.save(tmp_path / "m.zip"))
+    agent.buffers["q"][5] = np.nan
+    target = tmp_path / "nan.zip"
+    with pytest.raises(SaveFileError, match="not saved"):
+        agent.save(target)
+    assert not target.exists()
+
+
+# --------------------------------------------------------------------------- exactness
+
+
+def _h_steps(y: np.ndarray, tlo: np.ndarray, thi: np.ndarray, umax: np.ndarray) -> np.ndarray:
+    """Fewest steps to a target box, ``(n,)`` for points ``(n, d)`` (brute force)."""
+    gap = np.maximum(np.maximum(tlo[None] - y[:, None], y[:, None] - thi[None]), 0.0)
+    return (gap / umax).max(axis=2).min(axis=1)
+
+
+def brute_force_fixed_point(agent: SPTCPace) -> tuple[np.ndarray, np.ndarray]:
+    """The learner's Bellman fixed point recomputed from its stored samples alone."""
+    st = agent.settings
+    assert st is not None
+    s = compact_state(agent.buffers, agent.n)
+    X, Y, act, rew, done = s["X"], s["Y"], s["act"], s["rew"], s["done"]
+    umax = s["umax"]
+    g, L, L_lo, R = agent.gamma, st.L, st.L_lo, st.R
+    n, A = X.shape[0], agent.n_actions
+    dist = np.abs(Y[:, None, :] - X[None, :, :]).sum(axis=2)  # (n successors, n samples)
+    nn = np.full((n, A), -1)
+    dd = np.full((n, A), np.inf)
+    for b in range(A):
+        cols = np.flatnonzero(act == b)
+        db = np.where(dist[:, cols] <= R, dist[:, cols], np.inf)
+        k = np.argmin(db, axis=1)
+        has = np.isfinite(db[np.arange(n), k])
+        nn[has, b] = cols[k[has]]
+        dd[has, b] = db[np.arange(n), k][has]
+    h = _h_steps(Y, st.tlo, st.thi, umax)
+    cap = np.where(h <= 1.0, 1.0, g ** (h - 1.0))
+    mcap = np.ones((n, A))
+    for b in range(A):
+        has = nn[:, b] >= 0
+        k = nn[has, b]
+        hm = _h_steps(Y[has] + Y[k] - X[k], st.tlo, st.thi, umax)
+        mcap[has, b] = np.where(hm <= 0.0, 1.0, np.where(hm <= 1.0, g, g**hm))
+    boot = done == 0
+    q = np.ones(n)
+    ql = np.zeros(n)
+    for _ in range(5000):
+        qk = np.where(nn >= 0, q[np.maximum(nn, 0)] + L * np.where(nn >= 0, dd, 0.0), np.inf)
+        qb = np.minimum(np.minimum(cap[:, None], mcap), qk)
+        qb = np.where(nn >= 0, qb, cap[:, None])
+        lk = np.where(nn >= 0, ql[np.maximum(nn, 0)] - L_lo * np.where(nn >= 0, dd, 0.0), 0.0)
+        q_new = np.where(boot, rew + g * qb.max(axis=1), rew)
+        ql_new = np.where(boot, rew + g * np.maximum(lk.max(axis=1), 0.0), rew)
+        ql_new = np.where(done == 2, agent.config.collision_value, ql_new)
+        delta = max(np.abs(q_new - q).max(), np.abs(ql_new - ql).max())
+        q, ql = q_new, ql_new
+        if delta < 1e-14:
+            break
+    return q, ql
+
+
+@pytest.mark.parametrize(("make", "steps"), [(point_env, 900), (lambda: gym.make(MOTOR), 1500)])
+def test_solved_values_equal_brute_force_value_iteration(make: Any, steps: int) -> None:
+    """The incrementally kept neighbour graph and backups give the exact fixed point."""
+    agent = SPTCPace(make(), seed=11).learn(steps)
+    assert agent.n > 400 and agent.stats.successes + agent.stats.collisions > 0
+    q, ql = brute_force_fixed_point(agent)
+    before = compact_state(agent.buffers, agent.n)
+    assert np.median(np.abs(before["q"] - q)) < 0.05  # the budgeted sweeps of training
+    assert agent.solve(tol=1e-12) > 0
+    s = compact_state(agent.buffers, agent.n)
+    assert s["queue_items"].shape[0] == 0
+    # residual <= tol per backup, so |q - q*| <= tol / (1 - gamma)
+    np.testing.assert_allclose(s["q"], q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(s["ql"], ql, rtol=0, atol=1e-9)
+    assert np.ptp(q) > 0.1 and np.ptp(ql) > 0.01  # non-trivial tables
+
+
+def test_fully_swept_training_equals_brute_force() -> None:
+    """With an unlimited backup budget and a tight tol, training itself keeps the fixed point."""
+    agent = SPTCPace(point_env(horizon=15), seed=2, tol=1e-11, max_backups_per_step=10**9)
+    agent.learn(150)
+    assert agent.n > 100
+    q, ql = brute_force_fixed_point(agent)
+    s = compact_state(agent.buffers, agent.n)
+    np.testing.assert_allclose(s["q"], q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(s["ql"], ql, rtol=0, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The uncompiled Python functions give the same run bit for bit (numba-free installs)."""
+    compiled = SPTCPace(point_env(horizon=15), seed=5, shield_depth=6, shield_nodes=40).learn(90)
+    for name, fn in K.PYTHON.items():
+        monkeypatch.setattr(K, name, K._quiet(fn) if name in K._ENTRY else fn)
+    for name, fn in _cpace_shield.PYTHON.items():
+        monkeypatch.setattr(_cpace_shield, name, K._quiet(fn) if name == "shield" else fn)
+    python = SPTCPace(point_env(horizon=15), seed=5, shield_depth=6, shield_nodes=40).learn(90)
+    assert_same(python, compiled)
+    obs = probe_obs(compiled, 6)
+    np.testing.assert_array_equal(python.predict(obs)[0], compiled.predict(obs)[0])
