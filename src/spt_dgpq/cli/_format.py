@@ -68,8 +68,9 @@ def train_summary_lines(metrics: dict[str, Any], run_dir: Any) -> list[str]:
     steps = int(stats["time/timesteps"])
     wall = float(stats["time/wall_s"])
     rate = f"{steps / wall:.0f} steps/s" if wall > 0 else "n/a steps/s"
+    name = "SPT-CPACE" if cfg.get("algo") == "spt-cpace" else "SPT-DGPQ"
     lines = [
-        f"trained SPT-DGPQ on {cfg['env_id']} (reward {cfg['reward']}, seed {cfg['seed']})",
+        f"trained {name} on {cfg['env_id']} (reward {cfg['reward']}, seed {cfg['seed']})",
         f"  steps       {steps} in {wall:.2f} s ({rate})",
         f"  episodes    {stats['time/episodes']} ({stats['rollout/successes']} reached, "
         f"{stats['safety/collisions']} collisions)",
@@ -80,9 +81,14 @@ def train_summary_lines(metrics: dict[str, Any], run_dir: Any) -> list[str]:
             f"  dynamics    {faults[0]} episodes ended on NaN/inf states, {faults[1]} left the "
             "state bounds (training continued)"
         )
+    if "train/table_size" in stats:
+        lines.append(
+            f"  table size  {stats['train/table_size']} points "
+            f"({stats['train/successful_updates']} successful updates)"
+        )
+    else:
+        lines.append(f"  samples     {stats['train/samples']} ({stats['train/backups']} backups)")
     lines += [
-        f"  table size  {stats['train/table_size']} points "
-        f"({stats['train/successful_updates']} successful updates)",
         f"  model       {run_dir / 'model.zip'}",
         f"next: spt-dgpq evaluate {run_dir}",
     ]

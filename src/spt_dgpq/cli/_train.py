@@ -19,6 +19,7 @@ from spt_dgpq.cli._tasks import resolve_target, task_option, use_task_file
 from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.cpace import SPTCPace
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.experiment import (
     check_run_identity,
@@ -54,7 +55,10 @@ _FIXED_BY_RUN = (
     ("env_kwargs", "--env-kwargs"),
     ("log_interval", "--log-interval"),
     ("overwrite", "--overwrite"),
+    ("algo", "--algo"),
 )
+#: The learners ``train --algo`` offers (DQN runs go through ``compare`` / sweeps).
+_TRAIN_ALGOS = ("spt-dgpq", "spt-cpace")
 
 
 def _out_dir(value: str | None) -> Path | None:
@@ -128,11 +132,20 @@ def _prepare_out(
 )
 @click.option("--reward", type=click.Choice(REWARDS), default="spt", show_default=True)
 @click.option(
+    "--algo",
+    type=click.Choice(_TRAIN_ALGOS),
+    default="spt-dgpq",
+    show_default=True,
+    help="Learner: SPT-DGPQ (the paper's DGPQ with the lower-envelope deploy) or SPT-CPACE "
+    "(the optimistic Lipschitz fixed point over all stored transitions; spt reward only).",
+)
+@click.option(
     "--set",
     "settings",
     multiple=True,
     metavar="KEY=VALUE",
-    help="Override a learner setting (a DGPQConfig field; VALUE is JSON or a string). "
+    help="Override a learner setting (a DGPQConfig field, a CPaceConfig field with --algo "
+    "spt-cpace; VALUE is JSON or a string). "
     "With the spt reward, gamma also sets the reward's gamma (Eq. 8 must use the same).",
 )
 @click.option("--env-kwargs", metavar="JSON", default=None, help="JSON object for gym.make.")
@@ -186,8 +199,9 @@ def train(
     resume_dir: Path | None = None,
     overwrite: bool = False,
     task_file: Path | None = None,
+    algo: str = "spt-dgpq",
 ) -> None:
-    """Train SPT-DGPQ and write a run directory.
+    """Train SPT-DGPQ (or SPT-CPACE with --algo) and write a run directory.
 
     The directory gets model.zip, config.json, versions.json, progress.csv, train_stats.json
     and metrics.json (and checkpoint.zip with --checkpoint-every). Training the same settings
@@ -210,6 +224,7 @@ def train(
         steps=steps,
         log_interval=log_interval,
         checkpoint_every=checkpoint_every,
+        algo=algo,
     )
     cfg.validate()  # before any directory is made
     run_dir = _prepare_out(cfg, out, overwrite, f"task-{target.label}" if target.spec else None)
@@ -283,7 +298,8 @@ def evaluate_cmd(
     claim_dir(run_dir, "RUN_DIR")
     env, reference = cfg.build()
     try:
-        agent = SPTDGPQ.load(model_path, env=env)
+        learner_cls = SPTCPace if cfg.algo == "spt-cpace" else SPTDGPQ
+        agent = learner_cls.load(model_path, env=env)
         if reference is not None:  # the model must be this run's (not one copied in)
             reference.experiment = cfg.to_dict()
             check_run_identity(agent, reference, stored.get("run_id"), model_path)

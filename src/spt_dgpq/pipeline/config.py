@@ -22,13 +22,26 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS, make_env
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.learner.config import DGPQConfig
+from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.learner.cpace_config import CPaceConfig
 from spt_dgpq.pipeline.rundir import curve_seed, eval_seed
 
-__all__ = ["ALGOS", "ExperimentConfig", "as_config", "config_hash", "hash_fields", "run_name"]
+__all__ = [
+    "ALGOS",
+    "RESUMABLE_ALGOS",
+    "ExperimentConfig",
+    "as_config",
+    "config_hash",
+    "hash_fields",
+    "run_name",
+]
 
-#: Learners a run can train: SPT-DGPQ (:class:`~spt_dgpq.learner.agent.SPTDGPQ`) or the SB3
-#: DQN peer (:mod:`spt_dgpq.learner.peers`, needs the ``[peers]`` extra).
-ALGOS = ("spt-dgpq", "dqn")
+#: Learners a run can train: SPT-DGPQ (:class:`~spt_dgpq.learner.agent.SPTDGPQ`), the SB3
+#: DQN peer (:mod:`spt_dgpq.learner.peers`, needs the ``[peers]`` extra) or SPT-CPACE
+#: (:class:`~spt_dgpq.learner.cpace.SPTCPace`, the SPT reward only).
+ALGOS = ("spt-dgpq", "dqn", "spt-cpace")
+#: The algos whose runs checkpoint and resume (learners of this package).
+RESUMABLE_ALGOS = ("spt-dgpq", "spt-cpace")
 
 # fields added after 0.1.0 and their defaults (left out of the hash while at the default)
 _LATER_FIELDS: dict[str, Any] = {
@@ -53,15 +66,18 @@ class ExperimentConfig:
             ``spt-dgpq train`` does), so Eq. 8 uses the learner's discount.
         learner: Learner settings: :class:`~spt_dgpq.learner.config.DGPQConfig` overrides for
             ``algo="spt-dgpq"`` (unset fields take the per-benchmark default, then the
-            DGPQConfig default), DQN hyperparameter overrides for ``algo="dqn"``.
+            DGPQConfig default), DQN hyperparameter overrides for ``algo="dqn"``,
+            :class:`~spt_dgpq.learner.cpace_config.CPaceConfig` fields for
+            ``algo="spt-cpace"`` (validated here).
         seed: Training seed (learner generator and the env's first reset), ``>= 0``.
         steps: Training steps, ``>= 0``.
         eval_episodes: Held-out evaluation episodes, ``>= 1``.
         eval_seed: Evaluation seed; ``None`` = ``1_000_000 + seed`` (disjoint from training).
         checkpoint_every: Checkpoint interval in steps (``None``: no checkpoints, a killed run
-            is redone from the start; with it, from the last checkpoint). SPT-DGPQ only.
+            is redone from the start; with it, from the last checkpoint). SPT-DGPQ and
+            SPT-CPACE only.
         log_interval: Steps between ``progress.csv`` rows.
-        algo: ``"spt-dgpq"`` or ``"dqn"`` (:data:`ALGOS`).
+        algo: ``"spt-dgpq"``, ``"dqn"`` or ``"spt-cpace"`` (:data:`ALGOS`).
         curve_every: Steps between learning-curve checkpoints (the greedy policy is evaluated
             on ``curve_episodes`` fixed starts at step 0, every ``curve_every`` steps and at
             the end); 0: no curve.
@@ -114,9 +130,27 @@ class ExperimentConfig:
                 raise ConfigError(
                     f"learner: unknown settings {unknown}; allowed: {', '.join(allowed)}"
                 )
+        elif self.algo == "spt-cpace":
+            self._check_cpace()
         elif self.checkpoint_every is not None:
-            raise ConfigError("checkpoint_every: only supported for algo 'spt-dgpq'")
+            raise ConfigError("checkpoint_every: only supported for algo 'spt-dgpq' or 'spt-cpace'")
         self._check_numbers()
+
+    def _check_cpace(self) -> None:
+        """SPT-CPACE learns on the SPT reward; its settings are a CPaceConfig."""
+        if self.reward != "spt":
+            raise ConfigError(
+                f"reward: algo 'spt-cpace' needs the SPT reward (got {self.reward!r}); pass "
+                "reward='spt'"
+            )
+        allowed = sorted(f.name for f in fields(CPaceConfig))
+        unknown = sorted(set(self.learner) - set(allowed))
+        if unknown:
+            raise ConfigError(f"learner: unknown settings {unknown}; allowed: {', '.join(allowed)}")
+        try:
+            CPaceConfig.from_dict(dict(self.learner))
+        except ConfigError as exc:
+            raise ConfigError(f"learner.{exc}") from None
 
     def _check_numbers(self) -> None:
         integer(self.seed, "seed", 0)
@@ -176,10 +210,11 @@ class ExperimentConfig:
         return cls(**{str(k): v for k, v in spec.items()})
 
     def build(self) -> tuple[Any, Any]:
-        """Make the env and an untrained SPT-DGPQ agent (full validation of both settings).
+        """Make the env and an untrained agent (full validation of both settings).
 
         Returns:
-            ``(env, agent)``; ``agent`` is ``None`` for ``algo="dqn"`` (its hyperparameters
+            ``(env, agent)``: an :class:`SPTDGPQ` or (``algo="spt-cpace"``) an
+            :class:`SPTCPace`; ``agent`` is ``None`` for ``algo="dqn"`` (its hyperparameters
             are checked by :func:`~spt_dgpq.learner.peers.resolve_dqn_hyperparams`).
 
         Raises:
@@ -194,7 +229,10 @@ class ExperimentConfig:
         if self.algo == "dqn":
             return env, None
         try:
-            agent = SPTDGPQ(env, seed=self.seed, **self.learner)
+            if self.algo == "spt-cpace":
+                agent: SPTDGPQ | SPTCPace = SPTCPace(env, seed=self.seed, **self.learner)
+            else:
+                agent = SPTDGPQ(env, seed=self.seed, **self.learner)
         except ConfigError as exc:
             env.close()
             raise ConfigError(f"learner.{exc}") from None

@@ -35,8 +35,15 @@ from spt_dgpq.analysis.rollouts import rollout_trajectories
 from spt_dgpq.envs.factory import env_settings, make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.cpace import SPTCPace
 from spt_dgpq.learner.peers import resolve_dqn_hyperparams, train_dqn
-from spt_dgpq.pipeline.config import ExperimentConfig, as_config, config_hash, hash_fields
+from spt_dgpq.pipeline.config import (
+    RESUMABLE_ALGOS,
+    ExperimentConfig,
+    as_config,
+    config_hash,
+    hash_fields,
+)
 from spt_dgpq.pipeline.curve import Curve
 from spt_dgpq.pipeline.identity import check_run_identity, difference
 from spt_dgpq.pipeline.lock import writer_lock
@@ -138,6 +145,22 @@ def config_from_record(record: Mapping[str, Any], where: str = "RUN_DIR") -> Exp
         ) from None
 
 
+#: A learner of this package (trained, checkpointed and resumed by :func:`run_experiment`).
+Learner = SPTDGPQ | SPTCPace
+#: Its class per algo.
+_LEARNERS: dict[str, type[SPTDGPQ] | type[SPTCPace]] = {"spt-dgpq": SPTDGPQ, "spt-cpace": SPTCPace}
+
+
+def _learner_extra(agent: Learner) -> dict[str, Any]:
+    """The learner's size counters for ``metrics.json``."""
+    if isinstance(agent, SPTCPace):
+        return {"samples": int(agent.n)}
+    return {
+        "table_size": int(agent.table.size),
+        "gp_basis_total": int(sum(g.n_basis for g in agent.gps)),
+    }
+
+
 @dataclass
 class _Trained:
     """What training produced."""
@@ -154,8 +177,8 @@ class _Trained:
 
 
 def _load_checkpoint(
-    cfg: ExperimentConfig, env: Any, agent: SPTDGPQ, d: Path, field_name: str
-) -> SPTDGPQ | None:
+    cfg: ExperimentConfig, env: Any, agent: Learner, d: Path, field_name: str
+) -> Learner | None:
     """The checkpoint of this run in ``d`` (``None``: none, unusable, or past ``cfg.steps``).
 
     Raises:
@@ -168,17 +191,17 @@ def _load_checkpoint(
     if ckpt.is_symlink():
         raise ConfigError(f"{field_name}: {ckpt} is a symbolic link; links are never followed")
     try:
-        loaded = SPTDGPQ.load_checkpoint(ckpt, env=env)
+        loaded = type(agent).load_checkpoint(ckpt, env=env)
     except SaveFileError:
         return None  # unusable checkpoint: redo from the start
     check_run_identity(loaded, agent, stored.get("run_id"), ckpt, field_name)
     return loaded if loaded.num_timesteps <= cfg.steps else None
 
 
-def _train_spt_dgpq(
+def _train_learner(
     cfg: ExperimentConfig,
     env: Any,
-    agent: SPTDGPQ,
+    agent: Learner,
     d: Path,
     record: dict[str, Any],
     curve: Curve | None,
@@ -205,7 +228,7 @@ def _train_spt_dgpq(
             curve.restore(resumed_from)
     every = cfg.curve_every
 
-    def on_step(a: SPTDGPQ) -> None:
+    def on_step(a: Any) -> None:
         if curve is not None and a.num_timesteps % every == 0:
             curve.add(a.num_timesteps, a)
 
@@ -231,14 +254,11 @@ def _train_spt_dgpq(
     train.pop("wall_time", None)
     train.pop("recent_reach_times", None)
     learner = {
-        "name": "SPTDGPQ",
+        "name": type(agent).__name__,
         "config": asdict(agent.config),
         "resolved": agent.resolved_settings(),
     }
-    extra = {
-        "table_size": int(agent.table.size),
-        "gp_basis_total": int(sum(g.n_basis for g in agent.gps)),
-    }
+    extra = _learner_extra(agent)
     return _Trained(
         agent, model_path, learner, train, max(wall, 0.0), max(cpu, 0.0), resumed_from, extra, stats
     )
@@ -276,12 +296,12 @@ def _stored_hash(run_dir: Path) -> str | None:
 
 
 def _run_record(
-    cfg: ExperimentConfig, env: Any, agent: SPTDGPQ | None, h: str, command: str
+    cfg: ExperimentConfig, env: Any, agent: Learner | None, h: str, command: str
 ) -> dict[str, Any]:
     learner: dict[str, Any]
     if agent is not None:
         learner = {
-            "name": "SPTDGPQ",
+            "name": type(agent).__name__,
             "config": asdict(agent.config),
             "resolved": agent.resolved_settings(),
         }
@@ -321,8 +341,8 @@ def _evaluate_run(
         assert isinstance(inner, ReachAvoidEnv)
         starts = held_out_starts(inner.task, cfg.resolved_eval_seed, cfg.eval_episodes)
         policy = trained.policy
-        if cfg.algo == "spt-dgpq":  # evaluate what was saved: the file is the product
-            policy = SPTDGPQ.load(trained.model_path, env=eval_env)
+        if cfg.algo in _LEARNERS:  # evaluate what was saved: the file is the product
+            policy = _LEARNERS[cfg.algo].load(trained.model_path, env=eval_env)
         res = evaluate(
             policy, eval_env, seed=cfg.resolved_eval_seed, stability=cfg.stability, starts=starts
         )
@@ -461,7 +481,7 @@ def _run_locked(
         if cfg.algo == "dqn":
             trained = _train_dqn(cfg, env, d, record, curve)
         else:
-            trained = _train_spt_dgpq(cfg, env, agent, d, record, curve, progress_bar, dir_field)
+            trained = _train_learner(cfg, env, agent, d, record, curve, progress_bar, dir_field)
         if curve is not None and (not curve.points or curve.points[-1]["step"] != cfg.steps):
             curve.add(cfg.steps, trained.policy)
     finally:
@@ -523,8 +543,10 @@ def resume_experiment(
     """
     d = Path(run_dir)
     cfg = config_from_record(read_run_config(d))
-    if cfg.algo != "spt-dgpq":
-        raise ConfigError(f"RUN_DIR: {d} is a {cfg.algo} run; --resume continues SPT-DGPQ runs")
+    if cfg.algo not in RESUMABLE_ALGOS:
+        raise ConfigError(
+            f"RUN_DIR: {d} is a {cfg.algo} run; --resume continues SPT-DGPQ and SPT-CPACE runs"
+        )
     claim_dir(d, "RUN_DIR")
     with writer_lock(d, "spt-dgpq train", "RUN_DIR"):
         stored = read_run_config(d)  # re-read under the lock
@@ -551,7 +573,7 @@ def _resume_start(d: Path, stored: dict[str, Any], new: ExperimentConfig) -> tup
         model_path = d / MODEL_FILE
         if model_path.is_file() and not model_path.is_symlink():
             try:
-                done = SPTDGPQ.load(model_path, env=env)
+                done = type(reference).load(model_path, env=env)
             except SaveFileError:
                 # a corrupt model: the checkpoint (if good) resumes the run, and the metrics
                 # of the lost model no longer mark the run finished (we hold the lock)
@@ -566,7 +588,7 @@ def _resume_start(d: Path, stored: dict[str, Any], new: ExperimentConfig) -> tup
         if ckpt.is_symlink():
             raise ConfigError(f"RUN_DIR: {ckpt} is a symbolic link; links are never followed")
         if ckpt.is_file():
-            loaded = SPTDGPQ.load_checkpoint(ckpt, env=env)
+            loaded = type(reference).load_checkpoint(ckpt, env=env)
             check_run_identity(loaded, reference, run_id, ckpt)
             start = loaded.num_timesteps
     finally:

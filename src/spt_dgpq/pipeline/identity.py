@@ -13,6 +13,7 @@ from typing import Any
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.cpace import SPTCPace
 
 __all__ = [
     "RESUMABLE_FIELDS",
@@ -21,6 +22,10 @@ __all__ = [
     "identity_difference",
     "settings_difference",
 ]
+
+
+#: The learners whose runs carry an identity (SPT-DGPQ and SPT-CPACE files).
+_Agent = SPTDGPQ | SPTCPace
 
 
 def difference(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:
@@ -41,7 +46,7 @@ def difference(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:
 RESUMABLE_FIELDS = ("steps", "checkpoint_every")
 
 
-def settings_difference(saved: SPTDGPQ, reference: SPTDGPQ) -> str | None:
+def settings_difference(saved: _Agent, reference: _Agent) -> str | None:
     """The first of seed, learner setting and experiment field that differs (``None``: none)."""
     if saved.seed != reference.seed:
         return f"seed {saved.seed!r} there, {reference.seed!r} here"
@@ -57,7 +62,7 @@ def settings_difference(saved: SPTDGPQ, reference: SPTDGPQ) -> str | None:
     return None
 
 
-def identity_difference(saved: SPTDGPQ, reference: SPTDGPQ, run_id: Any) -> str | None:
+def identity_difference(saved: _Agent, reference: _Agent, run_id: Any) -> str | None:
     """How a loaded checkpoint/model differs from the run it is meant for (``None``: same).
 
     With run ids on both sides (format 3, run directories of this version) they decide: the
@@ -80,8 +85,8 @@ def identity_difference(saved: SPTDGPQ, reference: SPTDGPQ, run_id: Any) -> str 
 
 
 def check_run_identity(
-    saved: SPTDGPQ,
-    reference: SPTDGPQ,
+    saved: _Agent,
+    reference: _Agent,
     run_id: Any,
     path: Path,
     field_name: str = "RUN_DIR",
