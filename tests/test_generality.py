@@ -58,7 +58,8 @@ def test_task_files_load_and_the_oracle_proves_a_start(name: str, dim: int, acti
     assert isinstance(inner, ReachAvoidEnv)
     assert inner.task.dim == dim and inner.controls.shape[0] == actions
     x0 = inner.task.sample_initial(np.random.default_rng(3))
-    (res,) = min_reach_times(inner, x0[None, :], max_nodes=task.max_nodes)
+    budget = 10_000 if name == "union_point" else task.max_nodes  # a bound is enough there
+    (res,) = min_reach_times(inner, x0[None, :], max_nodes=budget)
     assert res.steps is not None and res.steps <= inner.task.horizon
     if name != "union_point":  # union_point leaves some starts unproved (flagged)
         assert res.proved
@@ -108,7 +109,7 @@ def test_summary_checks_every_seed_not_the_mean() -> None:
 
 @pytest.mark.slow
 def test_suite_on_two_tasks_table_crosscheck_and_resume(tmp_path: Path) -> None:
-    methods = "spt-dgpq,dgpq-paper" + (",dqn" if peers_available() else "")
+    methods = "spt-dgpq,spt-cpace,dgpq-paper" + (",dqn" if peers_available() else "")
     out = tmp_path / "gen"
     argv = ["--tasks", "aircraft,dubins", "--methods", methods, "--steps", "150"]
     argv += ["--seeds", "2", "--starts", "4", "--jobs", "2", "--max-nodes", "20000"]

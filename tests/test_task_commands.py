@@ -217,7 +217,7 @@ def test_compare_table_resume_and_mismatch(tiny: Path, tmp_path: Path) -> None:
     out = tmp_path / "cmp"
     args = ["compare", "--task", tiny, "--steps", 150, "--seeds", 2, "--starts", 4]
     res = ok(run(*args, "--jobs", 2, "--out", out, "--no-figures", "--no-progress"))
-    methods = ["spt-dgpq", "dgpq-paper"] + (["dqn"] if peers_available() else [])
+    methods = ["spt-dgpq", "spt-cpace", "dgpq-paper"] + (["dqn"] if peers_available() else [])
     rows = read_csv(out / "compare.csv")
     keys = [(r["method"], r["seed"]) for r in rows]
     expected = [(m, s) for m in [*methods, "optimum"] for s in ("0", "1", "mean")]
@@ -239,6 +239,7 @@ def test_compare_table_resume_and_mismatch(tiny: Path, tmp_path: Path) -> None:
         in md
     )
     assert "SPT-DGPQ (default)" in md and "DGPQ (paper)" in md and "exact optimum" in md
+    assert "SPT-CPACE" in md and "printed" not in md  # the printed variant is opt-in
     assert "SPT-DGPQ (default)" in res.stdout
     # every run saw the same held-out starts as the oracle; the counts are those of the records
     for k in (0, 1):

@@ -125,8 +125,11 @@ class CompareMethod:
 #: ``algorithm="dgpq"``), add a row: a key, a label, the algo and its learner settings.
 #: ``dgpq-printed`` (the SPT paper's Algorithm 1 exactly as printed, with the paper's output
 #: policy) is a measurement of the paper, not a user's choice: it runs only on request.
+#: ``spt-cpace`` is :class:`~spt_dgpq.learner.SPTCPace` with its defaults (``--set`` settings
+#: are DGPQConfig fields and apply to the SPT-DGPQ methods only).
 METHODS: tuple[CompareMethod, ...] = (
     CompareMethod("spt-dgpq", "SPT-DGPQ (default)", "spt-dgpq", {}),
+    CompareMethod("spt-cpace", "SPT-CPACE", "spt-cpace", {}),
     CompareMethod("dgpq-paper", "DGPQ (paper)", "spt-dgpq", {"deploy": "optimistic"}),
     CompareMethod(
         "dgpq-printed",
