@@ -425,3 +425,22 @@ def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     assert_same(python, compiled)
     obs = probe_obs(compiled, 6)
     np.testing.assert_array_equal(python.predict(obs)[0], compiled.predict(obs)[0])
+
+
+def test_a_task_that_does_not_move_in_the_warm_up_still_learns(tmp_path: Path) -> None:
+    """Degenerate warm-up (no state change at all): finite settings, a loadable model."""
+    task = ReachAvoidTask(
+        initial_set=Box([-1.0, -1.0], [-0.5, 1.0]),
+        target=Box([0.5, -1.0], [1.0, 1.0]),
+        unsafe=Ball([0.0, 3.0], 0.2),
+        horizon=10,
+    )
+    frozen = ReachAvoidEnv(
+        LinearSystem(np.zeros((2, 2)), np.zeros((2, 1)), 0.1), task, [[0.0], [1.0]]
+    )
+    agent = SPTCPace(frozen, seed=0).learn(60)
+    assert agent.settings is not None and agent.settings.R > 0
+    env2 = ReachAvoidEnv(
+        LinearSystem(np.zeros((2, 2)), np.zeros((2, 1)), 0.1), task, [[0.0], [1.0]]
+    )
+    assert_same(SPTCPace.load(agent.save(tmp_path / "f.zip"), env=env2), agent)

@@ -319,6 +319,8 @@ def derive_settings(
     tb_lo, tb_hi = target_boxes(task.target)
     L = cfg.lipschitz_factor * (-np.log(gamma))
     step_l1 = float(np.mean(np.sum(step * inv, axis=1)))
+    if not step_l1 > 0.0:  # nothing moved in the warm-up: one unit per step
+        step_l1 = 1.0
     return DerivedSettings(
         offset=np.asarray(lo, np.float64).copy(),
         inv_unit=inv,

@@ -278,7 +278,7 @@ def check_compact(state: dict[str, np.ndarray], n: int, A: int, d: int) -> str |
     for k, shape in shapes.items():
         if state[k].shape != shape:
             return f"{k} has shape {state[k].shape}, expected {shape}"
-    for k in ("X", "Y", "rew", "cap", "q", "ql", "umax"):
+    for k in ("X", "Y", "rew", "cap", "q", "ql", "umax", "dd", "ncd"):
         if state[k].dtype.kind != "f" or not np.all(np.isfinite(state[k])):
             return f"{k} is not finite"
     if np.any(state["umax"] <= 0):
