@@ -22,8 +22,8 @@ import pytest
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import SaveFileError
 from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
+from spt_dgpq.learner import _cpace_grid, _cpace_shield
 from spt_dgpq.learner import _cpace_kernels as K
-from spt_dgpq.learner import _cpace_shield
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.learner.cpace import SPTCPace
 from spt_dgpq.learner.cpace_config import CPaceConfig
@@ -417,10 +417,13 @@ def test_fully_swept_training_equals_brute_force() -> None:
 def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     """The uncompiled Python functions give the same run bit for bit (numba-free installs)."""
     compiled = SPTCPace(point_env(horizon=15), seed=5, shield_depth=6, shield_nodes=40).learn(90)
-    for name, fn in K.PYTHON.items():
-        monkeypatch.setattr(K, name, K._quiet(fn) if name in K._ENTRY else fn)
-    for name, fn in _cpace_shield.PYTHON.items():
-        monkeypatch.setattr(_cpace_shield, name, K._quiet(fn) if name == "shield" else fn)
+    modules = (_cpace_grid, K, _cpace_shield)
+    for mod in modules:
+        for name, fn in mod.PYTHON.items():
+            quiet = name in K._ENTRY or name == "shield"
+            for target in modules:  # also where it was imported by name
+                if hasattr(target, name):
+                    monkeypatch.setattr(target, name, K._quiet(fn) if quiet else fn)
     python = SPTCPace(point_env(horizon=15), seed=5, shield_depth=6, shield_nodes=40).learn(90)
     assert_same(python, compiled)
     obs = probe_obs(compiled, 6)

@@ -8,8 +8,8 @@ defaults), :mod:`~spt_dgpq.learner.gp` (sparse online GP), :mod:`~spt_dgpq.learn
 :mod:`~spt_dgpq.learner.agent` (:class:`SPTDGPQ`). The SPT-CPACE learner (the optimistic
 Lipschitz fixed point over all stored transitions) is :class:`~spt_dgpq.learner.cpace.SPTCPace`
 with :class:`~spt_dgpq.learner.cpace_config.CPaceConfig` (modules ``cpace_config``,
-``cpace_state``, ``cpace_persist``, ``cpace`` and the compiled ``_cpace_kernels`` /
-``_cpace_shield``). The DQN peer,
+``cpace_state``, ``cpace_persist``, ``cpace`` and the compiled ``_cpace_grid``,
+``_cpace_kernels`` and ``_cpace_shield``). The DQN peer,
 :mod:`spt_dgpq.learner.peers`, is not imported here: it needs the optional ``[peers]`` extra
 (imported lazily inside it), so import it explicitly.
 """

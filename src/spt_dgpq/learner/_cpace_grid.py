@@ -1,0 +1,257 @@
+"""Storage of SPT-CPACE's kernels: flat buffers, their array views and the hash grid.
+
+Storage: three flat buffers (float64 ``fb``, int64 ``ib``, int8 ``bb``) and ``meta = [C, d,
+A, M, S, NO]`` (capacity, feature dimension, actions, target boxes, hash slots, ``3^d``);
+:func:`views` cuts them into the arrays below (calling a compiled function with ~30 arrays
+would cost ~30 us per call; three buffers cost nothing). ``G`` (index, name, shape):
+
+== ======= ==========================================================================
+0  X       ``(C, d)`` sample features ``x_j``
+1  Y       ``(C, d)`` successor features ``y_j``
+2  act     ``(C,)`` action ``a_j``
+3  rew     ``(C,)`` normalised reward
+4  done    ``(C,)`` 0 bootstraps (also truncation), 1 target, 2 collision, 3 other end
+5  cap     ``(C,)`` ``cap(y_j)``
+6  q       ``(C,)`` optimistic value of sample j
+7  ql      ``(C,)`` pessimistic value
+8  nn      ``(C, A)`` nearest sample of action b to ``y_j`` (-1: none within R)
+9  dd      ``(C, A)`` its L1 distance (feature units)
+10 head    ``(C,)`` first reverse edge into j (edge ``e = i * A + b`` means ``nn[i, b] = j``)
+11 enext   ``(C A,)`` next reverse edge
+12 eprev   ``(C A,)`` previous reverse edge
+13 queue   ``(C,)`` FIFO ring of samples to back up
+14 inq     ``(C,)`` queued flag
+15 qstate  ``(3,)`` queue head, tail, count
+16 tlo     ``(M, d)`` target boxes (features), lower corners (a Union's members separately)
+17 thi     ``(M, d)`` upper corners
+18 umax    ``(d,)`` per-step change bound of the caps
+19 buf     ``(d,)`` scratch
+20 ncd     ``(C, A)`` L1 distance from ``y_j`` to the nearest stored collision of action b
+21 coll    ``(C,)`` indices of the collision samples
+22 ncoll   ``(1,)`` their count
+== ======= ==========================================================================
+
+``H``: the hash grid (cell side ``R``; key = cell coordinates + tag, tag ``b < A`` for
+samples ``x_j`` of action ``b`` and tag ``A`` for bootstrapping successors ``y_j``; items of a
+cell form a linked list, newest first): 0 hkeys ``(S, d + 1)``, 1 hused ``(S,)``, 2 hfirst
+``(S,)``, 3 nextX ``(C,)``, 4 nextY ``(C,)``, 5 offs ``(3^d, d)`` (the cell offsets), 6 key
+``(d + 1,)`` scratch, 7 hcount ``(1,)`` used slots. Any point within L1 distance ``R`` of
+``p`` lies in the ``3^d`` cells around ``p``'s cell, so neighbour searches are exact.
+
+Compiled with numba like :mod:`~spt_dgpq.learner._cpace_kernels` (same fallback rule);
+:data:`PYTHON` holds the uncompiled functions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spt_dgpq._checks import FloatArray, IntArray
+from spt_dgpq.learner._kernels import NUMBA_ENABLED, njit_kernel
+
+__all__ = ["BIG", "NEG", "PYTHON", "Int8Array", "layout", "nearest", "views", "views_py"]
+
+#: "Minus infinity" of the value arrays (finite, so sums stay finite).
+NEG = -1.0e18
+#: "Infinity" of the distance arrays.
+BIG = 1.0e18
+
+#: int8 array of any shape.
+Int8Array = NDArray[np.int8]
+
+
+# ---------------------------------------------------------------------------- hash grid
+def _cell(x: FloatArray, k: int, inv_cell: float) -> np.int64:
+    """Integer cell coordinate of ``x[k]`` (cell side ``1 / inv_cell``)."""
+    return np.int64(np.floor(x[k] * inv_cell))
+
+
+def _slot(hkeys: IntArray, hused: Int8Array, key: IntArray, d1: int) -> tuple[np.int64, bool]:
+    """``(slot, found)`` of ``key`` in the open-addressing table (FNV-1a, linear probing)."""
+    mask = hused.shape[0] - 1
+    h = np.uint64(14695981039346656037)
+    for k in range(d1):
+        h = (h ^ np.uint64(key[k] & 0xFFFFFFFFFFFF)) * np.uint64(1099511628211)
+    s = np.int64(h & np.uint64(mask))
+    while True:
+        if hused[s] == 0:
+            return s, False
+        same = True
+        for k in range(d1):
+            if hkeys[s, k] != key[k]:
+                same = False
+                break
+        if same:
+            return s, True
+        s = (s + 1) & mask
+
+
+def _grid_add(
+    H: tuple[Any, ...], nxt: IntArray, item: int, p: FloatArray, tag: int, d: int, inv: float
+) -> None:
+    """Prepend ``item`` (point ``p``, tag) to its cell's list ``nxt``."""
+    hkeys, hused, hfirst, key, hcount = H[0], H[1], H[2], H[6], H[7]
+    for k in range(d):
+        key[k] = _cell(p, k, inv)
+    key[d] = tag
+    s, found = _slot(hkeys, hused, key, d + 1)
+    if not found:
+        hcount[0] += 1
+        hused[s] = 1
+        for k in range(d + 1):
+            hkeys[s, k] = key[k]
+        hfirst[s] = -1
+    nxt[item] = hfirst[s]
+    hfirst[s] = item
+
+
+def nearest(
+    X: FloatArray, H: tuple[Any, ...], nxt: IntArray, p: FloatArray, tag: int, R: float
+) -> tuple[int, float]:
+    """Nearest item (L1) of ``tag`` to ``p`` within ``R`` (see :func:`_nearest`)."""
+    return _nearest(X, H[0], H[1], H[2], nxt, H[5], H[6], p, tag, R)
+
+
+def _nearest(
+    X: FloatArray,
+    hkeys: IntArray,
+    hused: Int8Array,
+    hfirst: IntArray,
+    nxt: IntArray,
+    offs: IntArray,
+    key: IntArray,
+    p: FloatArray,
+    tag: int,
+    R: float,
+) -> tuple[int, float]:
+    """Nearest item (L1) of ``tag`` to ``p`` within ``R``: ``(index or -1, distance or BIG)``.
+
+    Cells are scanned in the fixed order of ``offs`` and each list newest first; of equal
+    distances the first found wins (deterministic).
+    """
+    d = X.shape[1]
+    inv = 1.0 / R
+    best = -1
+    bd = BIG
+    for m in range(offs.shape[0]):
+        for k in range(d):
+            key[k] = _cell(p, k, inv) + offs[m, k]
+        key[d] = tag
+        s, found = _slot(hkeys, hused, key, d + 1)
+        if not found:
+            continue
+        j = hfirst[s]
+        while j >= 0:
+            dist = 0.0
+            for k in range(d):
+                dist += abs(X[j, k] - p[k])
+            if dist <= R and dist < bd:
+                bd = dist
+                best = j
+            j = nxt[j]
+    return best, bd
+
+
+def _grid_rebuild(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, n: int, A: int) -> None:
+    """Insert samples ``0..n-1`` into fresh hash arrays ``H``."""
+    X, Y, act, done = G[0], G[1], G[2], G[4]
+    inv = 1.0 / par[7]
+    d = X.shape[1]
+    H[7][0] = 0
+    for i in range(n):
+        _grid_add(H, H[3], i, X[i], act[i], d, inv)
+        if done[i] == 0:
+            _grid_add(H, H[4], i, Y[i], A, d, inv)
+
+
+# ---------------------------------------------------------------------------- flat buffers
+def layout(C: int, d: int, A: int, M: int, S: int, NO: int) -> tuple[int, int, int]:
+    """Sizes of the float64, int64 and int8 buffers for the given dimensions."""
+    nf = 2 * C * d + 4 * C + 2 * C * A + 2 * M * d + 2 * d
+    ni = 6 * C + 3 * C * A + 4 + S + S * (d + 1) + NO * d + (d + 1) + 1
+    nb = 2 * C + S
+    return nf, ni, nb
+
+
+def views(
+    fb: FloatArray, ib: IntArray, bb: Int8Array, meta: IntArray
+) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+    """``(G, H)``: the arrays of the module docstring, as views of the three buffers."""
+    C, d, A, M, S, NO = meta[0], meta[1], meta[2], meta[3], meta[4], meta[5]
+    o = 0
+    X = fb[o : o + C * d].reshape((C, d))
+    o += C * d
+    Y = fb[o : o + C * d].reshape((C, d))
+    o += C * d
+    rew = fb[o : o + C]
+    cap = fb[o + C : o + 2 * C]
+    q = fb[o + 2 * C : o + 3 * C]
+    ql = fb[o + 3 * C : o + 4 * C]
+    o += 4 * C
+    dd = fb[o : o + C * A].reshape((C, A))
+    o += C * A
+    ncd = fb[o : o + C * A].reshape((C, A))
+    o += C * A
+    tlo = fb[o : o + M * d].reshape((M, d))
+    o += M * d
+    thi = fb[o : o + M * d].reshape((M, d))
+    o += M * d
+    umax = fb[o : o + d]
+    buf = fb[o + d : o + 2 * d]
+    o = 0
+    act = ib[o : o + C]
+    o += C
+    nn = ib[o : o + C * A].reshape((C, A))
+    o += C * A
+    head = ib[o : o + C]
+    o += C
+    enext = ib[o : o + C * A]
+    o += C * A
+    eprev = ib[o : o + C * A]
+    o += C * A
+    queue = ib[o : o + C]
+    o += C
+    qstate = ib[o : o + 3]
+    o += 3
+    coll = ib[o : o + C]
+    o += C
+    ncoll = ib[o : o + 1]
+    o += 1
+    nextX = ib[o : o + C]
+    o += C
+    nextY = ib[o : o + C]
+    o += C
+    hfirst = ib[o : o + S]
+    o += S
+    hkeys = ib[o : o + S * (d + 1)].reshape((S, d + 1))
+    o += S * (d + 1)
+    offs = ib[o : o + NO * d].reshape((NO, d))
+    o += NO * d
+    key = ib[o : o + d + 1]
+    o += d + 1
+    hcount = ib[o : o + 1]
+    done = bb[0:C]
+    inq = bb[C : 2 * C]
+    hused = bb[2 * C : 2 * C + S]
+    G = (X, Y, act, rew, done, cap, q, ql, nn, dd, head, enext, eprev, queue, inq, qstate,
+         tlo, thi, umax, buf, ncd, coll, ncoll)  # fmt: skip
+    H = (hkeys, hused, hfirst, nextX, nextY, offs, key, hcount)
+    return G, H
+
+
+#: The uncompiled functions, by name (the tests run them against the compiled ones).
+PYTHON: dict[str, Callable[..., Any]] = {
+    name: fn
+    for name, fn in list(globals().items())
+    if callable(fn) and getattr(fn, "__module__", None) == __name__
+}
+#: :func:`views` uncompiled: Python callers get plain numpy views of the buffers.
+views_py = views
+
+if NUMBA_ENABLED:  # compile: globals are looked up when a kernel is first compiled
+    for _name, _fn in PYTHON.items():
+        globals()[_name] = njit_kernel(_fn)
