@@ -136,7 +136,7 @@ def _write(agent: SPTCPace, path: str | os.PathLike[str], meta: dict[str, Any]) 
         check_format(back, p, CPACE_FORMAT, CPACE_VERSION)
         _from_saved(type(agent), back, arrays, p, agent.env, allow_other_env=True)
         if "checkpoint" in back:
-            _dgpq._resumption(back["checkpoint"], p)
+            _dgpq.resumption_state(back["checkpoint"], p)
     except SaveFileError as exc:
         raise SaveFileError(
             f"{p}: not saved (nothing written): the file would not load back ({exc})"
@@ -198,7 +198,7 @@ def load_cpace_checkpoint(
         raise SaveFileError(
             "env: its kwargs differ from the checkpoint's; pass the same env (or env=None)"
         )
-    return agent, _dgpq._resumption(ck, path)
+    return agent, _dgpq.resumption_state(ck, path)
 
 
 def _from_saved(
@@ -229,14 +229,14 @@ def _restore(
     allow_other_env: bool,
 ) -> _Agent:
     if env is None:
-        env = _dgpq._saved_env(meta, path)
+        env = _dgpq.saved_env(meta, path)
     try:
         config = CPaceConfig.from_dict(meta["config"])
     except ConfigError as exc:
         raise SaveFileError(f"{path}: metadata.json has an invalid config ({exc})") from None
     agent = cls(env, config=config, seed=meta.get("seed"))
     if not allow_other_env:
-        _dgpq._check_env_identity(meta, cast(Any, agent), path)
+        _dgpq.check_env_identity(meta, cast(Any, agent), path)
     for key in ("n_actions", "obs_dim", "dim"):
         if meta[key] != getattr(agent, key):
             raise SaveFileError(

@@ -79,14 +79,17 @@ __all__ = [
     "TrainingStats",
     "agent_identity",
     "agent_metadata",
+    "check_env_identity",
     "env_fingerprint",
     "join_state",
     "jsonable",
     "load_agent",
     "load_agent_checkpoint",
     "read_save",
+    "resumption_state",
     "save_agent",
     "save_agent_checkpoint",
+    "saved_env",
     "split_state",
     "write_agent",
 ]
@@ -162,7 +165,7 @@ def _check_loadable(
         check_format(meta, p)
         _from_saved(type(agent), meta, arrays, p, agent.env, allow_other_env=True)
         if "checkpoint" in meta:
-            _resumption(meta["checkpoint"], p)
+            resumption_state(meta["checkpoint"], p)
     except SaveFileError as exc:
         raise SaveFileError(
             f"{p}: not saved (nothing written): the file would not load back ({exc}); the "
@@ -302,10 +305,15 @@ def load_agent_checkpoint(
         raise SaveFileError(
             "env: its kwargs differ from the checkpoint's; pass the same env (or env=None)"
         )
-    return agent, _resumption(ck, path)
+    return agent, resumption_state(ck, path)
 
 
-def _resumption(ck: dict[str, Any], path: str | os.PathLike[str]) -> Resumption:
+def resumption_state(ck: dict[str, Any], path: str | os.PathLike[str]) -> Resumption:
+    """The :class:`Resumption` of a checkpoint's ``checkpoint`` record, validated.
+
+    Raises:
+        SaveFileError: A missing or invalid field (one line).
+    """
     try:
         target = ck["target_timesteps"]
         every = ck.get("checkpoint_every")
@@ -350,7 +358,7 @@ def _from_saved(
         ) from None
 
 
-def _saved_env(meta: dict[str, Any], path: str | os.PathLike[str]) -> gym.Env[Any, Any]:
+def saved_env(meta: dict[str, Any], path: str | os.PathLike[str]) -> gym.Env[Any, Any]:
     """Re-make the env from the saved id and kwargs: registered ids only, nothing imported."""
     env_id = meta.get("env_id")
     if not env_id:
@@ -382,7 +390,7 @@ def _saved_int(meta: dict[str, Any], key: str, path: str | os.PathLike[str]) -> 
     return value
 
 
-def _check_env_identity(meta: dict[str, Any], agent: SPTDGPQ, path: str | os.PathLike[str]) -> None:
+def check_env_identity(meta: dict[str, Any], agent: SPTDGPQ, path: str | os.PathLike[str]) -> None:
     """Refuse an env other than the saved one: another id, or (without ids) another problem."""
     hint = "pass the env the agent was trained on, or allow_other_env=True to load it anyway"
     saved_id = meta.get("env_id")
@@ -452,7 +460,7 @@ def _restore(
     n_actions = _saved_int(meta, "n_actions", path)
     obs_dim = _saved_int(meta, "obs_dim", path)
     if env is None:
-        env = _saved_env(meta, path)
+        env = saved_env(meta, path)
     try:
         config = DGPQConfig.from_dict(meta["config"])
     except (ConfigError, TypeError) as exc:
@@ -464,7 +472,7 @@ def _restore(
             f"{n_actions} / {obs_dim}; pass the env the agent was trained on"
         )
     if not allow_other_env:
-        _check_env_identity(meta, agent, path)
+        check_env_identity(meta, agent, path)
     _restore_scales(agent, meta, path)
     _restore_identity(agent, meta, path)
     scalars = meta.get("scalars", {})
