@@ -184,6 +184,23 @@ def test_out_refuses_a_users_folder_and_leaves_it_untouched(tmp_path: Path) -> N
     assert (d / "model.zip").read_text() == "mine"
 
 
+def test_a_claim_killed_before_its_marker_is_claimed_again(tmp_path: Path) -> None:
+    # a kill during the marker write leaves only its temporary file (found by the sweep kill test)
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / f".{MARKER_FILE}.k9x2ab.tmp").write_text("spt-dgpq 0.2")
+    train_run(d, steps=200)
+    assert (d / MARKER_FILE).is_file()
+    assert not list(d.glob(f".{MARKER_FILE}.*.tmp"))  # cleaned under the lock
+    other = tmp_path / "u"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    (other / f".{MARKER_FILE}.k9x2ab.tmp").write_text("x")
+    one_line_error(
+        cli("train", "--env", PITCH, "--steps", "10", "--out", str(other)), "was not made by"
+    )  # a user's file beside such a leftover still makes the directory someone else's
+
+
 def test_out_empty_string_is_an_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     one_line_error(cli("train", "--env", PITCH, "--steps", "10", "--out", ""), "--out: must not")

@@ -46,6 +46,7 @@ import numpy as np
 from spt_dgpq._checks import FloatArray
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import (
+    TMP_SUFFIX,
     atomic_write_json,
     atomic_write_text,
     read_bytes_no_follow,
@@ -154,6 +155,16 @@ def _is_legacy_run_dir(path: Path) -> bool:
     return all(p.name in ours or p.name.startswith(".") for p in path.iterdir())
 
 
+def _claim_leftover(name: str) -> bool:
+    """Whether ``name`` is what a claim leaves before the marker exists.
+
+    The writer lock, and the temporary file of a marker write that a kill interrupted (a
+    ``.spt-dgpq-run.<random>.tmp``; :func:`clean_stale_tmp` removes it under the lock): neither
+    makes the directory someone else's.
+    """
+    return name == _LOCK_NAME or (name.startswith(f".{MARKER_FILE}.") and name.endswith(TMP_SUFFIX))
+
+
 def claim_dir(path: str | os.PathLike[str], field: str = "--out") -> Path:
     """Create ``path`` (and its parents) as our directory, or check that it already is ours.
 
@@ -185,7 +196,7 @@ def claim_dir(path: str | os.PathLike[str], field: str = "--out") -> Path:
     marker = p / MARKER_FILE
     if marker.is_file() and not marker.is_symlink():
         return p
-    if any(c.name != _LOCK_NAME for c in p.iterdir()) and not _is_legacy_run_dir(p):
+    if any(not _claim_leftover(c.name) for c in p.iterdir()) and not _is_legacy_run_dir(p):
         raise ConfigError(
             f"{field}: {p} is not empty and was not made by spt-dgpq (no {MARKER_FILE}); "
             "pass a new or empty directory"
