@@ -29,6 +29,7 @@ from spt_dgpq.cli import main
 from spt_dgpq.envs import TASK_ENV_ID, _taskcode, load_task
 from spt_dgpq.learner.peers import peers_available
 from spt_dgpq.pipeline import compare as compare_module
+from spt_dgpq.pipeline import compare_oracle
 from spt_dgpq.pipeline.compare import CompareConfig, compare_session, execute_tasks, run_compare
 from spt_dgpq.pipeline.rundir import eval_seed, held_out_starts, read_run_config
 
@@ -365,7 +366,7 @@ def test_compare_oracle_continues_a_killed_seed(
     cfg = CompareConfig(
         env_id=TASK_ENV_ID, env_kwargs=load_task(tiny).env_kwargs(), starts=120, seeds=1
     )
-    solve = compare_module.min_reach_times
+    solve = compare_oracle.min_reach_times
     asked: list[int] = []
     die_at = [2]
 
@@ -375,7 +376,7 @@ def test_compare_oracle_continues_a_killed_seed(
             raise KeyboardInterrupt  # the worker dies in this chunk
         return solve(env, starts, **kw)
 
-    monkeypatch.setattr(compare_module, "min_reach_times", counting)
+    monkeypatch.setattr(compare_oracle, "min_reach_times", counting)  # its module since 0.2
     out = tmp_path / "killed"
     with pytest.raises(KeyboardInterrupt):
         compare_module.oracle_one(cfg, 0, out)
