@@ -7,13 +7,20 @@ inputs, so every state reachable in exactly ``j`` steps lies in the zonotope
 ``o_j = sum_{i<j} A^i B u_c``. ``Z_j`` misses a convex target ``K`` if a unit direction ``w``
 separates them, ``w.(A^j x + o_j) - sum_{i<j} |w.A^i B diag(r)|_1 > h_K(w)``, with the support
 function ``h_K(w) = w.c + r`` (ball) or ``sum_k max(w_k lo_k, w_k hi_k)`` (box); the test keeps
-an absolute (``1e-9``) and a relative (``1e-10``) margin. *Any* ``w`` gives a sound test; the
-directions tried are 256 templates per ``j`` (axes and a Fibonacci sphere, mapped by the
-whitening transform of ``Z_j``'s generator Gram matrix so that they are dense where its
-support function turns fast) and, for balls, a few Frank-Wolfe iterations on
-``min_{p in Z_j} |p - c|`` started at the best template's vertex (every iterate ``p`` gives the
-direction ``(p - c)/|p - c|``, and ``|p - c| <= r`` proves an intersection, which ends the
-test).
+an absolute (``1e-9``) and a relative (``1e-10``) margin. *Any* ``w`` gives a sound test. Per
+``j`` and member the test tries, in order (:mod:`._linear_nb`, compiled with numba): the last
+two certificates that worked on earlier rows; 256 templates (axes and a Fibonacci sphere,
+mapped by the whitening transform of ``Z_j``'s generator Gram matrix so that they are dense
+where its support function turns fast); then, for a **box** member, the *exact* test, a
+phase-1 simplex (at most 200 iterations) on ``Z_j`` meeting the box as a linear program, whose
+multipliers give the separating ``w`` when it is infeasible (re-checked with the margins
+above), and for a **ball** member Frank-Wolfe iterations on ``min_{p in Z_j} |p - c|``
+started at the best template's vertex (every iterate ``p`` gives the direction
+``(p - c)/|p - c|``, and ``|p - c| <= r`` proves an intersection, which ends the test).
+
+Note that a box target is *not* decided per coordinate: the projections of ``Z_j`` and of the
+box can overlap on every axis while the sets are disjoint (a thin diagonal zonotope next to a
+corner); only a separating direction, here the simplex's, refutes in general.
 """
 
 from __future__ import annotations
@@ -22,7 +29,8 @@ import math
 
 import numpy as np
 
-from spt_dgpq._checks import BoolArray, FloatArray, IntArray
+from spt_dgpq._checks import FloatArray, IntArray
+from spt_dgpq.analysis.oracle import _linear_nb as _nb
 from spt_dgpq.analysis.oracle._common import EPS, INF_H, REL
 from spt_dgpq.analysis.oracle.milp import RootMilp
 from spt_dgpq.sets import Ball, Box
@@ -103,6 +111,7 @@ class ZonotopeBound:
         horizon: Largest ``j`` tested.
         n_dirs: Spread template directions per ``j`` (on top of the ``2 d`` axes).
         fw_iters: Frank-Wolfe iterations for ball members.
+        lp_iters: Simplex iterations of the exact test of box members (0: templates only).
     """
 
     name = "zonotope"
@@ -116,6 +125,7 @@ class ZonotopeBound:
         horizon: int,
         n_dirs: int = 256,
         fw_iters: int = 16,
+        lp_iters: int = 200,
     ) -> None:
         """Precompute the matrix powers, generators and threshold tables (args above)."""
         d = ad.shape[0]
@@ -149,22 +159,26 @@ class ZonotopeBound:
         hk = np.stack(hks, axis=1)  # (hmax+1, n_mem, D)
         margin = EPS + REL * (supp[:, None, :] + np.abs(hk))
         thr = (supp[:, None, :] + hk + margin).reshape(hmax + 1, -1)
-        dirs_t = np.ascontiguousarray(np.transpose(w_all, (0, 2, 1)))
-        self._thr = thr
-        self._dirs_t = dirs_t
-        self._apow = apow
-        self._off = off
-        self._gens = gens  # (hmax*m, d)
-        self._m = m
-        self._n_mem = n_mem
-        self._n_dir = n_dir
-        self._fw_members = [
-            (mem.center, mem.radius + EPS, None)
-            if isinstance(mem, Ball)
-            else (0.5 * (mem.low + mem.high), EPS, np.diag(0.5 * (mem.high - mem.low)))
-            for mem in members
-        ]
-        self._fw_iters = fw_iters
+        kinds = np.array([1 if isinstance(mem, Ball) else 0 for mem in members], dtype=np.int64)
+        mlo = np.array([mem.center if isinstance(mem, Ball) else mem.low for mem in members])
+        mhi = np.array([mem.center if isinstance(mem, Ball) else mem.high for mem in members])
+        radii = np.array([mem.radius + EPS if isinstance(mem, Ball) else 0.0 for mem in members])
+        self._tables = (
+            apow,
+            off,
+            np.ascontiguousarray(w_all),
+            np.ascontiguousarray(thr.reshape(hmax + 1, n_mem, n_dir)),
+            np.ascontiguousarray(gens),
+            m,
+            kinds,
+            np.ascontiguousarray(mlo, dtype=np.float64),
+            np.ascontiguousarray(mhi, dtype=np.float64),
+            radii,
+            np.array([lp_iters, fw_iters], dtype=np.int64),
+            int(INF_H),
+            EPS,
+            REL,
+        )
         self.horizon = hmax
         self._milp = RootMilp(apow, bd, controls, members)
 
@@ -172,101 +186,13 @@ class ZonotopeBound:
         """Whether no sequence reaches the target at exactly step ``n`` (MILP, see .milp)."""
         return self._milp.refutes(x0, n)
 
-    def _test(self, xs: FloatArray, j: int) -> tuple[BoolArray, FloatArray]:
-        """Separation test of ``Z_j(x)`` for all rows at one ``j``.
-
-        Returns ``(miss, score)``: ``miss`` where every target member is provably missed;
-        ``score`` the best template separation value (``> 0`` separates; smaller means the
-        relaxed ``j``-step set reaches deeper into the target, used to order nodes).
-        """
-        zc = xs @ self._apow[j].T + self._off[j]
-        proj = zc @ self._dirs_t[j]  # (n, D)
-        vals = proj[:, None, :] - self._thr[j].reshape(self._n_mem, self._n_dir)
-        arg = vals.argmax(axis=2)  # (n, n_mem)
-        best = np.take_along_axis(vals, arg[:, :, None], axis=2)[:, :, 0]
-        # relative margin for the round-off in x_j and in A^j x (both ~ eps_mach |x_j|)
-        sep = best > REL * np.abs(zc).sum(axis=1)[:, None]
-        if self._fw_iters > 0:
-            g_j = self._gens[: j * self._m]
-            for i, (centre, radius, extra) in enumerate(self._fw_members):
-                rows = np.flatnonzero(~sep[:, i])
-                if rows.size:
-                    w0 = self._dirs_t[j][:, arg[rows, i]].T
-                    g = g_j if extra is None else np.concatenate([g_j, extra], axis=0)
-                    sep[rows, i] = self._fw_miss(zc[rows], w0, g, centre, radius)
-        miss: BoolArray = np.all(sep, axis=1)
-        score: FloatArray = best.min(axis=1)
-        return miss, score
-
-    def _fw_miss(
-        self, zc: FloatArray, w0: FloatArray, g: FloatArray, c: FloatArray, r: float
-    ) -> BoolArray:
-        """Frank-Wolfe on ``min_{p in Z} |p - c|``; ``True`` where a separation is certified.
-
-        ``Z = zc + g [-1, 1]^G``. Iterates ``p`` stay in ``Z`` (so ``|p - c| <= r`` proves an
-        intersection and stops), and every direction ``w = (p - c) / |p - c|`` certifies
-        ``dist(c, Z) >= w.(zc - c) - sum_i |w.g_i|``. A box target ``c + diag(h) [-1, 1]^d``
-        is the point ``c`` (``r = 1e-9``) against ``Z`` with the box's half-widths appended
-        to ``g`` (``Z`` meets the box iff ``Z - box`` contains ``c``).
-        """
-        n = zc.shape[0]
-        # start at the vertex of Z nearest to c in the best template direction
-        p = zc - np.sign(w0 @ g.T) @ g
-        miss = np.zeros(n, dtype=bool)
-        active = np.arange(n)
-        zca = zc
-        for _ in range(self._fw_iters):
-            q = p - c
-            nq = np.sqrt(np.einsum("ij,ij->i", q, q))
-            keep = nq > r  # else a point of Z lies in the ball: may intersect
-            if not keep.all():
-                active, q, nq, p, zca = active[keep], q[keep], nq[keep], p[keep], zca[keep]
-            if active.size == 0:
-                break
-            w = q / nq[:, None]
-            proj = w @ g.T  # (n, G)
-            supp = np.abs(proj).sum(axis=1)
-            lb = np.einsum("ij,ij->i", w, zca - c) - supp
-            sep = lb > r + REL * (np.abs(zca).sum(axis=1) + supp)
-            if sep.any():
-                miss[active[sep]] = True
-                keep = ~sep
-                active, proj, p, zca = active[keep], proj[keep], p[keep], zca[keep]
-                if active.size == 0:
-                    break
-            # vertex of Z minimising w.p, then exact line search towards it
-            v = zca - np.sign(proj) @ g
-            dvec = v - p
-            denom = np.einsum("ij,ij->i", dvec, dvec)
-            num = -np.einsum("ij,ij->i", p - c, dvec)
-            gamma = np.clip(num / np.maximum(denom, 1e-300), 0.0, 1.0)
-            p = p + gamma[:, None] * dvec
-        return miss
-
     def lower_bound(
         self, xs: FloatArray, start: IntArray, limit: int
     ) -> tuple[IntArray, FloatArray]:
-        """Smallest ``j`` in ``[start, limit]`` not refuted (else ``INF_H``), and a score."""
-        n = xs.shape[0]
-        h = np.full(n, INF_H, dtype=np.int64)
-        score = np.zeros(n)
-        j = np.maximum(start, 1).astype(np.int64)
-        lim = min(limit, self.horizon)
-        active = np.flatnonzero(j <= lim)
-        while active.size:
-            ja = j[active]
-            lo, hi = int(ja.min()), int(ja.max())
-            miss = np.empty(active.size, dtype=bool)
-            if lo == hi:
-                miss[:], score[active] = self._test(xs[active], lo)
-            else:
-                for jj in np.unique(ja):
-                    sel = np.flatnonzero(ja == jj)
-                    rows = active[sel]
-                    miss[sel], score[rows] = self._test(xs[rows], int(jj))
-            found = active[~miss]
-            h[found] = j[found]
-            nxt = active[miss]
-            j[nxt] += 1
-            active = nxt[j[nxt] <= lim]
-        return h, score
+        """Smallest ``j`` in ``[start, limit]`` not refuted (else ``INF_H``), and a score.
+
+        The score is the lowest template separation value over the members at the last
+        ``j`` tested (``> 0`` separates; smaller means the relaxed set reaches deeper into
+        the target, used to order nodes).
+        """
+        return _nb.lower_bound(xs, start, min(limit, self.horizon), self._tables)

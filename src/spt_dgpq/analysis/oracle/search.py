@@ -5,8 +5,12 @@ runs a beam search (the ``beam_width`` children of lowest ``(h, score)`` per dep
 usually finds a length-``N`` sequence at once (and, if it never had to drop a node, is itself
 exhaustive), and otherwise an exhaustive depth-first search over chunks of at most
 ``chunk_size`` nodes, which finds one or refutes ``N``. Since every ``N' < N`` was refuted
-before, a sequence found in round ``N`` is optimal. A node at depth ``t`` is pruned when
-``t + h(x) > N`` for the admissible bound ``h`` chosen by :func:`make_bound`.
+before, a sequence found in round ``N`` is optimal. For the same reason a node at depth ``t``
+of round ``N`` can only lie on a sequence of length exactly ``N``, so it is pruned unless the
+bound chosen by :func:`make_bound` cannot rule out the target at exactly step ``N - t`` (the
+one ``j`` tested; outside the rounds, e.g. the beam after an exhausted budget, nodes are pruned
+when ``t + h(x) > N``). When a round's depth-first search passes ``milp_after`` nodes, the
+bound's ``refutes_root`` (the MILP of linear systems) is asked once before it goes on.
 
 Bitwise-identical states within a chunk are merged when de-duplication is on (see
 :func:`auto_dedup`); states that are merely *close* are never merged. Target and unsafe
@@ -188,6 +192,8 @@ class Solver:
         self.chunk_size = chunk_size
         self.beam_width = beam_width
         self.max_nodes = max_nodes
+        #: DFS nodes of a round before the bound's ``refutes_root`` (the MILP) is consulted
+        self.milp_after = 20_000
         self._max_nodes = max_nodes
         self.nodes = 0
         self._margin = task.safety_margin
@@ -280,12 +286,14 @@ class Solver:
 
     # ---------------------------------------------------------------- expansion
     def expand(
-        self, chunk: Chunk, bound_n: int, x0: FloatArray
+        self, chunk: Chunk, bound_n: int, x0: FloatArray, exact: bool = False
     ) -> tuple[Chunk | None, int | None, FloatArray]:
         """Children of ``chunk`` that survive the depth bound, sorted by ``h``.
 
         Returns ``(children, hit_index, child_target_distance)``; ``hit_index`` is the first
-        child (parent-major) that enters the target, if any.
+        child (parent-major) that enters the target, if any. ``exact``: every length below
+        ``bound_n`` is refuted already, so a child at depth ``t`` only matters if the bound
+        cannot rule out the target at *exactly* step ``bound_n - t`` (the only ``j`` tested).
 
         Raises:
             Budget: The node budget is exhausted.
@@ -316,7 +324,10 @@ class Solver:
             rows = np.ascontiguousarray(kids[keep]).view(np.dtype((np.void, 8 * kids.shape[1])))
             _, first = np.unique(rows.ravel(), return_index=True)  # bitwise-identical states
             keep = keep[np.sort(first)]
-        start = np.maximum(chunk.h[pidx[keep]] - 1, 1)
+        if exact:
+            start = np.full(keep.size, remaining, dtype=np.int64)
+        else:
+            start = np.maximum(chunk.h[pidx[keep]] - 1, 1)
         h, score = self.bound.lower_bound(kids[keep], start, remaining)
         ok = h <= remaining
         keep, h, score = keep[ok], h[ok], score[ok]
@@ -342,8 +353,10 @@ class Solver:
             np.zeros(1, dtype=np.int64),
         )
 
-    def beam(self, x0: FloatArray, h0: int, bound_n: int) -> tuple[list[int] | None, bool]:
-        """Beam search for a sequence of length ``<= bound_n``.
+    def beam(
+        self, x0: FloatArray, h0: int, bound_n: int, exact: bool = False
+    ) -> tuple[list[int] | None, bool]:
+        """Beam search for a sequence of length ``<= bound_n`` (``exact``: see :meth:`expand`).
 
         Returns ``(sequence or None, exhaustive)``; ``exhaustive`` is ``True`` when no node
         was ever cut from the beam, so that a failed beam search is a refutation.
@@ -351,7 +364,7 @@ class Solver:
         chunk: Chunk | None = self.root(x0, h0)
         exhaustive = True
         while chunk is not None:
-            child, hit, _ = self.expand(chunk, bound_n, x0)
+            child, hit, _ = self.expand(chunk, bound_n, x0, exact)
             if hit is not None:
                 return self._found_path(chunk, hit), exhaustive
             if child is not None and len(child) > self.beam_width:
@@ -373,16 +386,31 @@ class Solver:
         rest = np.setdiff1d(np.arange(xs.shape[0]), first, assume_unique=True)
         return np.sort(np.concatenate([first, rest[: width - first.size]]))
 
-    def dfs(self, x0: FloatArray, h0: int, bound_n: int) -> list[int] | None:
-        """Depth-first search over chunks: any sequence of length ``<= bound_n``."""
-        stack: list[Chunk] = [self.root(x0, h0)]
+    def dfs(self, x0: FloatArray, h0: int, bound_n: int, exact: bool = False) -> list[int] | None:
+        """Depth-first search over chunks: any sequence of length ``<= bound_n``.
+
+        ``exact``: every shorter length is refuted (see :meth:`expand`).
+        """
+        return self._dfs_run([self.root(x0, h0)], x0, bound_n, exact, None)
+
+    def _dfs_run(
+        self, stack: list[Chunk], x0: FloatArray, bound_n: int, exact: bool, stop_at: int | None
+    ) -> list[int] | None:
+        """Expand ``stack`` depth first: the first hit's sequence, else ``None``.
+
+        ``None`` with an empty ``stack`` is a refutation; with ``stop_at``, the search also
+        stops (``None``, the rest left on ``stack`` to be resumed) once
+        ``self.nodes >= stop_at``.
+        """
         cs = self.chunk_size
         while stack:
+            if stop_at is not None and self.nodes >= stop_at:
+                return None
             chunk = stack.pop()
             if len(chunk) > cs:
                 stack.append(chunk.take(slice(cs, None)))
                 chunk = chunk.take(slice(0, cs))
-            child, hit, _ = self.expand(chunk, bound_n, x0)
+            child, hit, _ = self.expand(chunk, bound_n, x0, exact)
             if hit is not None:
                 return self._found_path(chunk, hit)
             if child is not None:
@@ -422,30 +450,21 @@ class Solver:
                 # depth-first round, which either finds a sequence or refutes n_bound
                 found, refuted = None, False
                 if self.beam_width > 0:
-                    found, refuted = self.beam(x0, h0, n_bound)
-                if found is None and not refuted and refute_root is not None:
-                    refuted = refute_root(x0, n_bound)  # rounds below are refuted already
-                    if not refuted and self.beam_width > 0:
-                        # sequences of this length exist without the unsafe set: a wider
-                        # beam usually finds one that avoids it
-                        found = self._wide_beam(x0, h0, n_bound)
+                    found, refuted = self.beam(x0, h0, n_bound, exact=True)
                 if found is None and not refuted:
-                    found = self.dfs(x0, h0, n_bound)
+                    stack = [self.root(x0, h0)]
+                    quota = None if refute_root is None else self.nodes + self.milp_after
+                    found = self._dfs_run(stack, x0, n_bound, True, quota)
+                    if found is None and stack and refute_root is not None:
+                        # a long refutation: ask the MILP first (rounds below are refuted)
+                        if not refute_root(x0, n_bound):
+                            found = self._dfs_run(stack, x0, n_bound, True, None)
                 if found is not None:
                     return self._result(x0, found, True, name, len(found))
                 lb = n_bound + 1
         except Budget:
             return self._after_budget(x0, h0, cap, name, lb)
         return OracleResult(None, (), np.array([x0]), True, self.nodes, name, cap + 1)
-
-    def _wide_beam(self, x0: FloatArray, h0: int, bound_n: int) -> list[int] | None:
-        """A beam search 16 times wider than ``beam_width`` (not a refutation)."""
-        width = self.beam_width
-        self.beam_width = 16 * width
-        try:
-            return self.beam(x0, h0, bound_n)[0]
-        finally:
-            self.beam_width = width
 
     def _after_budget(self, x0: FloatArray, h0: int, cap: int, name: str, lb: int) -> OracleResult:
         """The best sequence a bounded beam search finds once the node budget is spent."""
