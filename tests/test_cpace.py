@@ -420,7 +420,7 @@ def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     modules = (_cpace_grid, K, _cpace_shield)
     for mod in modules:
         for name, fn in mod.PYTHON.items():
-            quiet = name in K._ENTRY or name == "shield"
+            quiet = name in K._ENTRY or name in ("shield", "error_rates")
             for target in modules:  # also where it was imported by name
                 if hasattr(target, name):
                     monkeypatch.setattr(target, name, K._quiet(fn) if quiet else fn)

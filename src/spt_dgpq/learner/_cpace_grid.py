@@ -110,10 +110,16 @@ def _grid_add(
 
 
 def nearest(
-    X: FloatArray, H: tuple[Any, ...], nxt: IntArray, p: FloatArray, tag: int, R: float
+    X: FloatArray,
+    H: tuple[Any, ...],
+    nxt: IntArray,
+    p: FloatArray,
+    tag: int,
+    R: float,
+    skip: int,
 ) -> tuple[int, float]:
-    """Nearest item (L1) of ``tag`` to ``p`` within ``R`` (see :func:`_nearest`)."""
-    return _nearest(X, H[0], H[1], H[2], nxt, H[5], H[6], p, tag, R)
+    """Nearest item (L1) of ``tag`` to ``p`` within ``R``, not ``skip`` (see :func:`_nearest`)."""
+    return _nearest(X, H[0], H[1], H[2], nxt, H[5], H[6], p, tag, R, skip)
 
 
 def _nearest(
@@ -127,11 +133,12 @@ def _nearest(
     p: FloatArray,
     tag: int,
     R: float,
+    skip: int,
 ) -> tuple[int, float]:
     """Nearest item (L1) of ``tag`` to ``p`` within ``R``: ``(index or -1, distance or BIG)``.
 
-    Cells are scanned in the fixed order of ``offs`` and each list newest first; of equal
-    distances the first found wins (deterministic).
+    Item ``skip`` is left out (``-1``: none). Cells are scanned in the fixed order of ``offs``
+    and each list newest first; of equal distances the first found wins (deterministic).
     """
     d = X.shape[1]
     inv = 1.0 / R
@@ -149,7 +156,7 @@ def _nearest(
             dist = 0.0
             for k in range(d):
                 dist += abs(X[j, k] - p[k])
-            if dist <= R and dist < bd:
+            if dist <= R and dist < bd and j != skip:
                 bd = dist
                 best = j
             j = nxt[j]

@@ -382,7 +382,7 @@ def _forward(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
     y = Y[i]
     d = X.shape[1]
     for b in range(A):
-        k, dist = _nearest(X, H[0], H[1], H[2], H[3], H[5], H[6], y, b, par[7])
+        k, dist = _nearest(X, H[0], H[1], H[2], H[3], H[5], H[6], y, b, par[7], -1)
         if k >= 0:
             nn[i, b] = k
             dd[i, b] = dist
@@ -505,7 +505,7 @@ def _query(
         if dist < out_dc[act[c]]:
             out_dc[act[c]] = dist
     for b in range(A):
-        best, bd = _nearest(X, H[0], H[1], H[2], H[3], H[5], H[6], x, b, par[7])
+        best, bd = _nearest(X, H[0], H[1], H[2], H[3], H[5], H[6], x, b, par[7], -1)
         out_d[b] = bd
         out_ql[b] = NEG
         c = capx

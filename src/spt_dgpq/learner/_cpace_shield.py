@@ -11,6 +11,12 @@ collision. The unsafe set is given as arrays of balls ``(c, r)`` and boxes ``(lo
 raw state units (a ``Union`` flattened); the signed distances are the exact ones of
 :class:`~spt_dgpq.sets.Ball` and :class:`~spt_dgpq.sets.Box`.
 
+The model is only as good as its nearest samples: a predicted state counts as unsafe within
+``margin + kappa * sum(dist)`` of the unsafe set, ``dist`` the L1 feature distance from each
+state of the path to the sample whose displacement moved it (summed along the path, since
+one-step errors add up) and ``kappa`` the model's error rate (raw L2 error per feature unit
+of distance) measured leave-one-out on the stored samples by :func:`error_rates`.
+
 Compiled with numba like :mod:`~spt_dgpq.learner._cpace_kernels` (same fallback rule).
 """
 
@@ -26,7 +32,7 @@ from spt_dgpq.learner import _cpace_kernels as _ck
 from spt_dgpq.learner._cpace_kernels import BIG, NUMBA_ENABLED, Int8Array, views
 from spt_dgpq.learner._kernels import njit_kernel
 
-__all__ = ["PYTHON", "shield"]
+__all__ = ["PYTHON", "error_rates", "shield"]
 
 
 def _unsafe_raw(xr: FloatArray, balls: FloatArray, boxes: FloatArray, margin: float) -> bool:
@@ -109,12 +115,13 @@ def _safe_rec(
     x: FloatArray,
     depth: int,
     A: int,
-    sets: tuple[FloatArray, FloatArray, float],
+    sets: tuple[FloatArray, FloatArray, float, float],
     scale: tuple[FloatArray, FloatArray],
     xr: FloatArray,
     vkeys: IntArray,
     vused: Int8Array,
     budget: IntArray,
+    slack: float,
 ) -> bool:
     """Whether some action sequence of ``depth`` steps from ``x`` avoids the unsafe set."""
     if depth == 0:
@@ -124,15 +131,16 @@ def _safe_rec(
         return True
     d = G[0].shape[1]
     for b in range(A):
-        k, _ = _ck.nearest(G[0], H, H[3], x, b, R)
+        k, dist = _ck.nearest(G[0], H, H[3], x, b, R, -1)
         if k < 0:
             return True  # an action never tried near here: unknown, not known unsafe
         x1 = _model_step(G, x, k, scale[0], scale[1], xr)
-        if _unsafe_raw(xr, sets[0], sets[1], sets[2]):
+        s1 = slack + sets[3] * dist
+        if _unsafe_raw(xr, sets[0], sets[1], sets[2] + s1):
             continue
         if not _visit(vkeys, vused, x1, depth - 1, d):
             continue  # an equivalent state was (or is being) explored
-        if _safe_rec(G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget):
+        if _safe_rec(G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget, s1):
             return True
     return False
 
@@ -152,6 +160,8 @@ def shield(
     unit: FloatArray,
     out_safe: IntArray,
     max_nodes: int,
+    kappa: float,
+    only: int,
 ) -> None:
     """``out_safe[b] = 1`` unless action ``b`` at features ``x`` is known to be unsafe.
 
@@ -170,6 +180,11 @@ def shield(
         unit: See ``offset``.
         out_safe: Output ``(A,)``, 1 (allowed) or 0 (shielded out).
         max_nodes: Expansion budget per action.
+        kappa: Model error rate: a predicted state counts as unsafe within ``margin +
+            kappa * (sum of dist)`` of the unsafe set, the sum of the distances to the samples
+            whose displacements led there (raw units per L1 feature unit; 0: the margin only).
+        only: Test this action only (``out_safe`` of the others is left as it is); ``-1``:
+            every action.
     """
     G, H = views(fb, ib, bb, meta)
     A = meta[2]
@@ -182,22 +197,75 @@ def shield(
     vkeys = np.empty((size, d + 1), np.int64)
     vused = np.zeros(size, np.int8)
     budget = np.empty(1, np.int64)
-    sets = (balls, boxes, margin)
+    sets = (balls, boxes, margin, kappa)
     scale = (offset, unit)
     for b in range(A):
-        k, _ = _ck.nearest(G[0], H, H[3], x, b, R)
+        if only >= 0 and b != only:
+            continue
+        k, dist = _ck.nearest(G[0], H, H[3], x, b, R, -1)
         if k < 0:
             out_safe[b] = 1
             continue
         x1 = _model_step(G, x, k, offset, unit, xr)
         vused[:] = 0
         budget[0] = max_nodes
-        if _unsafe_raw(xr, balls, boxes, margin):
+        if _unsafe_raw(xr, balls, boxes, margin + kappa * dist):
             out_safe[b] = 0
-        elif _safe_rec(G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget):
+        elif _safe_rec(
+            G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget, kappa * dist
+        ):
             out_safe[b] = 1
         else:
             out_safe[b] = 0
+
+
+def error_rates(
+    fb: FloatArray,
+    ib: IntArray,
+    bb: Int8Array,
+    meta: IntArray,
+    par: FloatArray,
+    n: int,
+    stride: int,
+    unit: FloatArray,
+    out: FloatArray,
+) -> None:
+    """Leave-one-out error rates of the one-step model on samples ``0, stride, 2 stride, ..``.
+
+    For sample ``j`` (action ``a_j``) the model predicts the displacement of the nearest
+    *other* stored sample ``k`` of ``a_j`` within the neighbour radius; ``out[m]`` (for
+    ``j = m * stride``) is the raw L2 norm of the prediction error over the L1 feature
+    distance ``d(x_j, x_k)``, NaN where there is no such ``k``, where ``x_k = x_j`` or where
+    either sample ended abnormally (no dynamics step).
+
+    Args:
+        fb: The learner's float64 buffer.
+        ib: Its int64 buffer.
+        bb: Its int8 buffer.
+        meta: Its dimensions.
+        par: The learner's parameters (``par[7]`` is the neighbour radius).
+        n: Stored samples.
+        stride: Every ``stride``-th sample is measured.
+        unit: State units per feature unit ``(d,)``.
+        out: Output ``(ceil(n / stride),)``.
+    """
+    G, H = views(fb, ib, bb, meta)
+    X, Y, act, done = G[0], G[1], G[2], G[4]
+    d = X.shape[1]
+    R = par[7]
+    for m in range(out.shape[0]):
+        out[m] = np.nan
+        j = m * stride
+        if j >= n or done[j] == 3:
+            continue
+        k, dist = _ck.nearest(X, H, H[3], X[j], act[j], R, j)
+        if k < 0 or dist <= 0.0 or done[k] == 3:
+            continue
+        s = 0.0
+        for t in range(d):
+            e = ((Y[j, t] - X[j, t]) - (Y[k, t] - X[k, t])) * unit[t]
+            s += e * e
+        out[m] = np.sqrt(s) / dist
 
 
 #: The uncompiled functions, by name.
@@ -207,6 +275,7 @@ PYTHON: dict[str, Callable[..., Any]] = {
     "_model_step": _model_step,
     "_safe_rec": _safe_rec,
     "shield": shield,
+    "error_rates": error_rates,
 }
 
 if NUMBA_ENABLED:
@@ -214,3 +283,4 @@ if NUMBA_ENABLED:
         globals()[_name] = njit_kernel(_fn)
 else:  # pragma: no cover - the numba-free install
     shield = _ck._quiet(PYTHON["shield"])
+    error_rates = _ck._quiet(PYTHON["error_rates"])

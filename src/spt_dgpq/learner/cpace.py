@@ -52,8 +52,8 @@ from spt_dgpq._checks import (
 )
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner import _cpace_deploy
 from spt_dgpq.learner import _cpace_kernels as K
-from spt_dgpq.learner import _cpace_shield
 from spt_dgpq.learner._envinfo import env_id_of, only_passive_wrappers
 from spt_dgpq.learner.cpace_config import (
     CPaceConfig,
@@ -167,6 +167,7 @@ class SPTCPace:
         self._step_env: gym.Env[Any, Any] = inner if only_passive_wrappers(env) else env
         self._last_d = np.full(self.n_actions, K.BIG)
         self._last_dc = np.full(self.n_actions, K.BIG)
+        self._kappa: tuple[int, float] | None = None  # (samples, model error rate)
 
     # ------------------------------------------------------------------ storage
     def _make_par(self) -> None:
@@ -228,23 +229,12 @@ class SPTCPace:
 
     # ------------------------------------------------------------------ deploy
     def _shield(self, observation: FloatArray) -> IntArray:
-        st = self.settings
-        assert st is not None and self._unsafe is not None
-        ok = np.zeros(self.n_actions, np.int64)
-        _cpace_shield.shield(
-            *self._fb,
-            self.par,
-            self.features(observation),
-            int(self.config.shield_depth),
-            self._unsafe[0],
-            self._unsafe[1],
-            float(self.inner.task.safety_margin),
-            st.offset,
-            st.unit,
-            ok,
-            int(self.config.shield_nodes),
-        )
-        return ok
+        """``(A,)`` 1 where the deploy shield allows an action (:mod:`._cpace_deploy`)."""
+        return _cpace_deploy.shield_mask(self, self.features(observation))
+
+    def model_error_rate(self) -> float:
+        """The shield's ``kappa`` (see :func:`._cpace_deploy.model_error_rate`)."""
+        return _cpace_deploy.model_error_rate(self)
 
     def policy_values(self, observation: ArrayLike) -> FloatArray:
         """The values :meth:`predict` is greedy on at one observation ``(A,)``.
@@ -306,7 +296,11 @@ class SPTCPace:
             raise ConfigError("observation: contains NaN or inf")
         rows = obs[None, :] if obs.ndim == 1 else obs
         acts = np.empty(rows.shape[0], dtype=np.int64)
+        lazy = deterministic and self.config.shield_depth > 0 and self.config.safety_radius == 0
         for i, row in enumerate(rows):
+            if lazy and self.n:
+                acts[i] = _cpace_deploy.greedy_shielded(self, row)
+                continue
             v = self.policy_values(row)
             ties = np.flatnonzero(v >= v.max())
             pick = 0 if deterministic or ties.shape[0] == 1 else int(self.rng.integers(len(ties)))

@@ -38,6 +38,7 @@ _REAL_FIELDS: tuple[tuple[str, float | None, bool, float | None], ...] = (
     ("nbr_radius_steps", 0.0, True, None),
     ("safety_radius", 0.0, False, None),
     ("collision_cone", 0.0, False, None),
+    ("shield_inflation", 0.0, False, None),
 )
 #: Integer fields and their minimum.
 _INT_FIELDS: tuple[tuple[str, int], ...] = (
@@ -89,6 +90,11 @@ class CPaceConfig:
             one-step model (0: no shield). Needs an unsafe set of balls and boxes (or unions
             of them).
         shield_nodes: Expansion budget of the shield's search per action.
+        shield_inflation: The shield counts a predicted state as unsafe within ``margin +
+            shield_inflation * kappa * dist`` of the unsafe set: ``kappa`` the 99th percentile
+            of the model's leave-one-out error rates on the stored samples (raw L2 error per
+            L1 feature unit), ``dist`` the distance to the sample the prediction came from
+            (0: the margin only). Where no action passes, the margin-only rule decides.
         safety_radius: With ``> 0``, deploy avoids actions with a stored collision of that
             action near the state (see ``safety_rule``), unless every action has one.
         model_cap: Cap the optimistic ``Q(s, b)`` by ``gamma^h(s + delta_b)``, ``delta_b``
@@ -115,6 +121,7 @@ class CPaceConfig:
     nbr_radius_steps: float = 10.0
     shield_depth: int = 100
     shield_nodes: int = 500
+    shield_inflation: float = 1.0
     safety_radius: float = 0.0
     model_cap: bool = True
     collision_cone: float = 0.0

@@ -1,0 +1,122 @@
+"""Deploy-time shield of :class:`~spt_dgpq.learner.cpace.SPTCPace`: its rule and error rate.
+
+The compiled search is :mod:`~spt_dgpq.learner._cpace_shield`; this module decides how it
+is run: first with the unsafe set inflated by the model's measured error (``kappa``, see
+:func:`model_error_rate`, times ``shield_inflation``), then, where that allows no action,
+with the safety margin only (and where that allows none either, not at all).
+:func:`greedy_shielded` gives :meth:`~spt_dgpq.learner.cpace.SPTCPace.predict`'s
+deterministic action while usually searching for one action only.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from spt_dgpq._checks import FloatArray, IntArray
+from spt_dgpq.learner import _cpace_shield
+
+if TYPE_CHECKING:  # the agent imports this module
+    from spt_dgpq.learner.cpace import SPTCPace
+
+__all__ = ["ERROR_QUANTILE", "ERROR_SAMPLES", "greedy_shielded", "model_error_rate", "shield_mask"]
+
+#: Quantile of the leave-one-out error rates that is ``kappa``.
+ERROR_QUANTILE = 0.99
+#: About this many evenly spaced stored samples are measured.
+ERROR_SAMPLES = 4000
+
+
+def _run(agent: SPTCPace, x: FloatArray, kappa: float, only: int, ok: IntArray) -> None:
+    """One run of the compiled search at features ``x`` into ``ok`` (``only``: one action)."""
+    st = agent.settings
+    unsafe = agent._unsafe
+    assert st is not None and unsafe is not None
+    cfg = agent.config
+    _cpace_shield.shield(
+        *agent._fb,
+        agent.par,
+        x,
+        int(cfg.shield_depth),
+        unsafe[0],
+        unsafe[1],
+        float(agent.inner.task.safety_margin),
+        st.offset,
+        st.unit,
+        ok,
+        int(cfg.shield_nodes),
+        float(kappa),
+        int(only),
+    )
+
+
+def _kappas(agent: SPTCPace) -> tuple[float, ...]:
+    """The inflations tried in turn: the measured one (if any), then the margin only."""
+    kappa = agent.config.shield_inflation * model_error_rate(agent)
+    return (kappa, 0.0) if kappa > 0 else (0.0,)
+
+
+def shield_mask(agent: SPTCPace, x: FloatArray) -> IntArray:
+    """``(A,)`` 1 where the shield allows an action at features ``x``, else 0.
+
+    The inflated rule decides; where it allows no action, the margin-only rule does (all
+    zeros: neither allows any).
+    """
+    ok = np.zeros(agent.n_actions, np.int64)
+    for kappa in _kappas(agent):
+        _run(agent, x, kappa, -1, ok)
+        if ok.any():
+            break
+    return ok
+
+
+def greedy_shielded(agent: SPTCPace, observation: FloatArray) -> int:
+    """The deterministic greedy action on ``policy_values``, testing one action at a time.
+
+    The same action as ``argmax`` (ties to the lower index) of
+    :meth:`~spt_dgpq.learner.cpace.SPTCPace.policy_values` without ``safety_radius``:
+    candidates are tried in the order that choice ranks them (those with a pessimistic value
+    above ``lower_floor`` by it, then the rest by the optimistic value), so the first one the
+    shield allows is the answer and usually only one action is searched.
+    """
+    oq, ol = agent.values(observation)
+    cfg = agent.config
+    known: list[int] = []
+    if cfg.deploy in ("lower", "sample"):
+        known = [int(b) for b in np.argsort(-ol, kind="stable") if ol[b] > cfg.lower_floor]
+    rest = [int(b) for b in np.argsort(-oq, kind="stable") if int(b) not in known]
+    x = agent.features(observation)
+    ok = np.zeros(agent.n_actions, np.int64)
+    for kappa in _kappas(agent):
+        for b in known + rest:
+            _run(agent, x, kappa, b, ok)
+            if ok[b]:
+                return b
+    v = ol if known else oq  # no action allowed: the unshielded greedy choice
+    return int(np.flatnonzero(v >= v.max())[0])
+
+
+def model_error_rate(agent: SPTCPace) -> float:
+    """``kappa``: the 99th percentile of the one-step model's leave-one-out error rates.
+
+    Measured on (about :data:`ERROR_SAMPLES` evenly spaced) stored samples: the raw L2 error
+    of predicting a sample's successor by the displacement of the nearest other sample of
+    its action, per L1 feature unit of their distance (raw state units per feature unit);
+    cached on the agent until a sample is added. 0 before the warm-up has ended or without
+    any measurable pair.
+    """
+    st = agent.settings
+    n = agent.n
+    if st is None or n < 2:
+        return 0.0
+    cached = agent._kappa
+    if cached is not None and cached[0] == n:
+        return cached[1]
+    stride = max(1, -(-n // ERROR_SAMPLES))
+    rates = np.empty(-(-n // stride))
+    _cpace_shield.error_rates(*agent._fb, agent.par, n, stride, st.unit, rates)
+    finite = rates[np.isfinite(rates)]
+    kappa = float(np.quantile(finite, ERROR_QUANTILE)) if finite.size else 0.0
+    agent._kappa = (n, kappa)
+    return kappa

@@ -1,0 +1,151 @@
+"""SPT-CPACE's deploy shield (:mod:`spt_dgpq.learner._cpace_shield`).
+
+Pins the model-error rate against a brute-force leave-one-out computation, the inflated
+rule's fallback to the margin-only one, and that testing the shield one action at a time
+(what :meth:`~spt_dgpq.learner.cpace.SPTCPace.predict` does) gives exactly the greedy
+action on :meth:`~spt_dgpq.learner.cpace.SPTCPace.policy_values`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
+from spt_dgpq.learner import _cpace_deploy, _cpace_shield
+from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.learner.cpace_state import compact_state
+from spt_dgpq.sets import Ball, Box
+from spt_dgpq.tasks import ReachAvoidTask
+
+
+def corridor_env() -> ReachAvoidEnv:
+    """A 2-D damped point whose direct path passes a ball: the shield has work to do."""
+    task = ReachAvoidTask(
+        initial_set=Box([-1.0, -0.3], [-0.8, 0.3]),
+        target=Box([0.8, -0.3], [1.0, 0.3]),
+        unsafe=Ball([0.0, 0.0], 0.25),
+        horizon=30,
+    )
+    system = LinearSystem(np.array([[-0.4, 0.3], [0.0, -0.2]]), np.eye(2), 0.1)
+    return ReachAvoidEnv(system, task, [[1, 0], [0, 1], [-1, 0], [0, -1]])
+
+
+@pytest.fixture(scope="module")
+def agent() -> SPTCPace:
+    return SPTCPace(corridor_env(), seed=4).learn(3000)
+
+
+def obs_of(agent: SPTCPace, states: np.ndarray) -> np.ndarray:
+    """Observations of raw states (the extra observation components zero)."""
+    extra = agent.obs_dim - states.shape[1]
+    return np.hstack([states, np.zeros((states.shape[0], extra))])
+
+
+def brute_force_rates(agent: SPTCPace, stride: int) -> np.ndarray:
+    """Leave-one-out error rates in plain numpy (all pairs), as ``error_rates`` defines them."""
+    s = compact_state(agent.buffers, agent.n)
+    X, Y, act, done = s["X"], s["Y"], s["act"], s["done"]
+    assert agent.settings is not None
+    unit, R = agent.settings.unit, agent.settings.R
+    out = []
+    for j in range(0, agent.n, stride):
+        if done[j] == 3:
+            out.append(np.nan)
+            continue
+        dist = np.abs(X - X[j]).sum(axis=1)
+        dist[(act != act[j]) | (dist > R)] = np.inf
+        dist[j] = np.inf
+        k = int(np.argmin(dist))
+        if not np.isfinite(dist[k]) or dist[k] <= 0 or done[k] == 3:
+            out.append(np.nan)
+            continue
+        err = ((Y[j] - X[j]) - (Y[k] - X[k])) * unit
+        out.append(np.linalg.norm(err) / dist[k])
+    return np.array(out)
+
+
+def test_error_rates_equal_brute_force_leave_one_out(agent: SPTCPace) -> None:
+    assert agent.settings is not None
+    for stride in (1, 7):
+        rates = np.empty(-(-agent.n // stride))
+        _cpace_shield.error_rates(
+            *agent._fb, agent.par, agent.n, stride, agent.settings.unit, rates
+        )
+        np.testing.assert_allclose(rates, brute_force_rates(agent, stride), rtol=1e-12, atol=0)
+        assert np.isfinite(rates).mean() > 0.9
+
+
+def test_error_rate_of_a_linear_plant_is_bounded_by_its_step_map(agent: SPTCPace) -> None:
+    """For ``x' = Ad x + Bd u`` two same-action displacements differ by ``(Ad - I)(x - x')``."""
+    inner = agent.inner
+    assert agent.settings is not None
+    Ad = inner.dynamics.Ad  # type: ignore[attr-defined]
+    # raw L2 error per L1 feature unit <= ||Ad - I||_2 * max(unit)  (L2 <= L1)
+    bound = np.linalg.norm(Ad - np.eye(2), 2) * float(agent.settings.unit.max())
+    kappa = agent.model_error_rate()
+    assert 0 < kappa <= bound * (1 + 1e-9)
+
+
+def test_model_error_rate_is_cached_until_a_sample_is_added() -> None:
+    a = SPTCPace(corridor_env(), seed=1).learn(800)
+    k1 = a.model_error_rate()
+    assert a._kappa == (a.n, k1) and a.model_error_rate() == k1
+    a.learn(200, reset_num_timesteps=False)
+    assert a._kappa is not None and a._kappa[0] != a.n
+    assert a.model_error_rate() >= 0 and a._kappa[0] == a.n
+
+
+def test_inflation_only_removes_actions_and_falls_back_to_the_margin_rule(
+    agent: SPTCPace,
+) -> None:
+    rng = np.random.default_rng(0)
+    obs = obs_of(agent, np.column_stack([rng.uniform(-1, 1, 200), rng.uniform(-0.4, 0.4, 200)]))
+    A = agent.n_actions
+    removed = 0
+    for o in obs:
+        x = agent.features(o)
+        plain = np.zeros(A, np.int64)
+        _cpace_deploy._run(agent, x, 0.0, -1, plain)
+        huge = np.zeros(A, np.int64)
+        _cpace_deploy._run(agent, x, 1e9, -1, huge)  # every modelled step now counts as unsafe
+        assert huge.sum() <= plain.sum()
+        removed += int(plain.sum() - huge.sum())
+        if not huge.any():  # the rule predict uses falls back to the margin-only result
+            strict = dataclasses.replace(
+                agent.config, shield_inflation=1e9 / agent.model_error_rate()
+            )
+            old, agent.config = agent.config, strict
+            try:
+                np.testing.assert_array_equal(agent._shield(o), plain)
+            finally:
+                agent.config = old
+    assert removed > 0
+
+
+@pytest.mark.parametrize("inflation", [0.0, 1.0, 5.0])
+def test_one_action_at_a_time_is_the_greedy_choice_on_policy_values(
+    agent: SPTCPace, inflation: float
+) -> None:
+    old = agent.config
+    agent.config = dataclasses.replace(old, shield_inflation=inflation)
+    try:
+        rng = np.random.default_rng(1)
+        states = np.column_stack([rng.uniform(-1.1, 1.1, 150), rng.uniform(-0.5, 0.5, 150)])
+        obs = obs_of(agent, states)
+        for o in obs:
+            v = agent.policy_values(o)
+            assert int(agent.predict(o)[0]) == int(np.flatnonzero(v >= v.max())[0])
+        np.testing.assert_array_equal(
+            agent.predict(obs)[0],
+            [int(np.flatnonzero(v >= v.max())[0]) for v in map(agent.policy_values, obs)],
+        )
+    finally:
+        agent.config = old
+
+
+def test_the_inflated_shield_is_what_deploys_by_default(agent: SPTCPace) -> None:
+    assert agent.config.shield_inflation == 1.0
+    assert agent.model_error_rate() > 0
