@@ -227,6 +227,27 @@ def test_gate_length_is_a_lower_bound_on_polyline_length() -> None:
     assert np.mean(bound > plain + 0.01) > 0.03  # the detour is seen (blocked starts)
 
 
+@pytest.mark.parametrize("kind", ["box", "ball"])
+def test_gate_length_of_a_box_is_at_most_that_of_each_of_its_points(kind: str) -> None:
+    # the bound for the boxes [lo, hi] must hold for paths from any point of the box; the
+    # mirrored ("below") side once swapped the box's first-coordinate corners (too large)
+    gates = [(np.array([2.55, -0.75]), np.array([3.45, 0.75]))]
+    member: Any = (
+        ("box", np.array([5.0, -1.0]), np.array([6.0, 1.0]))
+        if kind == "box"
+        else ("ball", np.array([5.5, 0.2]), np.array([0.6]))
+    )
+    rng = np.random.default_rng(4)
+    lo = rng.uniform([0.0, -2.0], [2.5, 2.0], (400, 2))
+    hi = lo + rng.uniform(0.0, 0.5, (400, 2))
+    boxes = gate_length(lo, gates, [member], hi)
+    corners = [lo, hi, np.stack([lo[:, 0], hi[:, 1]], 1), np.stack([hi[:, 0], lo[:, 1]], 1)]
+    inner = [lo + rng.uniform(0.0, 1.0, lo.shape) * (hi - lo) for _ in range(30)]
+    points = np.min([gate_length(p, gates, [member]) for p in corners + inner], axis=0)
+    assert np.all(boxes <= points + 1e-12)
+    assert np.mean(boxes > 1.0) > 0.5  # not vacuous
+
+
 # --------------------------------------------------------------------------- validation
 
 

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from spt_dgpq._checks import BoolArray, FloatArray, IntArray
+from spt_dgpq.analysis.oracle import _declared_nb as _nb
 from spt_dgpq.analysis.oracle._common import EPS, INF_H, LowerBound, target_members
 from spt_dgpq.analysis.oracle.declarations import (
     Group,
@@ -51,7 +52,7 @@ from spt_dgpq.analysis.oracle.declarations import (
     max_step_of,
     probe_states,
 )
-from spt_dgpq.analysis.oracle.gates import Gate, Member, gate_length
+from spt_dgpq.analysis.oracle.gates import Gate, Member
 from spt_dgpq.envs.dynamics import Dynamics
 from spt_dgpq.sets import Ball, Box
 from spt_dgpq.tasks import ReachAvoidTask
@@ -139,24 +140,29 @@ class DeclaredBound:
         self._k_lo, self._k_hi = _member_boxes(members)
         self._planes = [(np.array(idx), b) for idx, b in self._groups if len(idx) == 2]
         unsafe = target_members(task.unsafe) or []
-        self._unsafe_boxes = [(u.low, u.high) for u in unsafe if isinstance(u, Box)]
-        self._gates: list[tuple[FloatArray, float, list[Gate], list[Member]]] = []
+        boxes = [(u.low, u.high) for u in unsafe if isinstance(u, Box)]
+        self._u_lo = np.array([b[0] for b in boxes], dtype=np.float64).reshape(-1, d)
+        self._u_hi = np.array([b[1] for b in boxes], dtype=np.float64).reshape(-1, d)
+        width = max((len(idx) for idx, _ in self._groups), default=0)
+        self._g_idx = np.full((len(self._groups), width), -1, dtype=np.int64)
+        for gi, (idx, _) in enumerate(self._groups):
+            self._g_idx[gi, : len(idx)] = idx
+        self._g_bound = np.array([b for _, b in self._groups], dtype=np.float64)
+        self._gates: list[tuple[FloatArray, float, FloatArray, FloatArray]] = []  # packed
         self._hulls: dict[tuple[bytes, int], tuple[FloatArray, FloatArray]] = {}
 
     # ------------------------------------------------------------------ closed forms
     def _steps_from_boxes(self, lo: FloatArray, hi: FloatArray) -> FloatArray:
         """Fractional ``j`` (``(n,)``) with ``[lo, hi] + j D`` meeting a member's box."""
-        gap = np.maximum(
-            np.maximum(self._k_lo[None] - hi[:, None], lo[:, None] - self._k_hi[None]), 0.0
-        )  # (n, n_mem, d)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            per = np.where(gap > 0.0, gap / self._delta, 0.0)  # inf / inf never: gap finite
-        steps = per.max(axis=2)
-        for idx, bound in self._groups:
-            norm = np.sqrt(np.einsum("nmi,nmi->nm", gap[:, :, idx], gap[:, :, idx]))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                steps = np.maximum(steps, np.where(norm > 0.0, norm / bound, 0.0))
-        out: FloatArray = steps.min(axis=1)
+        out: FloatArray = _nb.steps_rows(
+            np.ascontiguousarray(lo, dtype=np.float64),
+            np.ascontiguousarray(hi, dtype=np.float64),
+            self._k_lo,
+            self._k_hi,
+            self._delta,
+            self._g_idx,
+            self._g_bound,
+        )
         return out
 
     def _gate_steps(self, xs: FloatArray, high: FloatArray | None = None) -> FloatArray:
@@ -166,9 +172,10 @@ class DeclaredBound:
         """
         steps = np.zeros(xs.shape[0])
         for idx, bound, gates, members in self._gates:
-            top = None if high is None else high[:, idx]
+            lo = np.ascontiguousarray(xs[:, idx], dtype=np.float64)
+            top = lo if high is None else np.ascontiguousarray(high[:, idx], dtype=np.float64)
+            length = _nb.gate_rows(lo, top, gates, members)
             with np.errstate(divide="ignore", invalid="ignore"):
-                length = gate_length(xs[:, idx], gates, members, top)
                 steps = np.maximum(steps, np.where(length > 0.0, length / bound, 0.0))
         return steps
 
@@ -194,23 +201,10 @@ class DeclaredBound:
         ``U`` is the gap in ``c``); what is left is an interval's complement, whose hull
         shrinks when the box reaches past only one side.
         """
-        m = self._task.safety_margin
-        for u_lo, u_hi in self._unsafe_boxes:
-            inside = (lo >= u_lo) & (hi <= u_hi)  # (n, d)
-            n_in = inside.sum(axis=1)
-            for c in range(lo.shape[1]):
-                rows = np.flatnonzero(n_in - inside[:, c] == lo.shape[1] - 1)
-                if rows.size == 0:
-                    continue
-                d_lo, d_hi = u_lo[c] - m, u_hi[c] + m
-                l_c, h_c = lo[rows, c], hi[rows, c]
-                below = l_c < d_lo  # some live states below the dead band
-                above = h_c > d_hi
-                lo[rows, c] = np.where(below, l_c, np.maximum(l_c, d_hi))
-                hi[rows, c] = np.where(above, h_c, np.minimum(h_c, d_lo))
-                dead = ~below & ~above
-                lo[rows[dead], c] = np.inf
-                hi[rows[dead], c] = -np.inf
+        lo = np.ascontiguousarray(lo, dtype=np.float64)
+        hi = np.ascontiguousarray(hi, dtype=np.float64)
+        if self._u_lo.shape[0]:
+            _nb.cut_rows(lo, hi, self._u_lo, self._u_hi, float(self._task.safety_margin))
         return lo, hi
 
     def _reach_hulls(self, xs: FloatArray, limit: int) -> tuple[FloatArray, FloatArray]:
@@ -288,7 +282,7 @@ class DeclaredBound:
                     else ("ball", m.center[idx], np.array([m.radius + EPS]))
                     for m in self._members
                 ]
-                out._gates.append((idx, bound, gates, members))
+                out._gates.append((idx, bound, *_nb.pack(gates, members)))
         return out
 
     # ------------------------------------------------------------------ the bound

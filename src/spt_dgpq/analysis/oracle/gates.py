@@ -103,7 +103,6 @@ def _gate_bound(
     k_lo = p1 - p2[0] if kind == "ball" else p1
     k_hi = p1 + p2[0] if kind == "ball" else p2
     best = base.copy()
-    flip = np.array([1.0, -1.0])
     for axis in (0, 1):
         other = 1 - axis
         swap = [axis, other]
@@ -117,7 +116,11 @@ def _gate_bound(
             if not valid.any():
                 continue
             above = _side_above(la, ha, g, e_hi[other], mem, base)
-            below = _side_above(ha * flip, la * flip, g, -e_lo[other], _reflect(mem), base)
+            # the mirror image in the second coordinate: [la, ha] becomes
+            # [(la_0, -ha_1), (ha_0, -la_1)] (the first coordinate keeps its order)
+            r_lo = np.stack([la[:, 0], -ha[:, 1]], axis=1)
+            r_hi = np.stack([ha[:, 0], -la[:, 1]], axis=1)
+            below = _side_above(r_lo, r_hi, g, -e_lo[other], _reflect(mem), base)
             best = np.where(valid, np.maximum(best, np.minimum(above, below)), best)
     return best
 

@@ -1,7 +1,8 @@
 """The exact search: IDA* over action sequences with a beam upper bound and exact de-dup.
 
 Iterative deepening on the depth bound ``N = h(x0), h(x0) + 1, ..., T``. Each round first
-runs a beam search (the ``beam_width`` children of lowest ``(h, score)`` per depth), which
+runs a beam search (the ``beam_width`` children of lowest ``(h, score)`` per depth; a beam 8
+times narrower first, when ``beam_width >= 16``), which
 usually finds a length-``N`` sequence at once (and, if it never had to drop a node, is itself
 exhaustive), and otherwise an exhaustive depth-first search over chunks of at most
 ``chunk_size`` nodes, which finds one or refutes ``N``. Since every ``N' < N`` was refuted
@@ -450,7 +451,7 @@ class Solver:
                 # depth-first round, which either finds a sequence or refutes n_bound
                 found, refuted = None, False
                 if self.beam_width > 0:
-                    found, refuted = self.beam(x0, h0, n_bound, exact=True)
+                    found, refuted = self._beams(x0, h0, n_bound)
                 if found is None and not refuted:
                     stack = [self.root(x0, h0)]
                     quota = None if refute_root is None else self.nodes + self.milp_after
@@ -465,6 +466,19 @@ class Solver:
         except Budget:
             return self._after_budget(x0, h0, cap, name, lb)
         return OracleResult(None, (), np.array([x0]), True, self.nodes, name, cap + 1)
+
+    def _beams(self, x0: FloatArray, h0: int, bound_n: int) -> tuple[list[int] | None, bool]:
+        """A beam 8 times narrower than ``beam_width`` first, then the full one if needed."""
+        width = self.beam_width
+        if width >= 16:
+            self.beam_width = width // 8
+            try:
+                found, exhaustive = self.beam(x0, h0, bound_n, exact=True)
+            finally:
+                self.beam_width = width
+            if found is not None or exhaustive:
+                return found, exhaustive
+        return self.beam(x0, h0, bound_n, exact=True)
 
     def _after_budget(self, x0: FloatArray, h0: int, cap: int, name: str, lb: int) -> OracleResult:
         """The best sequence a bounded beam search finds once the node budget is spent."""
