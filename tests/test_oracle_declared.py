@@ -248,6 +248,28 @@ def test_gate_length_of_a_box_is_at_most_that_of_each_of_its_points(kind: str) -
     assert np.mean(boxes > 1.0) > 0.5  # not vacuous
 
 
+def test_compiled_gate_kernel_equals_the_numpy_gate_length() -> None:
+    # the per-row kernel the declared bound uses and gates.gate_length agree bitwise
+    from spt_dgpq.analysis.oracle import _declared_nb
+
+    gates = [
+        (np.array([2.55, -0.75]), np.array([3.45, 0.75])),
+        (np.array([1.0, 1.0]), np.array([1.5, 1.8])),
+    ]
+    members: list[Any] = [
+        ("ball", np.array([5.5, 0.2]), np.array([0.6])),
+        ("box", np.array([5.0, -1.0]), np.array([6.0, 1.0])),
+    ]
+    rng = np.random.default_rng(8)
+    lo = rng.uniform([0.0, -2.0], [7.0, 2.0], (3000, 2))
+    hi = lo + rng.uniform(0.0, 0.5, (3000, 2)) * (rng.uniform(size=(3000, 1)) < 0.5)
+    packed = _declared_nb.pack(gates, members)
+    for sub in ([members[0]], [members[1]], members):
+        ref = gate_length(lo, gates, sub, hi)
+        got = _declared_nb.gate_rows(lo, hi, packed[0], _declared_nb.pack(gates, sub)[1])
+        np.testing.assert_array_equal(got, ref)
+
+
 # --------------------------------------------------------------------------- validation
 
 
