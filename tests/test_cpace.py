@@ -106,7 +106,7 @@ def test_defaults_are_the_c1_configuration() -> None:
     )
     assert (cfg.max_backups_per_step, cfg.episode_backups, cfg.nbr_radius_steps) == (50, 0, 10)
     assert (cfg.shield_depth, cfg.shield_nodes, cfg.deploy, cfg.model_cap) == (
-        100,
+        20,
         500,
         "lower",
         True,

@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # the agent imports this module
 __all__ = ["ERROR_QUANTILE", "ERROR_SAMPLES", "greedy_shielded", "model_error_rate", "shield_mask"]
 
 #: Quantile of the leave-one-out error rates that is ``kappa``.
-ERROR_QUANTILE = 0.99
+ERROR_QUANTILE = 0.9
 #: About this many evenly spaced stored samples are measured.
 ERROR_SAMPLES = 4000
 
@@ -98,7 +98,7 @@ def greedy_shielded(agent: SPTCPace, observation: FloatArray) -> int:
 
 
 def model_error_rate(agent: SPTCPace) -> float:
-    """``kappa``: the 99th percentile of the one-step model's leave-one-out error rates.
+    """``kappa``: the 90th percentile of the one-step model's leave-one-out error rates.
 
     Measured on (about :data:`ERROR_SAMPLES` evenly spaced) stored samples: the raw L2 error
     of predicting a sample's successor by the displacement of the nearest other sample of

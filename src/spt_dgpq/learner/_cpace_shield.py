@@ -12,10 +12,11 @@ raw state units (a ``Union`` flattened); the signed distances are the exact ones
 :class:`~spt_dgpq.sets.Ball` and :class:`~spt_dgpq.sets.Box`.
 
 The model is only as good as its nearest samples: a predicted state counts as unsafe within
-``margin + kappa * sum(dist)`` of the unsafe set, ``dist`` the L1 feature distance from each
-state of the path to the sample whose displacement moved it (summed along the path, since
-one-step errors add up) and ``kappa`` the model's error rate (raw L2 error per feature unit
-of distance) measured leave-one-out on the stored samples by :func:`error_rates`.
+``margin + kappa * sqrt(sum(dist^2))`` of the unsafe set, ``dist`` the L1 feature distance
+from each state of the path to the sample whose displacement moved it (the one-step errors
+of the path taken as independent, so they add in quadrature) and ``kappa`` the model's error
+rate (raw L2 error per feature unit of distance) measured leave-one-out on the stored samples
+by :func:`error_rates`.
 
 Compiled with numba like :mod:`~spt_dgpq.learner._cpace_kernels` (same fallback rule).
 """
@@ -123,7 +124,10 @@ def _safe_rec(
     budget: IntArray,
     slack: float,
 ) -> bool:
-    """Whether some action sequence of ``depth`` steps from ``x`` avoids the unsafe set."""
+    """Whether some action sequence of ``depth`` steps from ``x`` avoids the unsafe set.
+
+    ``slack`` is the sum of the squared error bounds ``(kappa * dist)^2`` of the path so far.
+    """
     if depth == 0:
         return True
     budget[0] -= 1
@@ -135,8 +139,9 @@ def _safe_rec(
         if k < 0:
             return True  # an action never tried near here: unknown, not known unsafe
         x1 = _model_step(G, x, k, scale[0], scale[1], xr)
-        s1 = slack + sets[3] * dist
-        if _unsafe_raw(xr, sets[0], sets[1], sets[2] + s1):
+        e = sets[3] * dist
+        s1 = slack + e * e  # independent one-step errors add in quadrature
+        if _unsafe_raw(xr, sets[0], sets[1], sets[2] + np.sqrt(s1)):
             continue
         if not _visit(vkeys, vused, x1, depth - 1, d):
             continue  # an equivalent state was (or is being) explored
@@ -180,9 +185,9 @@ def shield(
         unit: See ``offset``.
         out_safe: Output ``(A,)``, 1 (allowed) or 0 (shielded out).
         max_nodes: Expansion budget per action.
-        kappa: Model error rate: a predicted state counts as unsafe within ``margin +
-            kappa * (sum of dist)`` of the unsafe set, the sum of the distances to the samples
-            whose displacements led there (raw units per L1 feature unit; 0: the margin only).
+        kappa: Model error rate: a predicted state counts as unsafe within ``margin + kappa *
+            sqrt(sum of dist^2)`` of the unsafe set, over the distances to the samples whose
+            displacements led there (raw units per L1 feature unit; 0: the margin only).
         only: Test this action only (``out_safe`` of the others is left as it is); ``-1``:
             every action.
     """
@@ -212,7 +217,7 @@ def shield(
         if _unsafe_raw(xr, balls, boxes, margin + kappa * dist):
             out_safe[b] = 0
         elif _safe_rec(
-            G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget, kappa * dist
+            G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget, (kappa * dist) ** 2
         ):
             out_safe[b] = 1
         else:

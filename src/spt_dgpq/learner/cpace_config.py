@@ -91,10 +91,11 @@ class CPaceConfig:
             of them).
         shield_nodes: Expansion budget of the shield's search per action.
         shield_inflation: The shield counts a predicted state as unsafe within ``margin +
-            shield_inflation * kappa * dist`` of the unsafe set: ``kappa`` the 99th percentile
-            of the model's leave-one-out error rates on the stored samples (raw L2 error per
-            L1 feature unit), ``dist`` the distance to the sample the prediction came from
-            (0: the margin only). Where no action passes, the margin-only rule decides.
+            shield_inflation * kappa * sqrt(sum dist^2)`` of the unsafe set: ``kappa`` the
+            90th percentile of the model's leave-one-out error rates on the stored samples
+            (raw L2 error per L1 feature unit), ``dist`` the distances to the samples the
+            predictions of the path came from (0: the margin only). Where no action passes,
+            the margin-only rule decides.
         safety_radius: With ``> 0``, deploy avoids actions with a stored collision of that
             action near the state (see ``safety_rule``), unless every action has one.
         model_cap: Cap the optimistic ``Q(s, b)`` by ``gamma^h(s + delta_b)``, ``delta_b``
@@ -119,7 +120,7 @@ class CPaceConfig:
     cap_slack: float = 1.5
     deploy: Literal["lower", "optimistic", "sample"] = "lower"
     nbr_radius_steps: float = 10.0
-    shield_depth: int = 100
+    shield_depth: int = 20
     shield_nodes: int = 500
     shield_inflation: float = 1.0
     safety_radius: float = 0.0
