@@ -52,6 +52,7 @@ __all__ = [
     "insert_point",
     "kd_order",
     "njit_kernel",
+    "optional_njit",
     "rebuild_buckets",
     "values_many",
     "values_one",
@@ -527,3 +528,11 @@ if _numba_requested():  # pragma: no branch
         insert_point = _insert_nb
         rebuild_buckets = _rebuild_nb
         NUMBA_ENABLED = True
+
+
+def optional_njit(fn: _F) -> _F:
+    """:func:`njit_kernel` when :data:`NUMBA_ENABLED`, else ``fn`` itself (the plain-Python path).
+
+    For modules whose compiled and uncompiled versions run the same code (the oracle's kernels).
+    """
+    return njit_kernel(fn) if NUMBA_ENABLED else fn

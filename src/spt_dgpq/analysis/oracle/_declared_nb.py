@@ -16,36 +16,20 @@ Packed inputs: ``gates`` ``(G, 4)`` rows ``(lo_a, lo_b, hi_a, hi_b)`` of the ope
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from spt_dgpq._checks import FloatArray
-from spt_dgpq.learner._kernels import njit_kernel
+from spt_dgpq.learner._kernels import NUMBA_ENABLED, optional_njit
 
 __all__ = ["available", "cut_rows", "gate_rows", "pack", "steps_rows"]
 
 _TINY = 1e-9
 
 
-def _njit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    return fn
-
-
-available = False
-if os.environ.get("SPT_DGPQ_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off"):
-    try:
-        import numba  # noqa: F401  (optional at import time: plain Python is the fallback)
-
-        def _njit(fn: Callable[..., Any]) -> Callable[..., Any]:
-            out: Callable[..., Any] = njit_kernel(fn)
-            return out
-
-        available = True
-    except ImportError:  # pragma: no cover - numba is a core dependency
-        available = False
+available = NUMBA_ENABLED
+_njit = optional_njit
 
 
 @_njit

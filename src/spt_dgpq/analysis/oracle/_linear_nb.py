@@ -26,14 +26,13 @@ then run as plain Python (identical arithmetic, identical answers, much slower).
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from spt_dgpq._checks import FloatArray, IntArray
-from spt_dgpq.learner._kernels import njit_kernel
+from spt_dgpq.learner._kernels import NUMBA_ENABLED, optional_njit
 
 __all__ = ["available", "lower_bound"]
 
@@ -42,22 +41,8 @@ _PRICE = 1e-12  # smallest reduced cost that lets a column enter
 _FEAS = 1e-13  # sum of the artificials below which the program counts as feasible
 
 
-def _njit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    return fn
-
-
-available = False
-if os.environ.get("SPT_DGPQ_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off"):
-    try:
-        import numba  # noqa: F401  (optional at import time: plain Python is the fallback)
-
-        def _njit(fn: Callable[..., Any]) -> Callable[..., Any]:
-            out: Callable[..., Any] = njit_kernel(fn)
-            return out
-
-        available = True
-    except ImportError:  # pragma: no cover - numba is a core dependency
-        available = False
+available = NUMBA_ENABLED
+_njit = optional_njit
 
 
 # rows of the float scratch array ``fs`` (each of length d)

@@ -9,37 +9,19 @@ numpy's per-call overhead on the small batches the search evaluates. ``available
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from spt_dgpq._checks import FloatArray, IntArray
-from spt_dgpq.learner._kernels import njit_kernel
+from spt_dgpq.learner._kernels import NUMBA_ENABLED, optional_njit
 
 __all__ = ["available", "lower_bound"]
 
 _TWO_PI = 2.0 * math.pi
 
 
-def _njit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    return fn
-
-
-available = False
-if os.environ.get("SPT_DGPQ_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off"):
-    try:
-        import numba  # noqa: F401  (optional at import time: the numpy path is the fallback)
-
-        def _njit(fn: Callable[..., Any]) -> Callable[..., Any]:
-            # cached on disk when a cache location is writable, else uncached (one warning)
-            out: Callable[..., Any] = njit_kernel(fn)
-            return out
-
-        available = True
-    except ImportError:  # pragma: no cover - numba is a core dependency
-        available = False
+available = NUMBA_ENABLED
+_njit = optional_njit
 
 
 @_njit
