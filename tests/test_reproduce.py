@@ -11,7 +11,7 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import FrozenInstanceError, replace
+from dataclasses import FrozenInstanceError, asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +22,10 @@ from click.testing import CliRunner, Result
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.cli import main
 from spt_dgpq.envs import BENCHMARK_IDS
+from spt_dgpq.learner.cpace_config import CPaceConfig
 from spt_dgpq.pipeline.lock import LOCK_FILE
 from spt_dgpq.pipeline.reproduce import (
+    DEFAULT_METHODS,
     EVAL_SEED_OFFSET,
     METHODS,
     PAPER_TABLE2,
@@ -149,7 +151,9 @@ def test_dqn_is_skipped_with_a_warning_unless_requested(monkeypatch: pytest.Monk
     with pytest.raises(ConfigError, match=r"^dqn: needs stable-baselines3 and torch"):
         resolve_methods(ReproduceConfig(methods=("spt-dgpq", "dqn")))
     monkeypatch.setattr(peers, "peers_available", lambda: True)
-    assert resolve_methods(ReproduceConfig())[0] == tuple(METHODS)
+    assert resolve_methods(ReproduceConfig())[0] == DEFAULT_METHODS
+    assert DEFAULT_METHODS == ("spt-dgpq", "phi-reward", "d-reward", "dqn")  # the paper's + DQN
+    assert set(METHODS) - set(DEFAULT_METHODS) == {"spt-cpace"}  # opt-in
 
 
 def test_run_specs_seeds_are_held_out_and_shared(tmp_path: Path) -> None:
@@ -351,6 +355,25 @@ def test_run_one_in_process(tmp_path: Path) -> None:
 
     agent = SPTDGPQ.load(d / "model.zip")
     assert agent.num_timesteps == 120
+
+
+def test_spt_cpace_is_an_opt_in_row(tmp_path: Path) -> None:
+    """``--methods spt-cpace`` trains SPTCPace with library defaults on the SPT reward."""
+    cfg = tiny(benchmarks=("pitch",), methods=("spt-dgpq", "spt-cpace"), seeds=1, steps=200)
+    specs = make_run_specs(cfg, tmp_path, ("spt-cpace",))
+    (spec,) = specs
+    exp = spec.experiment()
+    assert (exp.algo, exp.reward) == ("spt-cpace", "spt")
+    assert spec.learner_config == json.loads(json.dumps(asdict(CPaceConfig())))
+    metrics = run_one(spec)
+    assert metrics["method"] == "spt-cpace"
+    from spt_dgpq.learner.cpace import SPTCPace
+
+    assert SPTCPace.load(Path(spec.run_dir) / "model.zip").num_timesteps == 200
+    result = run_reproduction(cfg, tmp_path / "table", progress=False)
+    table = (tmp_path / "table" / "table2.md").read_text(encoding="utf-8")
+    assert "| SPT-CPACE |" in table and "| SPT-DGPQ |" in table
+    assert {r["method"] for r in result["runs"]} == {"spt-dgpq", "spt-cpace"}
 
 
 def test_rollout_trajectories_run_past_the_first_reach() -> None:

@@ -201,8 +201,9 @@ def sweep(
     "--methods",
     default=None,
     metavar="LIST",
-    help="Comma-separated subset of spt-dgpq,phi-reward,d-reward,dqn [default: all; dqn only "
-    "if the [peers] extra is installed].",
+    help="Comma-separated subset of spt-dgpq,phi-reward,d-reward,dqn,spt-cpace [default: "
+    "spt-dgpq,phi-reward,d-reward,dqn (the paper's rows and DQN); dqn only if the [peers] extra "
+    "is installed].",
 )
 @click.option(
     "--benchmarks",

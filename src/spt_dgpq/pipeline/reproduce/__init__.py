@@ -15,7 +15,9 @@ evaluates each run on held-out starts and writes one output directory::
 Methods (:data:`METHODS`): ``spt-dgpq`` (DGPQ with the SPT reward, Eq. 9), ``phi-reward``
 (DGPQ with the windowed STL robustness reward), ``d-reward`` (DGPQ with the distance
 heuristic) and ``dqn`` (Stable-Baselines3 DQN with the SPT reward, optional ``[peers]``
-extra; see :mod:`spt_dgpq.learner.peers`).
+extra; see :mod:`spt_dgpq.learner.peers`); opt-in ``spt-cpace`` (issue 11's
+:class:`~spt_dgpq.learner.cpace.SPTCPace` with the SPT reward, library defaults; not a row of
+the paper).
 
 Protocol:
 

@@ -14,6 +14,7 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.factory import make_env
 from spt_dgpq.envs.registration import BENCHMARK_IDS
 from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.cpace_config import CPaceConfig
 from spt_dgpq.learner.peers import PEERS_MISSING_MESSAGE, peers_available, resolve_dqn_hyperparams
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.reproduce.paper import DEFAULT_METHODS, METHODS, resolve_benchmark
@@ -221,12 +222,16 @@ class RunSpec:
             eval_episodes=self.eval_episodes,
             eval_seed=self.eval_seed,
             log_interval=max(1, min(1000, self.steps // 20)),
-            algo="dqn" if info.learner == "dqn" else "spt-dgpq",
+            algo=_ALGO.get(info.learner, "spt-dgpq"),
             curve_every=self.curve_every,
             curve_episodes=self.curve_episodes,
             curve_seed=self.curve_seed,
             trajectories=self.trajectory_starts,
         )
+
+
+#: ExperimentConfig ``algo`` of each :class:`MethodInfo` learner other than ``"dgpq"``.
+_ALGO = {"dqn": "dqn", "cpace": "spt-cpace"}
 
 
 def short_name(env_id: str) -> str:
@@ -273,6 +278,9 @@ def _learner_config(benchmark: str, method: str, steps: int) -> dict[str, Any]:
     if info.learner == "dqn":
         hp: dict[str, Any] = json.loads(json.dumps(resolve_dqn_hyperparams(steps)))
         return hp
+    if info.learner == "cpace":
+        cp: dict[str, Any] = json.loads(json.dumps(asdict(CPaceConfig())))
+        return cp
     env = make_env(benchmark, info.reward)
     try:
         cfg: dict[str, Any] = json.loads(json.dumps(asdict(SPTDGPQ(env).config)))

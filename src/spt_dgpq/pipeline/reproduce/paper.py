@@ -23,7 +23,8 @@ class MethodInfo:
 
     Attributes:
         label: Display name.
-        learner: ``"dgpq"`` (:class:`~spt_dgpq.learner.agent.SPTDGPQ`) or ``"dqn"``
+        learner: ``"dgpq"`` (:class:`~spt_dgpq.learner.agent.SPTDGPQ`), ``"cpace"``
+            (:class:`~spt_dgpq.learner.cpace.SPTCPace`) or ``"dqn"``
             (:func:`spt_dgpq.learner.peers.train_dqn`).
         reward: The env's reward (``"spt" | "phi" | "distance"``).
         paper_key: Key of the paper's Table II row, or ``None``.
@@ -41,9 +42,11 @@ METHODS: dict[str, MethodInfo] = {
     "phi-reward": MethodInfo("φ-reward", "dgpq", "phi", "phi-reward"),
     "d-reward": MethodInfo("d-reward", "dgpq", "distance", "d-reward"),
     "dqn": MethodInfo("DQN (SB3)", "dqn", "spt", None),
+    "spt-cpace": MethodInfo("SPT-CPACE", "cpace", "spt", None),
 }
-#: What ``methods=None`` runs (``dqn`` only when the ``[peers]`` extra is installed).
-DEFAULT_METHODS: tuple[str, ...] = tuple(METHODS)
+#: What ``methods=None`` runs: the paper's rows and DQN (``dqn`` only when the ``[peers]``
+#: extra is installed); ``spt-cpace`` (issue 11's learner, not in the paper) is opt-in.
+DEFAULT_METHODS: tuple[str, ...] = ("spt-dgpq", "phi-reward", "d-reward", "dqn")
 
 #: Column-group titles, as in the paper.
 BENCHMARK_TITLES: dict[str, str] = {

@@ -40,7 +40,7 @@ from spt_dgpq.pipeline.rundir import make_run_dir, package_versions, read_metric
 
 __all__ = ["reproduce_row", "run_one", "run_reproduction"]
 
-_COST = {"spt-dgpq": 4.0, "dqn": 4.0, "phi-reward": 1.0, "d-reward": 1.0}
+_COST = {"spt-dgpq": 4.0, "dqn": 4.0, "spt-cpace": 4.0, "phi-reward": 1.0, "d-reward": 1.0}
 _BENCH_COST = {
     "spt_dgpq/DCMotor-v0": 2.0,
     "spt_dgpq/InvertedPendulum-v0": 1.5,
