@@ -22,7 +22,7 @@ import pytest
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import SaveFileError
 from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
-from spt_dgpq.learner import _cpace_grid, _cpace_shield
+from spt_dgpq.learner import _cpace_grid, _cpace_shield, _cpace_values
 from spt_dgpq.learner import _cpace_kernels as K
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.learner.cpace import SPTCPace
@@ -114,6 +114,7 @@ def test_defaults_are_the_c1_configuration() -> None:
     assert (cfg.cap_slack, cfg.safety_rule, cfg.safety_radius, cfg.collision_cone) == (
         1.5, "relative", 0.0, 0.0,
     )  # fmt: skip
+    assert cfg.merge_radius == 0.0  # every transition is stored by default
 
 
 @pytest.mark.parametrize(
@@ -134,6 +135,7 @@ def test_defaults_are_the_c1_configuration() -> None:
         ({"safety_rule": 1}, "safety_rule"),
         ({"model_cap": "yes"}, "model_cap"),
         ({"nbr_radius_steps": 0}, "nbr_radius_steps"),
+        ({"merge_radius": -0.1}, "merge_radius"),
         ({"no_such_setting": 1}, "config"),
     ],
 )
@@ -417,7 +419,7 @@ def test_fully_swept_training_equals_brute_force() -> None:
 def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     """The uncompiled Python functions give the same run bit for bit (numba-free installs)."""
     compiled = SPTCPace(point_env(horizon=15), seed=5, shield_depth=6, shield_nodes=40).learn(90)
-    modules = (_cpace_grid, K, _cpace_shield)
+    modules = (_cpace_grid, _cpace_values, K, _cpace_shield)
     for mod in modules:
         for name, fn in mod.PYTHON.items():
             quiet = name in K._ENTRY or name in ("shield", "error_rates")
@@ -428,6 +430,94 @@ def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     assert_same(python, compiled)
     obs = probe_obs(compiled, 6)
     np.testing.assert_array_equal(python.predict(obs)[0], compiled.predict(obs)[0])
+
+
+def test_multi_level_nearest_equals_the_single_level_scan() -> None:
+    """The level search finds what one scan of the coarse grid finds, ties included."""
+    agent = SPTCPace(point_env(), seed=4).learn(700)
+    G, H = K.views_py(*agent._fb)
+    X, R, n = G[0], float(agent.par[7]), agent.n
+    rng = np.random.default_rng(0)
+    lo, hi = X[:n].min(axis=0) - R, X[:n].max(axis=0) + R
+    queries = [rng.uniform(lo, hi) for _ in range(150)]
+    queries += [X[j] + rng.normal(0.0, 1e-3, X.shape[1]) for j in rng.integers(0, n, 150)]
+    queries += [X[j].copy() for j in rng.integers(0, n, 50)]  # distance 0 to a sample
+    queries += [np.floor(X[j] / R) * R for j in rng.integers(0, n, 50)]  # on cell corners
+    for p in queries:
+        for b in range(agent.n_actions):
+            for skip in (-1, int(rng.integers(n))):
+                got = K.nearest(X, H, p, b, R, skip)
+                ref = _cpace_grid._nearest(X, H[0], H[1], H[2], H[3][0], H[5], H[6], p, b, R, skip)
+                assert (int(got[0]), float(got[1])) == (int(ref[0]), float(ref[1]))
+    # stored neighbours are the all-pairs nearest samples of each action within R
+    s = compact_state(agent.buffers, n)
+    boot = np.flatnonzero(s["done"] == 0)
+    dist = np.abs(s["Y"][boot, None, :] - s["X"][None, :, :]).sum(axis=2)
+    for b in range(agent.n_actions):
+        db = np.where((s["act"] == b)[None, :] & (dist <= R), dist, np.inf)
+        np.testing.assert_array_equal(
+            s["dd"][boot, b], np.where(np.isinf(db.min(1)), K.BIG, db.min(1))
+        )
+
+
+def test_ties_between_duplicate_samples_go_to_the_newest() -> None:
+    """Exact duplicates (every episode starts at one state): the single-level scan's rule."""
+    env = point_env()
+    fixed = ReachAvoidTask(
+        initial_set=Box([-1.0, 0.0], [-1.0, 0.0]),
+        target=env.task.target,
+        unsafe=env.task.unsafe,
+        horizon=30,
+    )
+    env = ReachAvoidEnv(env.dynamics, fixed, [[1, 0], [0, 1], [-1, 0], [0, -1]])
+    agent = SPTCPace(env, seed=1).learn(1500)
+    G, H = K.views_py(*agent._fb)
+    X, R, n = G[0], float(agent.par[7]), agent.n
+    _, counts = np.unique(X[:n], axis=0, return_counts=True)
+    assert counts.max() > 3  # the test needs exact duplicates
+    for j in range(0, n, 7):
+        b = int(G[2][j])
+        ref = _cpace_grid._nearest(X, H[0], H[1], H[2], H[3][0], H[5], H[6], X[j], b, R, -1)
+        assert K.nearest(X, H, X[j], b, R, -1) == ref
+
+
+def test_merge_radius_skips_redundant_transitions_and_keeps_the_fixed_point() -> None:
+    """With merge_radius, no stored sample is redundant for its earlier nearest neighbour."""
+    r = 0.3
+    agent = SPTCPace(point_env(), seed=6, merge_radius=r).learn(1500)
+    full = SPTCPace(point_env(), seed=6).learn(1500)
+    assert full.n == 1500 and agent.n < full.n
+    s = compact_state(agent.buffers, agent.n)
+    X, Y, act, done, R = s["X"], s["Y"], s["act"], s["done"], float(agent.par[7])
+    for j in range(agent.n):
+        same = np.flatnonzero(act[:j] == act[j])
+        if same.shape[0] == 0:
+            continue
+        dist = np.abs(X[same] - X[j]).sum(axis=1)
+        k = same[int(np.argmin(dist))]
+        if dist.min() > R:
+            continue
+        moved = np.abs((Y[j] - X[j]) - (Y[k] - X[k])).sum()
+        assert not (dist.min() <= r and done[k] == done[j] and moved <= r), j
+    assert agent.solve(tol=1e-12) > 0
+    q, ql = brute_force_fixed_point(agent)
+    s = compact_state(agent.buffers, agent.n)
+    np.testing.assert_allclose(s["q"], q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(s["ql"], ql, rtol=0, atol=1e-9)
+
+
+def test_a_save_without_merge_radius_loads_storing_everything(
+    motor_agent: SPTCPace, tmp_path: Path
+) -> None:
+    """Files written before merge_radius existed continue exactly as they were trained."""
+
+    def drop(meta: dict[str, Any]) -> None:
+        meta["config"].pop("merge_radius")
+
+    path = motor_agent.save(tmp_path / "m.zip")
+    old = SPTCPace.load(_rewrite(path, tmp_path / "old.zip", drop, None))
+    assert old.config.merge_radius == 0.0
+    assert_same(old, motor_agent)
 
 
 def test_a_task_that_does_not_move_in_the_warm_up_still_learns(tmp_path: Path) -> None:

@@ -29,14 +29,31 @@ would cost ~30 us per call; three buffers cost nothing). ``G`` (index, name, sha
 20 ncd     ``(C, A)`` L1 distance from ``y_j`` to the nearest stored collision of action b
 21 coll    ``(C,)`` indices of the collision samples
 22 ncoll   ``(1,)`` their count
+23 mcq     ``(C, A)`` model cap of ``Q(y_j, b)`` through ``nn[j, b]`` (cached ``_cap_q``)
 == ======= ==========================================================================
 
-``H``: the hash grid (cell side ``R``; key = cell coordinates + tag, tag ``b < A`` for
-samples ``x_j`` of action ``b`` and tag ``A`` for bootstrapping successors ``y_j``; items of a
-cell form a linked list, newest first): 0 hkeys ``(S, d + 1)``, 1 hused ``(S,)``, 2 hfirst
-``(S,)``, 3 nextX ``(C,)``, 4 nextY ``(C,)``, 5 offs ``(3^d, d)`` (the cell offsets), 6 key
-``(d + 1,)`` scratch, 7 hcount ``(1,)`` used slots. Any point within L1 distance ``R`` of
-``p`` lies in the ``3^d`` cells around ``p``'s cell, so neighbour searches are exact.
+``H``: the hash grid, ``LEVELS`` grids in one open-addressing table. Key = cell
+coordinates + tag; items of a cell form a linked list, newest first. Level ``k`` has cells of
+side ``r_k = R / 3^k``. Tags: ``k * LEVEL_TAG + b`` the samples ``x_j`` of action ``b`` at
+level ``k`` (level 0: tag ``b``, cells of side ``R``); ``BAND + k * LEVEL_TAG + b`` the
+band list of action ``b`` at level ``k``: bootstrapping successors ``y_j`` (items are edges
+``e = j A + b``) whose distance ``dd[j, b]`` to their nearest action-``b`` sample was in band
+``k`` (at most ``r_k``, more than ``r_{k+1}``; band 0: more than ``r_1`` or none) when they
+were listed. Every edge is in exactly one band list; as ``dd`` only shrinks, its band only
+grows, and an edge found in a coarser list than its band is moved (at most
+``MOVES_PER_STEP`` per reverse search; one left behind stays valid, only slower to find).
+Arrays: 0 hkeys ``(S, d + 1)``, 1 hused ``(S,)``, 2 hfirst ``(S,)``, 3 nextX ``(LEVELS, C)``,
+4 nextB ``(C A,)``, 5 offs ``(3^d, d)`` (the cell offsets), 6 key ``(d + 1,)`` scratch,
+7 hcount ``(1,)`` used slots, 8 hits ``(C,)`` scratch, 9 moves ``(1,)`` scratch.
+
+Any point within L1 distance ``r`` of ``p`` lies in the ``3^d`` cells of side ``r`` around
+``p``'s cell, so every search is exact. A nearest-neighbour search scans the finest level
+first and stops at the first level whose best point lies within that level's side (no point
+outside its block can be closer); of equal distances it keeps the one a scan of level 0
+alone meets first (its coarse cell's ``offs`` index, then the higher index), so the result
+is that of a single-level grid of side ``R``. A reverse search
+(:func:`~._cpace_kernels._reverse`) scans each band list in its own level's block around the
+new sample: a successor can switch to it only if it lies closer than its current neighbour.
 
 Compiled with numba like :mod:`~spt_dgpq.learner._cpace_kernels` (same fallback rule);
 :data:`PYTHON` holds the uncompiled functions.
@@ -53,7 +70,20 @@ from numpy.typing import NDArray
 from spt_dgpq._checks import FloatArray, IntArray
 from spt_dgpq.learner._kernels import NUMBA_ENABLED, njit_kernel
 
-__all__ = ["BIG", "NEG", "PYTHON", "Int8Array", "layout", "nearest", "views", "views_py"]
+__all__ = [
+    "BAND",
+    "BIG",
+    "LEVELS",
+    "LEVEL_TAG",
+    "MOVES_PER_STEP",
+    "NEG",
+    "PYTHON",
+    "Int8Array",
+    "layout",
+    "nearest",
+    "views",
+    "views_py",
+]
 
 #: "Minus infinity" of the value arrays (finite, so sums stay finite).
 NEG = -1.0e18
@@ -62,6 +92,17 @@ BIG = 1.0e18
 
 #: int8 array of any shape.
 Int8Array = NDArray[np.int8]
+
+#: Grid levels (cell sides ``R``, ``R / 3``, ``R / 9``, ...).
+LEVELS = 4
+#: Tag offset of level ``k`` (``k * LEVEL_TAG``).
+LEVEL_TAG = 1_000_000
+#: Tag offset of the band lists.
+BAND = 500_000
+#: Band-list moves per reverse search (bounds the hash keys one step can add).
+MOVES_PER_STEP = 64
+#: Relative safety margin of the level bounds (rounding of the cell coordinates).
+_SAFE = 1.0 - 1e-9
 
 
 # ---------------------------------------------------------------------------- hash grid
@@ -109,19 +150,6 @@ def _grid_add(
     hfirst[s] = item
 
 
-def nearest(
-    X: FloatArray,
-    H: tuple[Any, ...],
-    nxt: IntArray,
-    p: FloatArray,
-    tag: int,
-    R: float,
-    skip: int,
-) -> tuple[int, float]:
-    """Nearest item (L1) of ``tag`` to ``p`` within ``R``, not ``skip`` (see :func:`_nearest`)."""
-    return _nearest(X, H[0], H[1], H[2], nxt, H[5], H[6], p, tag, R, skip)
-
-
 def _nearest(
     X: FloatArray,
     hkeys: IntArray,
@@ -163,23 +191,121 @@ def _nearest(
     return best, bd
 
 
+def nearest(
+    X: FloatArray, H: tuple[Any, ...], p: FloatArray, tag: int, R: float, skip: int
+) -> tuple[int, float]:
+    """Nearest sample (L1) of action ``tag`` to ``p`` within ``R``, not ``skip``.
+
+    ``(index or -1, distance or BIG)``; see :func:`_nearest_ml`.
+    """
+    return _nearest_ml(X, H[0], H[1], H[2], H[3], H[5], H[6], p, tag, R, skip)
+
+
+def _order(p: FloatArray, q: FloatArray, d: int, inv: float) -> int:
+    """Index in ``offs`` of ``q``'s coarse cell relative to ``p``'s (``|q - p|_1 <= R``)."""
+    m = 0
+    for k in range(d):
+        m = m * 3 + int(_cell(q, k, inv) - _cell(p, k, inv)) + 1
+    return m
+
+
+def _side(R: float, lev: int) -> float:
+    """Cell side of level ``lev``: ``R / 3^lev``, computed the same way everywhere."""
+    r = R
+    for _ in range(lev):
+        r = r / 3.0
+    return r
+
+
+def band(dist: float, R: float) -> int:
+    """The band of a neighbour distance: the finest level ``k`` with ``dist <= r_k``."""
+    k = 0
+    while k < LEVELS - 1 and dist <= _side(R, k + 1) * _SAFE:
+        k += 1
+    return k
+
+
+def _nearest_ml(
+    X: FloatArray,
+    hkeys: IntArray,
+    hused: Int8Array,
+    hfirst: IntArray,
+    nxt: IntArray,
+    offs: IntArray,
+    key: IntArray,
+    p: FloatArray,
+    tag: int,
+    R: float,
+    skip: int,
+) -> tuple[int, float]:
+    """:func:`_nearest` over the levels, finest first (the same result, ties included)."""
+    d = X.shape[1]
+    inv = 1.0 / R
+    best = -1
+    bd = BIG
+    for lev in range(LEVELS - 1, -1, -1):
+        r = _side(R, lev)
+        invl = 1.0 / r
+        nl = nxt[lev]
+        for m in range(offs.shape[0]):
+            for k in range(d):
+                key[k] = _cell(p, k, invl) + offs[m, k]
+            key[d] = lev * LEVEL_TAG + tag
+            s, found = _slot(hkeys, hused, key, d + 1)
+            if not found:
+                continue
+            j = hfirst[s]
+            while j >= 0:
+                if j != best:
+                    dist = 0.0
+                    for k in range(d):
+                        dist += abs(X[j, k] - p[k])
+                    if dist <= R and j != skip:
+                        if dist < bd:
+                            bd = dist
+                            best = j
+                        elif dist == bd:
+                            mj = _order(p, X[j], d, inv)
+                            mb = _order(p, X[best], d, inv)
+                            if mj < mb or (mj == mb and j > best):
+                                best = j
+                j = nl[j]
+        if best >= 0 and (lev == 0 or bd <= r * _SAFE):
+            return best, bd
+    return best, bd
+
+
+def _grid_add_x(H: tuple[Any, ...], i: int, x: FloatArray, a: int, d: int, R: float) -> None:
+    """Put sample ``i`` (features ``x``, action ``a``) into the grid of every level."""
+    for lev in range(LEVELS):
+        _grid_add(H, H[3][lev], i, x, lev * LEVEL_TAG + a, d, 1.0 / _side(R, lev))
+
+
+def _band_add(
+    H: tuple[Any, ...], e: int, y: FloatArray, b: int, lev: int, d: int, R: float
+) -> None:
+    """Put edge ``e`` (successor ``y``, action ``b``) into the band list of level ``lev``."""
+    _grid_add(H, H[4], e, y, BAND + lev * LEVEL_TAG + b, d, 1.0 / _side(R, lev))
+
+
 def _grid_rebuild(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, n: int, A: int) -> None:
-    """Insert samples ``0..n-1`` into fresh hash arrays ``H``."""
-    X, Y, act, done = G[0], G[1], G[2], G[4]
-    inv = 1.0 / par[7]
+    """Insert samples ``0..n-1`` into fresh hash arrays ``H`` (every level, the band lists)."""
+    X, Y, act, done, dd = G[0], G[1], G[2], G[4], G[9]
+    R = par[7]
     d = X.shape[1]
     H[7][0] = 0
     for i in range(n):
-        _grid_add(H, H[3], i, X[i], act[i], d, inv)
+        _grid_add_x(H, i, X[i], act[i], d, R)
         if done[i] == 0:
-            _grid_add(H, H[4], i, Y[i], A, d, inv)
+            for b in range(A):
+                _band_add(H, i * A + b, Y[i], b, band(dd[i, b], R), d, R)
 
 
 # ---------------------------------------------------------------------------- flat buffers
 def layout(C: int, d: int, A: int, M: int, S: int, NO: int) -> tuple[int, int, int]:
     """Sizes of the float64, int64 and int8 buffers for the given dimensions."""
-    nf = 2 * C * d + 4 * C + 2 * C * A + 2 * M * d + 2 * d
-    ni = 6 * C + 3 * C * A + 4 + S + S * (d + 1) + NO * d + (d + 1) + 1
+    nf = 2 * C * d + 4 * C + 3 * C * A + 2 * M * d + 2 * d
+    ni = (5 + LEVELS) * C + 4 * C * A + 4 + S + S * (d + 1) + NO * d + (d + 1) + 2
     nb = 2 * C + S
     return nf, ni, nb
 
@@ -209,6 +335,8 @@ def views(
     o += M * d
     umax = fb[o : o + d]
     buf = fb[o + d : o + 2 * d]
+    o += 2 * d
+    mcq = fb[o : o + C * A].reshape((C, A))
     o = 0
     act = ib[o : o + C]
     o += C
@@ -228,10 +356,10 @@ def views(
     o += C
     ncoll = ib[o : o + 1]
     o += 1
-    nextX = ib[o : o + C]
-    o += C
-    nextY = ib[o : o + C]
-    o += C
+    nextX = ib[o : o + LEVELS * C].reshape((LEVELS, C))
+    o += LEVELS * C
+    nextB = ib[o : o + C * A]
+    o += C * A
     hfirst = ib[o : o + S]
     o += S
     hkeys = ib[o : o + S * (d + 1)].reshape((S, d + 1))
@@ -241,12 +369,16 @@ def views(
     key = ib[o : o + d + 1]
     o += d + 1
     hcount = ib[o : o + 1]
+    o += 1
+    hits = ib[o : o + C]
+    o += C
+    moves = ib[o : o + 1]
     done = bb[0:C]
     inq = bb[C : 2 * C]
     hused = bb[2 * C : 2 * C + S]
     G = (X, Y, act, rew, done, cap, q, ql, nn, dd, head, enext, eprev, queue, inq, qstate,
-         tlo, thi, umax, buf, ncd, coll, ncoll)  # fmt: skip
-    H = (hkeys, hused, hfirst, nextX, nextY, offs, key, hcount)
+         tlo, thi, umax, buf, ncd, coll, ncoll, mcq)  # fmt: skip
+    H = (hkeys, hused, hfirst, nextX, nextB, offs, key, hcount, hits, moves)
     return G, H
 
 

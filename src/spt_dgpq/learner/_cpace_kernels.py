@@ -21,7 +21,7 @@ Storage (the flat buffers, the arrays ``G`` and the hash grid ``H``):
 :mod:`~spt_dgpq.learner._cpace_grid`.
 
 ``par = [gamma, L, L_lo, collision_value, tol, model_cap (0/1), L_c (0: no collision
-cones), R, sample_deploy (0/1)]``.
+cones), R, sample_deploy (0/1), merge_radius]``.
 
 Without numba (or with ``SPT_DGPQ_NUMBA=0``, the convention of
 :mod:`~spt_dgpq.learner._kernels`) the same functions run as plain Python (slow; the hash
@@ -40,23 +40,44 @@ import numpy as np
 
 from spt_dgpq._checks import FloatArray, IntArray
 from spt_dgpq.learner._cpace_grid import (
+    BAND,
     BIG,
+    LEVEL_TAG,
+    LEVELS,
+    MOVES_PER_STEP,
     NEG,
     Int8Array,
+    _band_add,
     _cell,
-    _grid_add,
+    _grid_add_x,
     _grid_rebuild,
-    _nearest,
+    _nearest_ml,
+    _order,
+    _side,
     _slot,
+    band,
     layout,
     nearest,
     views,
     views_py,
 )
+from spt_dgpq.learner._cpace_values import (
+    _backup_g,
+    _cap_q,
+    _link,
+    _model_cap,
+    _propagate_g,
+    _push,
+    _qopt_g,
+    _unlink,
+    cap_value,
+)
 from spt_dgpq.learner._kernels import NUMBA_ENABLED, njit_kernel
 
 __all__ = [
     "BIG",
+    "LEVELS",
+    "MOVES_PER_STEP",
     "NEG",
     "NUMBA_ENABLED",
     "PYTHON",
@@ -75,256 +96,6 @@ __all__ = [
     "views",
     "views_py",
 ]
-
-
-# ---------------------------------------------------------------------------- caps
-def _h_steps(y: FloatArray, d: int, tlo: FloatArray, thi: FloatArray, umax: FloatArray) -> float:
-    """Fewest steps from ``y`` to a target box: ``min_m max_k gap_k / umax_k``."""
-    best = BIG
-    for m in range(tlo.shape[0]):
-        h = 0.0
-        for k in range(d):
-            g = 0.0
-            if y[k] < tlo[m, k]:
-                g = tlo[m, k] - y[k]
-            elif y[k] > thi[m, k]:
-                g = y[k] - thi[m, k]
-            if g > 0.0:
-                t = g / umax[k]
-                if t > h:
-                    h = t
-        if h < best:
-            best = h
-    return best
-
-
-def cap_value(
-    y: FloatArray, d: int, tlo: FloatArray, thi: FloatArray, umax: FloatArray, gamma: float
-) -> float:
-    """Optimistic cap of ``V(y)``: ``gamma^(h(y) - 1)``, 1 within one step of the target.
-
-    Reaching takes at least ``h`` steps and the reward 1 comes with the step that enters.
-    """
-    h = _h_steps(y, d, tlo, thi, umax)
-    if h <= 1.0:
-        return 1.0
-    out: float = gamma ** (h - 1.0)
-    return out
-
-
-def _cap_q(
-    ya: FloatArray,
-    k: int,
-    X: FloatArray,
-    Y: FloatArray,
-    d: int,
-    tlo: FloatArray,
-    thi: FloatArray,
-    umax: FloatArray,
-    gamma: float,
-    buf: FloatArray,
-) -> float:
-    """Cap of ``Q(y, b)`` from the model ``y' = y + (y_k - x_k)``: ``gamma^h(y')``."""
-    for t in range(d):
-        buf[t] = ya[t] + Y[k, t] - X[k, t]
-    h = _h_steps(buf, d, tlo, thi, umax)
-    if h <= 0.0:
-        return 1.0
-    if h <= 1.0:
-        return gamma
-    out: float = gamma**h
-    return out
-
-
-# ---------------------------------------------------------------------------- values
-# The hot functions take explicit arrays: passing the tuple G through a non-inlined call
-# costs a reference-count update per array per call.
-def _qopt(
-    X: FloatArray,
-    Y: FloatArray,
-    q: FloatArray,
-    cap: FloatArray,
-    nn: IntArray,
-    dd: FloatArray,
-    ncd: FloatArray,
-    tlo: FloatArray,
-    thi: FloatArray,
-    umax: FloatArray,
-    buf: FloatArray,
-    par: FloatArray,
-    j: int,
-    b: int,
-) -> float:
-    """Optimistic ``Q(y_j, b)``: the smallest of the caps and the Lipschitz bound."""
-    c = cap[j]
-    if par[6] > 0.0:
-        cc = par[6] * ncd[j, b]
-        if cc < c:
-            c = cc
-    k = nn[j, b]
-    if k < 0:
-        out: float = c
-        return out
-    v = q[k] + par[1] * dd[j, b]
-    if par[5] > 0.0:
-        cm = _cap_q(Y[j], k, X, Y, X.shape[1], tlo, thi, umax, par[0], buf)
-        if cm < c:
-            c = cm
-    return v if v < c else c  # type: ignore[no-any-return]
-
-
-def _backup(
-    X: FloatArray,
-    Y: FloatArray,
-    rew: FloatArray,
-    done: Int8Array,
-    cap: FloatArray,
-    q: FloatArray,
-    ql: FloatArray,
-    nn: IntArray,
-    dd: FloatArray,
-    ncd: FloatArray,
-    tlo: FloatArray,
-    thi: FloatArray,
-    umax: FloatArray,
-    buf: FloatArray,
-    par: FloatArray,
-    j: int,
-    A: int,
-) -> tuple[float, float]:
-    """New ``(q_j, ql_j)`` from the current values of ``y_j``'s neighbours."""
-    dj = done[j]
-    if dj != 0:
-        if dj == 2:
-            return rew[j], par[3]
-        return rew[j], rew[j]
-    V = NEG
-    VL = 0.0  # nothing known: no better than a timeout (value ~ 0)
-    for b in range(A):
-        v = _qopt(X, Y, q, cap, nn, dd, ncd, tlo, thi, umax, buf, par, j, b)
-        if v > V:
-            V = v
-        k = nn[j, b]
-        if k >= 0:
-            vl = ql[k] - par[2] * dd[j, b]
-            if vl > VL:
-                VL = vl
-    return rew[j] + par[0] * V, rew[j] + par[0] * VL
-
-
-def _backup_g(G: tuple[Any, ...], par: FloatArray, j: int, A: int) -> tuple[float, float]:
-    """:func:`_backup` of sample ``j`` on the arrays ``G``."""
-    return _backup(G[0], G[1], G[3], G[4], G[5], G[6], G[7], G[8], G[9], G[20], G[16], G[17],
-                   G[18], G[19], par, j, A)  # fmt: skip
-
-
-def _qopt_g(G: tuple[Any, ...], par: FloatArray, j: int, b: int) -> float:
-    """:func:`_qopt` of sample ``j`` and action ``b`` on the arrays ``G``."""
-    return _qopt(G[0], G[1], G[6], G[5], G[8], G[9], G[20], G[16], G[17], G[18], G[19], par,
-                 j, b)  # fmt: skip
-
-
-def _unlink(nn: IntArray, head: IntArray, enext: IntArray, eprev: IntArray, e: int, A: int) -> None:
-    """Remove reverse edge ``e`` from its target's list."""
-    j = e // A
-    t = nn[j, e - j * A]
-    if t < 0:
-        return
-    p = eprev[e]
-    n = enext[e]
-    if p >= 0:
-        enext[p] = n
-    else:
-        head[t] = n
-    if n >= 0:
-        eprev[n] = p
-    enext[e] = -1
-    eprev[e] = -1
-
-
-def _link(head: IntArray, enext: IntArray, eprev: IntArray, e: int, t: int) -> None:
-    """Prepend reverse edge ``e`` to the list of sample ``t``."""
-    n = head[t]
-    enext[e] = n
-    eprev[e] = -1
-    if n >= 0:
-        eprev[n] = e
-    head[t] = e
-
-
-def _push(queue: IntArray, inq: Int8Array, qs: IntArray, j: int) -> None:
-    """Queue sample ``j`` (FIFO) unless it is queued already."""
-    if inq[j]:
-        return
-    inq[j] = 1
-    t = qs[1]
-    queue[t] = j
-    t += 1
-    if t == queue.shape[0]:
-        t = 0
-    qs[1] = t
-    qs[2] += 1
-
-
-def _propagate(
-    X: FloatArray,
-    Y: FloatArray,
-    rew: FloatArray,
-    done: Int8Array,
-    cap: FloatArray,
-    q: FloatArray,
-    ql: FloatArray,
-    nn: IntArray,
-    dd: FloatArray,
-    ncd: FloatArray,
-    head: IntArray,
-    enext: IntArray,
-    queue: IntArray,
-    inq: Int8Array,
-    qs: IntArray,
-    tlo: FloatArray,
-    thi: FloatArray,
-    umax: FloatArray,
-    buf: FloatArray,
-    par: FloatArray,
-    A: int,
-    max_work: int,
-) -> int:
-    """Prioritised sweeping: back up queued samples (FIFO), at most ``max_work``.
-
-    When a value moves by more than ``tol``, its predecessors (reverse edges) are queued.
-    Returns the number of backups done.
-    """
-    tol = par[4]
-    work = 0
-    while qs[2] > 0 and work < max_work:
-        h = qs[0]
-        j = queue[h]
-        h += 1
-        if h == queue.shape[0]:
-            h = 0
-        qs[0] = h
-        qs[2] -= 1
-        inq[j] = 0
-        nq, nql = _backup(X, Y, rew, done, cap, q, ql, nn, dd, ncd, tlo, thi, umax, buf, par,
-                          j, A)  # fmt: skip
-        work += 1
-        changed = abs(nq - q[j]) > tol or abs(nql - ql[j]) > tol
-        q[j] = nq
-        ql[j] = nql
-        if changed:
-            e = head[j]
-            while e >= 0:
-                _push(queue, inq, qs, e // A)
-                e = enext[e]
-    return work
-
-
-def _propagate_g(G: tuple[Any, ...], par: FloatArray, A: int, max_work: int) -> int:
-    """:func:`_propagate` on the arrays ``G``."""
-    return _propagate(G[0], G[1], G[3], G[4], G[5], G[6], G[7], G[8], G[9], G[20], G[10],
-                      G[11], G[13], G[14], G[15], G[16], G[17], G[18], G[19], par, A,
-                      max_work)  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- insertion
@@ -365,6 +136,7 @@ def _store(
         nn[i, b] = -1
         dd[i, b] = BIG
         ncd[i, b] = BIG
+        G[23][i, b] = BIG
         enext[i * A + b] = -1
         eprev[i * A + b] = -1
     cap[i] = cap_value(y, d, G[16], G[17], G[18], par[0])
@@ -376,17 +148,19 @@ def _forward(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
     """Link the bootstrapping successor ``y_i`` to its nearest sample of every action.
 
     Sample ``i`` itself is a candidate; also records ``y_i``'s distances to the stored
-    collisions and puts ``y_i`` into the grid.
+    collisions and puts ``y_i`` into the band list of every action.
     """
     X, Y, act, nn, dd, ncd, coll, ncoll = G[0], G[1], G[2], G[8], G[9], G[20], G[21], G[22]
     y = Y[i]
     d = X.shape[1]
+    R = par[7]
     for b in range(A):
-        k, dist = _nearest(X, H[0], H[1], H[2], H[3], H[5], H[6], y, b, par[7], -1)
+        k, dist = _nearest_ml(X, H[0], H[1], H[2], H[3], H[5], H[6], y, b, R, -1)
         if k >= 0:
             nn[i, b] = k
             dd[i, b] = dist
             _link(G[10], G[11], G[12], i * A + b, k)
+            _model_cap(G, par, i, b)
     for t in range(ncoll[0]):
         c = coll[t]
         dist = 0.0
@@ -394,7 +168,8 @@ def _forward(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
             dist += abs(X[c, k] - y[k])
         if dist < ncd[i, act[c]]:
             ncd[i, act[c]] = dist
-    _grid_add(H, H[4], i, y, A, d, 1.0 / par[7])
+    for b in range(A):
+        _band_add(H, i * A + b, y, b, band(dd[i, b], R), d, R)
 
 
 def _collision(G: tuple[Any, ...], par: FloatArray, i: int, a: int) -> None:
@@ -417,35 +192,77 @@ def _collision(G: tuple[Any, ...], par: FloatArray, i: int, a: int) -> None:
 
 
 def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A: int) -> None:
-    """Successors within ``R`` of ``x_i`` whose nearest action-``a_i`` sample is now ``i``."""
+    """Successors within ``R`` of ``x_i`` whose nearest action-``a_i`` sample is now ``i``.
+
+    The band list of every level is scanned in that level's block around ``x_i`` (a
+    successor switches only if ``x_i`` is closer than its current neighbour, which its band
+    bounds); edges met in a coarser list than their band are moved (up to
+    ``MOVES_PER_STEP``; a moved edge is examined in its new list, scanned later). The
+    switches are applied in the order of a single-level scan (coarse cells in ``offs``
+    order, higher index first), which fixes the order of the reverse edges and the queue.
+    """
     X, Y, act, nn, dd = G[0], G[1], G[2], G[8], G[9]
-    hkeys, hused, hfirst, nextY, offs, key = H[0], H[1], H[2], H[4], H[5], H[6]
+    hkeys, hused, hfirst, nextB, offs, key = H[0], H[1], H[2], H[4], H[5], H[6]
+    hits, moves = H[8], H[9]
     x = X[i]
     a = act[i]
     R = par[7]
     inv = 1.0 / R
     d = X.shape[1]
-    for m in range(offs.shape[0]):
+    nh = 0
+    moves[0] = 0
+    for lev in range(LEVELS):
+        invl = 1.0 / _side(R, lev)
+        for m in range(offs.shape[0]):
+            for k in range(d):
+                key[k] = _cell(x, k, invl) + offs[m, k]
+            key[d] = BAND + lev * LEVEL_TAG + a
+            s, found = _slot(hkeys, hused, key, d + 1)
+            if not found:
+                continue
+            prev = -1
+            e = hfirst[s]
+            while e >= 0:
+                j = e // A
+                nxt = nextB[e]
+                bj = band(dd[j, a], R)
+                if bj > lev and moves[0] < MOVES_PER_STEP:
+                    moves[0] += 1
+                    if prev < 0:
+                        hfirst[s] = nxt
+                    else:
+                        nextB[prev] = nxt
+                    _band_add(H, e, Y[j], a, bj, d, R)  # adds keys; moves none (slot s stays)
+                else:
+                    prev = e
+                    if j != i:
+                        dist = 0.0
+                        for k in range(d):
+                            dist += abs(Y[j, k] - x[k])
+                        if dist <= R and dist < dd[j, a]:
+                            hits[nh] = j
+                            nh += 1
+                e = nxt
+    if nh == 0:
+        return
+    C = X.shape[0]
+    keys = np.empty(nh, np.int64)
+    for t in range(nh):
+        j = hits[t]
+        keys[t] = _order(x, Y[j], d, inv) * C + (C - 1 - j)
+    order = np.argsort(keys)
+    for t in range(nh):
+        j = hits[order[t]]
+        dist = 0.0
         for k in range(d):
-            key[k] = _cell(x, k, inv) + offs[m, k]
-        key[d] = A
-        s, found = _slot(hkeys, hused, key, d + 1)
-        if not found:
-            continue
-        j = hfirst[s]
-        while j >= 0:
-            if j != i:
-                dist = 0.0
-                for k in range(d):
-                    dist += abs(Y[j, k] - x[k])
-                if dist <= R and dist < dd[j, a]:
-                    e = j * A + a
-                    _unlink(nn, G[10], G[11], G[12], e, A)
-                    nn[j, a] = i
-                    dd[j, a] = dist
-                    _link(G[10], G[11], G[12], e, i)
-                    _push(G[13], G[14], G[15], j)
-            j = nextY[j]
+            dist += abs(Y[j, k] - x[k])
+        e = j * A + a
+        _unlink(nn, G[10], G[11], G[12], e, A)
+        nn[j, a] = i
+        dd[j, a] = dist
+        _link(G[10], G[11], G[12], e, i)
+        _model_cap(G, par, j, a)
+        _push(G[13], G[14], G[15], j)
 
 
 def _add_sample(
@@ -463,7 +280,7 @@ def _add_sample(
 ) -> int:
     """Store sample ``i``, update the neighbour graph, sweep; returns the backups done."""
     _store(G, par, i, x, a, r, y, dn, A)
-    _grid_add(H, H[3], i, x, a, G[0].shape[1], 1.0 / par[7])
+    _grid_add_x(H, i, x, a, G[0].shape[1], par[7])
     if dn == 0:
         _forward(G, H, par, i, A)
     if dn == 2:
@@ -505,7 +322,7 @@ def _query(
         if dist < out_dc[act[c]]:
             out_dc[act[c]] = dist
     for b in range(A):
-        best, bd = _nearest(X, H[0], H[1], H[2], H[3], H[5], H[6], x, b, par[7], -1)
+        best, bd = _nearest_ml(X, H[0], H[1], H[2], H[3], H[5], H[6], x, b, par[7], -1)
         out_d[b] = bd
         out_ql[b] = NEG
         c = capx
@@ -527,6 +344,30 @@ def _query(
 
 
 # ---------------------------------------------------------------------------- entry points
+def _duplicate(
+    G: tuple[Any, ...],
+    H: tuple[Any, ...],
+    par: FloatArray,
+    x: FloatArray,
+    a: int,
+    y: FloatArray,
+    dn: int,
+) -> bool:
+    """Whether a stored sample of action ``a`` makes ``(x, a, y, dn)`` redundant.
+
+    Its state within ``merge_radius`` of ``x`` (L1), the same ending ``dn``, and its
+    displacement within ``merge_radius`` of ``y - x``.
+    """
+    X, Y, done = G[0], G[1], G[4]
+    k, dist = _nearest_ml(X, H[0], H[1], H[2], H[3], H[5], H[6], x, a, par[7], -1)
+    if k < 0 or dist > par[9] or done[k] != dn:
+        return False
+    e = 0.0
+    for t in range(X.shape[1]):
+        e += abs((y[t] - x[t]) - (Y[k, t] - X[k, t]))
+    return e <= par[9]  # type: ignore[no-any-return]
+
+
 def step_add(
     fb: FloatArray,
     ib: IntArray,
@@ -541,13 +382,23 @@ def step_add(
     dn: int,
     max_work: int,
     out_q: FloatArray,
+    stored: IntArray,
 ) -> int:
     """Add sample ``i`` (features), sweep; ``out_q`` = optimistic ``Q(y, .)`` if it bootstraps.
 
-    Returns the number of backups done.
+    A redundant transition (:func:`_duplicate`, with ``merge_radius > 0``) is not stored
+    (``stored[0] = 0``, else 1); the sweep runs either way. Returns the number of backups done.
     """
     G, H = views(fb, ib, bb, meta)
     A = meta[2]
+    if par[9] > 0.0 and _duplicate(G, H, par, x, a, y, dn):
+        stored[0] = 0
+        work = _propagate_g(G, par, A, max_work)
+        if dn == 0:
+            scratch = np.empty((3, A))
+            _query(G, H, par, y, A, out_q, scratch[0], scratch[1], scratch[2])
+        return work
+    stored[0] = 1
     work = _add_sample(G, H, par, i, x, a, r, y, dn, A, max_work)
     if dn == 0:
         for b in range(A):
@@ -574,6 +425,7 @@ def step_add_raw(
     umax_seen: FloatArray,
     xb: FloatArray,
     yb: FloatArray,
+    stored: IntArray,
 ) -> int:
     """:func:`step_add` from raw observations ``s, s2`` (their first ``d`` components).
 
@@ -588,7 +440,7 @@ def step_add_raw(
             c = abs(yb[k] - xb[k])
             if c > umax_seen[k]:
                 umax_seen[k] = c
-    return step_add(fb, ib, bb, meta, par, i, xb, a, r, yb, dn, max_work, out_q)
+    return step_add(fb, ib, bb, meta, par, i, xb, a, r, yb, dn, max_work, out_q, stored)
 
 
 def step_query(
@@ -611,9 +463,12 @@ def step_query(
 def step_rebuild_grid(
     fb: FloatArray, ib: IntArray, bb: Int8Array, meta: IntArray, par: FloatArray, n: int
 ) -> None:
-    """Rebuild the hash grid of samples ``0..n-1`` (after a reallocation)."""
+    """Rebuild the hash grid and the model caps of samples ``0..n-1`` (after a reallocation)."""
     G, H = views(fb, ib, bb, meta)
     _grid_rebuild(G, H, par, n, meta[2])
+    for j in range(n):
+        for b in range(meta[2]):
+            _model_cap(G, par, j, b)
 
 
 def step_refresh(
@@ -636,6 +491,9 @@ def step_refresh(
             cap[j] = c
             _push(G[13], G[14], G[15], j)
             m += 1
+    for j in range(n):  # the model caps follow umax exactly (they are recomputed, not queued)
+        for b in range(meta[2]):
+            _model_cap(G, par, j, b)
     return m
 
 

@@ -135,7 +135,7 @@ def _safe_rec(
         return True
     d = G[0].shape[1]
     for b in range(A):
-        k, dist = _ck.nearest(G[0], H, H[3], x, b, R, -1)
+        k, dist = _ck.nearest(G[0], H, x, b, R, -1)
         if k < 0:
             return True  # an action never tried near here: unknown, not known unsafe
         x1 = _model_step(G, x, k, scale[0], scale[1], xr)
@@ -207,7 +207,7 @@ def shield(
     for b in range(A):
         if only >= 0 and b != only:
             continue
-        k, dist = _ck.nearest(G[0], H, H[3], x, b, R, -1)
+        k, dist = _ck.nearest(G[0], H, x, b, R, -1)
         if k < 0:
             out_safe[b] = 1
             continue
@@ -263,7 +263,7 @@ def error_rates(
         j = m * stride
         if j >= n or done[j] == 3:
             continue
-        k, dist = _ck.nearest(X, H, H[3], X[j], act[j], R, j)
+        k, dist = _ck.nearest(X, H, X[j], act[j], R, j)
         if k < 0 or dist <= 0.0 or done[k] == 3:
             continue
         s = 0.0

@@ -154,7 +154,8 @@ class SPTCPace:
         self.hash_slots = 0
         self.umax_seen = np.ones(self.dim)
         self.buffers: dict[str, np.ndarray] = {}
-        self.par = np.zeros(9)
+        self.par = np.zeros(10)
+        self._stored = np.zeros(1, np.int64)
         #: The run this agent belongs to (set by the pipeline; saved with it).
         self.run_id: str | None = None
         #: The pipeline's experiment record of the run (``None`` outside the pipeline).
@@ -185,6 +186,7 @@ class SPTCPace:
                 st.L * cfg.collision_cone,
                 st.R,
                 1.0 if cfg.deploy == "sample" else 0.0,
+                cfg.merge_radius,
             ]
         )
 
@@ -195,6 +197,15 @@ class SPTCPace:
         self.buffers, self.capacity, self.hash_slots = alloc_buffers(
             self.buffers, self.n, capacity, slots, self.n_actions, st, self.par
         )
+
+    def _slots_short(self) -> bool:
+        """Whether one more sample could fill the hash table past half.
+
+        A sample adds at most ``LEVELS + A + MOVES_PER_STEP`` keys (its grid cells, its band
+        lists, the band-list moves of its reverse search).
+        """
+        new = K.LEVELS + self.n_actions + K.MOVES_PER_STEP
+        return 2 * (int(self.buffers["hcount"][0]) + new) > self.hash_slots
 
     @property
     def _fb(self) -> tuple[FloatArray, IntArray, np.ndarray, IntArray]:
@@ -403,7 +414,7 @@ class SPTCPace:
         assert st is not None
         if self.n >= self.capacity:
             self._alloc(2 * self.capacity, self.hash_slots)
-        if 2 * (int(self.buffers["hcount"][0]) + 2) > self.hash_slots:
+        if self._slots_short():
             self._alloc(self.capacity, 4 * self.hash_slots)
         cq = np.empty(self.n_actions)
         d = self.dim
@@ -424,9 +435,10 @@ class SPTCPace:
                 self.umax_seen,
                 np.empty(d),
                 np.empty(d),
+                self._stored,
             )
         )
-        self.n += 1
+        self.n += int(self._stored[0])
         self._cur_q = cq if dn == 0 else None
 
     def _run(
@@ -528,7 +540,7 @@ class SPTCPace:
         for k in range(S.shape[0]):
             if self.n >= self.capacity:
                 self._alloc(2 * self.capacity, self.hash_slots)
-            if 2 * (int(self.buffers["hcount"][0]) + 2) > self.hash_slots:
+            if self._slots_short():
                 self._alloc(self.capacity, 4 * self.hash_slots)
             x = (S[k] - st.offset) * st.inv_unit
             y = (S2[k] - st.offset) * st.inv_unit
@@ -544,9 +556,10 @@ class SPTCPace:
                     int(dn[k]),
                     self.config.max_backups_per_step,
                     cq,
+                    self._stored,
                 )
             )
-            self.n += 1
+            self.n += int(self._stored[0])
         self.warmup = Warmup(self.dim)
 
     def solve(self, tol: float = 1e-12) -> int:

@@ -39,6 +39,7 @@ _REAL_FIELDS: tuple[tuple[str, float | None, bool, float | None], ...] = (
     ("safety_radius", 0.0, False, None),
     ("collision_cone", 0.0, False, None),
     ("shield_inflation", 0.0, False, None),
+    ("merge_radius", 0.0, False, None),
 )
 #: Integer fields and their minimum.
 _INT_FIELDS: tuple[tuple[str, int], ...] = (
@@ -105,6 +106,12 @@ class CPaceConfig:
         safety_rule: ``"relative"``: an action is avoided when its nearest collision is
             within ``safety_radius`` of its nearest sample's distance; ``"radius"``: within
             ``safety_radius`` of the state.
+        merge_radius: A transition is not stored when a stored sample of the same action lies
+            within ``merge_radius`` (L1, feature units) of its state, ended the same way, and
+            moved by a displacement within ``merge_radius`` of its own: it would move no
+            bound by more than ``L * merge_radius`` (the sweep budget of its step is spent as
+            usual). Trajectories that revisit the same path then stop growing the sample set;
+            0 stores every transition (saves of earlier versions load with 0).
     """
 
     warmup_steps: int | None = None
@@ -127,6 +134,7 @@ class CPaceConfig:
     model_cap: bool = True
     collision_cone: float = 0.0
     safety_rule: Literal["radius", "relative"] = "relative"
+    merge_radius: float = 0.0
 
     def __post_init__(self) -> None:
         if self.warmup_steps is not None:

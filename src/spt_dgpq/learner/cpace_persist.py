@@ -231,7 +231,10 @@ def _restore(
     if env is None:
         env = _dgpq.saved_env(meta, path)
     try:
-        config = CPaceConfig.from_dict(meta["config"])
+        spec = meta["config"]
+        if isinstance(spec, dict) and "merge_radius" not in spec:
+            spec = {**spec, "merge_radius": 0.0}  # saved before merging: stored everything
+        config = CPaceConfig.from_dict(spec)
     except ConfigError as exc:
         raise SaveFileError(f"{path}: metadata.json has an invalid config ({exc})") from None
     agent = cls(env, config=config, seed=meta.get("seed"))

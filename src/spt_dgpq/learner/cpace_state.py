@@ -35,8 +35,19 @@ __all__ = [
 
 _NAMES_G = ("X", "Y", "act", "rew", "done", "cap", "q", "ql", "nn", "dd", "head", "enext",
             "eprev", "queue", "inq", "qstate", "tlo", "thi", "umax", "buf", "ncd", "coll",
-            "ncoll")  # fmt: skip
-_NAMES_H = ("hkeys", "hused", "hfirst", "nextX", "nextY", "offs", "key", "hcount")
+            "ncoll", "mcq")  # fmt: skip
+_NAMES_H = (
+    "hkeys",
+    "hused",
+    "hfirst",
+    "nextX",
+    "nextB",
+    "offs",
+    "key",
+    "hcount",
+    "hits",
+    "moves",
+)
 #: Per-sample arrays of the compact state (first axis = the ``n`` samples).
 _PER_SAMPLE = ("X", "Y", "act", "rew", "done", "cap", "q", "ql", "nn", "dd", "head", "ncd")
 #: Every array of a compact state.
@@ -160,10 +171,22 @@ def compact_state(buffers: dict[str, np.ndarray], n: int) -> dict[str, np.ndarra
 
 
 def _grid_cells(state: dict[str, np.ndarray], R: float, A: int) -> int:
-    """Distinct hash keys the samples of ``state`` occupy."""
-    keys = [np.column_stack([np.floor(state["X"] * (1.0 / R)), state["act"]])]
+    """Distinct hash keys the samples of ``state`` occupy (every level, the band lists)."""
+    X, Y, act = state["X"], state["Y"], state["act"]
     boot = state["done"] == 0
-    keys.append(np.column_stack([np.floor(state["Y"][boot] * (1.0 / R)), np.full(boot.sum(), A)]))
+    dd = state["dd"].reshape(-1, A)
+    sides = [R / 3.0**lev for lev in range(K.LEVELS)]
+    keys = [
+        np.column_stack([np.floor(X / r), act + lev * 1_000_000]) for lev, r in enumerate(sides)
+    ]
+    for b in range(A):
+        bands = np.zeros(dd.shape[0], np.int64)
+        for lev in range(1, K.LEVELS):
+            bands[dd[:, b] <= sides[lev]] = lev
+        for lev, r in enumerate(sides):
+            sel = boot & (bands == lev)
+            tag = np.full(int(sel.sum()), 500_000 + lev * 1_000_000 + b)
+            keys.append(np.column_stack([np.floor(Y[sel] / r), tag]))
     allk = np.concatenate(keys)
     return int(np.unique(allk, axis=0).shape[0]) if allk.shape[0] else 0
 
@@ -208,7 +231,7 @@ def alloc_buffers(
     meta = np.array([C, d, A, M, S, NO], np.int64)
     G, H = K.views_py(fb, ib, bb, meta)
     new: dict[str, np.ndarray] = dict(zip(_NAMES_G + _NAMES_H, G + H, strict=True))
-    for k in ("nn", "head", "enext", "eprev", "hfirst", "nextX", "nextY", "coll"):
+    for k in ("nn", "head", "enext", "eprev", "hfirst", "nextX", "nextB", "coll"):
         new[k][:] = -1
     new["dd"][:] = K.BIG
     new["ncd"][:] = K.BIG
