@@ -310,7 +310,8 @@ def test_sigkill_at_a_random_point_then_resume_equals_uninterrupted(tmp_path: Pa
     seed = int.from_bytes(os.urandom(4), "little")
     delay = float(np.random.default_rng(seed).uniform(0.0, 0.8))
     killed = tmp_path / "killed"
-    args = ["train", "--env", MOTOR, "--steps", "30000", "--seed", "3", "--log-interval", "500"]
+    args = ["train", "--algo", "spt-dgpq", "--env", MOTOR, "--steps", "30000", "--seed", "3"]
+    args += ["--log-interval", "500"]
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -355,7 +356,8 @@ def test_sigkill_at_a_random_point_then_resume_equals_uninterrupted(tmp_path: Pa
 
 def test_resume_before_the_first_checkpoint_restarts(tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
-    args = ["train", "--env", PITCH, "--steps", "400", "--seed", "2", "--log-interval", "100"]
+    args = ["train", "--algo", "spt-dgpq", "--env", PITCH, "--steps", "400", "--seed", "2"]
+    args += ["--log-interval", "100"]
     ok(run(*args, "--out", str(a), "--checkpoint-every", "100"))
     for name in ("model.zip", "checkpoint.zip", "train_stats.json"):
         (a / name).unlink()  # as if killed before the first checkpoint
@@ -376,7 +378,7 @@ def test_resume_a_complete_run_does_nothing(tmp_path: Path) -> None:
 
 def test_resume_with_more_steps_equals_a_longer_run(tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
-    base = ["train", "--env", PITCH, "--seed", "6", "--log-interval", "100"]
+    base = ["train", "--algo", "spt-dgpq", "--env", PITCH, "--seed", "6", "--log-interval", "100"]
     ok(run(*base, "--steps", "300", "--out", str(a), "--checkpoint-every", "100"))
     ok(run("train", "--resume", str(a), "--steps", "600"))
     assert json.loads((a / "config.json").read_text())["steps"] == 600

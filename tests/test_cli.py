@@ -31,6 +31,7 @@ from spt_dgpq.cli import (
 )
 from spt_dgpq.envs import BENCHMARK_IDS, ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.cpace import SPTCPace
 from spt_dgpq.pipeline.rundir import make_run_dir, read_run_config, write_run_metadata
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
@@ -62,6 +63,8 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("cli") / "run"
     res = run(
         "train",
+        "--algo",
+        "spt-dgpq",  # the paper's learner: these tests read its model
         "--env",
         PITCH,
         "--steps",
@@ -121,10 +124,10 @@ def test_standalone_mode_false_propagates() -> None:
 
 
 def test_keyboard_interrupt_is_one_line(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    def interrupted(self: SPTDGPQ, *args: Any, **kwargs: Any) -> SPTDGPQ:
+    def interrupted(self: SPTCPace, *args: Any, **kwargs: Any) -> SPTCPace:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(SPTDGPQ, "learn", interrupted)
+    monkeypatch.setattr(SPTCPace, "learn", interrupted)  # the default learner
     res = run("train", "--env", PITCH, "--steps", "10", "--out", str(tmp_path / "r"))
     assert res.exit_code == 130
     assert "Traceback" not in res.output
@@ -194,8 +197,23 @@ def test_train_writes_the_run_directory(run_dir: Path) -> None:
 def test_train_prints_a_summary(tmp_path: Path) -> None:
     res = ok(run("train", "--env", PITCH, "--steps", "200", "--out", str(tmp_path / "r")))
     out = res.stdout
+    assert out.startswith("trained SPT-CPACE on")  # the default learner
     assert "steps/s" in out
-    assert "table size" in out
+    assert "samples" in out
+    dgpq = ok(
+        run(
+            "train",
+            "--algo",
+            "spt-dgpq",
+            "--env",
+            PITCH,
+            "--steps",
+            "200",
+            "--out",
+            str(tmp_path / "d"),
+        )
+    )
+    assert dgpq.stdout.startswith("trained SPT-DGPQ on") and "table size" in dgpq.stdout
     assert "episodes" in out
     assert str(tmp_path / "r") in out
 
@@ -205,6 +223,8 @@ def test_train_is_deterministic(tmp_path: Path) -> None:
         ok(
             run(
                 "train",
+                "--algo",
+                "spt-dgpq",
                 "--env",
                 PITCH,
                 "--steps",
@@ -225,6 +245,8 @@ def test_train_set_and_env_kwargs(tmp_path: Path) -> None:
     out = tmp_path / "r"
     res = run(
         "train",
+        "--algo",
+        "spt-dgpq",
         "--env",
         "spt_dgpq/DCMotor-v0",
         "--steps",
@@ -274,6 +296,7 @@ def test_train_reward_choice(tmp_path: Path, reward: str) -> None:
     out = tmp_path / reward
     ok(run("train", "--env", PITCH, "--steps", "50", "--reward", reward, "--out", str(out)))
     assert read_run_config(out)["reward"] == reward
+    assert read_run_config(out)["algo"] == "spt-dgpq"  # the default without the SPT reward
     agent = SPTDGPQ.load(out / "model.zip")
     inner = agent.env.unwrapped
     assert isinstance(inner, ReachAvoidEnv)
@@ -286,8 +309,8 @@ def test_train_default_out_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
     ok(run("train", "--env", PITCH, "--steps", "20", "--seed", "3"))
     dirs = list((tmp_path / "runs").iterdir())
     assert len(dirs) == 1
-    assert re.fullmatch(
-        r"spt_dgpq_AircraftPitch-v0__spt-dgpq__spt__seed3__\d{8}-\d{6}", dirs[0].name
+    assert re.fullmatch(  # the default learner's name
+        r"spt_dgpq_AircraftPitch-v0__spt-cpace__spt__seed3__\d{8}-\d{6}", dirs[0].name
     )
     assert (dirs[0] / "model.zip").is_file()
 
@@ -325,7 +348,8 @@ def test_train_unknown_set_key(tmp_path: Path) -> None:
     ],
 )
 def test_train_bad_set_value(tmp_path: Path, setting: str, needle: str) -> None:
-    res = run("train", "--env", PITCH, "--steps", "10", "--set", setting, "--out", str(tmp_path))
+    args = ["--algo", "spt-dgpq", "--env", PITCH, "--steps", "10", "--set", setting]
+    res = run("train", *args, "--out", str(tmp_path))
     assert_user_error(res, needle)
 
 
@@ -552,7 +576,8 @@ def test_demo_tiny(tmp_path: Path) -> None:
     assert results["eval_seed"] == EVAL_SEED_OFFSET + 2
     assert len(results["results"]) == 2 * len(BENCHMARK_IDS)
     policies = {r["policy"].split()[0] for r in results["results"]}
-    assert policies == {"random", "spt-dgpq"}
+    assert policies == {"random", "spt-cpace"}  # the default learner
+    assert results["algo"] == "spt-cpace" and "spt-cpace:" in text
     for r in results["results"]:
         assert r["metrics"]["n_episodes"] == 3
         assert 0.0 <= r["success_rate"] <= 1.0
@@ -678,3 +703,34 @@ def test_read_run_config_errors(tmp_path: Path) -> None:
     (tmp_path / "config.json").write_text('"a string"')
     with pytest.raises(ConfigError, match="JSON object"):
         read_run_config(tmp_path)
+
+
+# --------------------------------------------------------------------------- the default learner
+
+
+def test_train_defaults_to_spt_cpace_and_takes_its_settings(tmp_path: Path) -> None:
+    out = tmp_path / "c"
+    ok(run("train", "--env", PITCH, "--steps", "60", "--set", "shield_depth=5", "--out", str(out)))
+    stored = read_run_config(out)
+    assert stored["algo"] == "spt-cpace" and stored["experiment"]["algo"] == "spt-cpace"
+    agent = SPTCPace.load(out / "model.zip")
+    assert agent.config.shield_depth == 5 and agent.num_timesteps == 60
+    res = ok(run("evaluate", str(out), "--episodes", "3", "--deploy", "optimistic"))
+    assert "3 episodes" in res.stdout
+    metrics = json.loads((out / "eval-optimistic" / "metrics.json").read_text())
+    assert metrics["deploy"] == "optimistic" and metrics["n_episodes"] == 3
+
+
+def test_a_dgpq_setting_with_the_default_learner_names_the_fix(tmp_path: Path) -> None:
+    out = tmp_path / "never"
+    res = run("train", "--env", PITCH, "--steps", "10", "--set", "lipschitz=0.1", "--out", str(out))
+    line = assert_user_error(res, "--set: unknown SPT-CPACE (algo 'spt-cpace') settings")
+    assert "['lipschitz'] is a DGPQConfig setting of SPT-DGPQ: pass --algo spt-dgpq" in line
+    assert not out.exists()
+
+
+def test_train_help_names_the_default_learner() -> None:
+    text = " ".join(ok(run("train", "--help")).stdout.split())
+    assert "[default: spt-cpace with --reward spt, spt-dgpq with --reward phi or distance]" in text
+    demo = " ".join(ok(run("demo", "--help")).stdout.split())
+    assert "--algo [spt-cpace|spt-dgpq]" in demo and "[default: spt-cpace]" in demo

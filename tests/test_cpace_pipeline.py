@@ -69,7 +69,7 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 
 def test_algo_is_selectable_and_validated(config_error: Any) -> None:
-    assert "spt-cpace" in ALGOS and ExperimentConfig().algo == "spt-dgpq"
+    assert "spt-cpace" in ALGOS and ExperimentConfig().algo == "spt-cpace"  # the default
     cfg = ExperimentConfig(**TINY, learner={"tol": 0.02}, checkpoint_every=100)
     assert ExperimentConfig.from_dict(cfg.to_dict()) == cfg
     assert config_hash(cfg) != config_hash({**cfg.to_dict(), "algo": "spt-dgpq", "learner": {}})
@@ -78,7 +78,7 @@ def test_algo_is_selectable_and_validated(config_error: Any) -> None:
     env.close()
     with config_error("learner.tol"):
         ExperimentConfig(**TINY, learner={"tol": -1})
-    with config_error("learner: unknown settings"):
+    with config_error("learner: unknown SPT-CPACE"):
         ExperimentConfig(**TINY, learner={"lipschitz": 1.0})
     with config_error("reward"):
         ExperimentConfig(**TINY, reward="phi")

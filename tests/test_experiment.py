@@ -26,12 +26,17 @@ from spt_dgpq.cli import main
 from spt_dgpq.envs import ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.pipeline import ExperimentConfig, config_hash, is_finished, run_experiment, run_name
+from spt_dgpq.pipeline.config import hash_fields
+from spt_dgpq.pipeline.experiment import config_from_record, resume_experiment
+from spt_dgpq.pipeline.identity import settings_difference
 from spt_dgpq.pipeline.rundir import EPISODES_FILE, METRICS_FILE, read_metrics
 from spt_dgpq.sets import Ball, Box
 from spt_dgpq.tasks import ReachAvoidTask
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
-TINY = {"env_id": PITCH, "steps": 300, "eval_episodes": 10, "log_interval": 100}
+# the SPT-DGPQ run path (the default learner, SPT-CPACE, is named where a test means it)
+TINY = {"env_id": PITCH, "steps": 300, "eval_episodes": 10, "log_interval": 100, "algo": "spt-dgpq"}
+DGPQ = {"algo": "spt-dgpq"}
 
 
 def model_arrays(path: Path) -> dict[str, NDArray[Any]]:
@@ -52,6 +57,7 @@ def deterministic(metrics: dict[str, Any]) -> dict[str, Any]:
 def test_config_defaults_and_roundtrip() -> None:
     cfg = ExperimentConfig()
     assert cfg.env_id == "spt_dgpq/DCMotor-v0"
+    assert cfg.algo == "spt-cpace"
     assert cfg.resolved_eval_seed == 1_000_000
     again = ExperimentConfig.from_dict(cfg.to_dict())
     assert again == cfg
@@ -60,8 +66,8 @@ def test_config_defaults_and_roundtrip() -> None:
 
 
 def test_config_lists_and_tuples_hash_alike() -> None:
-    a = ExperimentConfig(learner={"length_scale": (0.1, 0.2, 0.3, 0.4)})
-    b = ExperimentConfig(learner={"length_scale": [0.1, 0.2, 0.3, 0.4]})
+    a = ExperimentConfig(**DGPQ, learner={"length_scale": (0.1, 0.2, 0.3, 0.4)})
+    b = ExperimentConfig(**DGPQ, learner={"length_scale": [0.1, 0.2, 0.3, 0.4]})
     assert config_hash(a) == config_hash(b)
 
 
@@ -77,6 +83,7 @@ def test_config_hash_changes_with_every_field() -> None:
         {"env_kwargs": {"horizon": 31}},
         {"checkpoint_every": 100},
         {"log_interval": 50},
+        {"algo": "spt-cpace"},
     ]
     hashes = {config_hash(base)}
     for v in variants:
@@ -90,11 +97,11 @@ def test_run_name() -> None:
 
 
 def test_spt_gamma_reaches_the_reward() -> None:
-    cfg = ExperimentConfig(learner={"gamma": 0.9})
+    cfg = ExperimentConfig(**DGPQ, learner={"gamma": 0.9})
     assert cfg.resolved_env_kwargs == {"reward_kwargs": {"gamma": 0.9}}
     assert ExperimentConfig(reward="phi", learner={"gamma": 0.9}).resolved_env_kwargs == {}
     explicit = ExperimentConfig(
-        learner={"gamma": 0.9}, env_kwargs={"reward_kwargs": {"gamma": 0.8}}
+        **DGPQ, learner={"gamma": 0.9}, env_kwargs={"reward_kwargs": {"gamma": 0.8}}
     )
     assert explicit.resolved_env_kwargs["reward_kwargs"]["gamma"] == 0.8
 
@@ -112,7 +119,10 @@ def test_spt_gamma_reaches_the_reward() -> None:
         ({"env_kwargs": {"x": object()}}, "env_kwargs.x"),
         ({"env_kwargs": {1: 2}}, "env_kwargs"),
         ({"learner": {"not_a_field": 1}}, "learner"),
-        ({"learner": {"gamma": math.inf}}, "learner.gamma"),
+        ({"learner": {"gamma": math.inf}, **DGPQ}, "learner.gamma"),
+        ({"learner": {"gamma": 0.9}}, "learner"),  # a DGPQ key, the default SPT-CPACE
+        ({"algo": "sac"}, "algo"),
+        ({"algo": "spt-cpace", "reward": "phi"}, "reward"),
         ({"learner": "gamma=0.9"}, "learner"),
         ({"seed": -1}, "seed"),
         ({"seed": 1.5}, "seed"),
@@ -140,9 +150,9 @@ def test_from_dict_rejects_unknown_keys_and_non_mappings() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "needle"),
     [
-        ({"learner": {"gamma": 1.5}}, "learner.gamma"),
-        ({"learner": {"obs_scale": [1.0, 2.0]}}, "learner.obs_scale"),
-        ({"learner": {"budget": 0}}, "learner.budget"),
+        ({"learner": {"gamma": 1.5}, **DGPQ}, "learner.gamma"),
+        ({"learner": {"obs_scale": [1.0, 2.0]}, **DGPQ}, "learner.obs_scale"),
+        ({"learner": {"budget": 0}, **DGPQ}, "learner.budget"),
         ({"env_id": "spt_dgpq/Nope-v0"}, "--env: unknown environment"),
         ({"env_kwargs": {"horizon": 0}}, "horizon"),
         ({"env_kwargs": {"not_an_arg": 1}}, "--env-kwargs"),
@@ -372,3 +382,91 @@ def test_experiment_records_fault_counts(tmp_path: Path) -> None:
     assert metrics["train"]["out_of_bounds"] > 0
     assert set(metrics["outcomes"]) <= {"non_finite", "out_of_bounds", "timeout"}
     assert (tmp_path / "r" / EPISODES_FILE).read_text().startswith("episode,start,outcome")
+
+
+# --------------------------------------------------------------------------- the default learner
+
+
+def test_the_default_learner_follows_the_reward() -> None:
+    assert ExperimentConfig().algo == "spt-cpace"
+    assert ExperimentConfig(algo=None).algo == "spt-cpace"
+    assert ExperimentConfig(reward="phi").algo == "spt-dgpq"
+    assert ExperimentConfig(reward="distance").algo == "spt-dgpq"
+    assert ExperimentConfig().to_dict()["algo"] == "spt-cpace"  # written resolved
+    assert ExperimentConfig.from_dict({}) == ExperimentConfig(algo="spt-cpace")
+    # the default enters the hash (it is not the 0.1.0 learner), SPT-DGPQ still does not
+    assert config_hash(ExperimentConfig()) != config_hash(ExperimentConfig(algo="spt-dgpq"))
+    assert "algo" not in hash_fields(ExperimentConfig(algo="spt-dgpq"))
+
+
+def test_learner_keys_of_the_other_learner_name_the_algo() -> None:
+    with pytest.raises(ConfigError) as err:
+        ExperimentConfig(learner={"lipschitz": 0.1})
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith("learner: unknown SPT-CPACE (algo 'spt-cpace')")
+    assert "['lipschitz'] is a DGPQConfig setting of SPT-DGPQ: pass algo='spt-dgpq'" in msg
+    assert "(--algo spt-dgpq)" in msg
+    with pytest.raises(ConfigError, match=r"\['shield_depth'\] is a CPaceConfig setting"):
+        ExperimentConfig(algo="spt-dgpq", learner={"shield_depth": 3})
+    with pytest.raises(ConfigError) as err:
+        ExperimentConfig(learner={"bogus": 1})
+    assert "pass algo" not in str(err.value)  # a key of neither learner: no false hint
+
+
+#: The hash of TINY's SPT-DGPQ run as 0.2.x (before SPT-CPACE became the default) wrote it.
+OLD_DEFAULT_HASH = "eb86979dab8533b45336223e08bd5aad51af706eeca88e06fe827e5ad8f79d77"
+
+
+def test_a_stored_experiment_without_algo_is_spt_dgpq_with_its_old_hash() -> None:
+    record = ExperimentConfig(**TINY).to_dict()
+    assert config_hash(record) == OLD_DEFAULT_HASH
+    record.pop("algo")
+    cfg = config_from_record({"experiment": record})
+    assert cfg.algo == "spt-dgpq" and config_hash(cfg) == OLD_DEFAULT_HASH
+    assert run_name(cfg) == f"AircraftPitch-v0__spt__seed0__{OLD_DEFAULT_HASH[:12]}"
+    assert ExperimentConfig.from_record(record) == cfg
+    # a user's mapping without algo means today's default
+    assert ExperimentConfig.from_dict(record).algo == "spt-cpace"
+    legacy = {"env_id": PITCH, "steps": 300, "overrides": {"lipschitz": 1.0}}  # 0.1.0 train
+    old = config_from_record(legacy)
+    assert old.algo == "spt-dgpq" and old.learner == {"lipschitz": 1.0}
+
+
+def test_a_checkpoint_experiment_without_algo_is_the_same_run() -> None:
+    cfg = ExperimentConfig(**TINY)
+    env = gym.make(PITCH)
+    saved, reference = SPTDGPQ(env, seed=0), SPTDGPQ(env, seed=0)
+    reference.experiment = cfg.to_dict()
+    saved.experiment = {k: v for k, v in cfg.to_dict().items() if k != "algo"}
+    assert settings_difference(saved, reference) is None
+    saved.experiment = {**cfg.to_dict(), "algo": "spt-cpace"}
+    assert "algo='spt-cpace' there" in str(settings_difference(saved, reference))
+
+
+def _as_written_before_the_switch(d: Path) -> None:
+    """Drop ``algo`` from ``d/config.json`` (and metrics.json), as 0.1.x / early 0.2.x wrote."""
+    stored = json.loads((d / "config.json").read_text())
+    stored.pop("algo")
+    stored["experiment"].pop("algo")
+    (d / "config.json").write_text(json.dumps(stored))
+    metrics = json.loads((d / METRICS_FILE).read_text())
+    metrics["config"].pop("algo")
+    (d / METRICS_FILE).write_text(json.dumps(metrics))
+
+
+def test_a_run_dir_without_algo_resumes_and_evaluates_as_spt_dgpq(tmp_path: Path) -> None:
+    cfg = ExperimentConfig(**{**TINY, "steps": 200}, checkpoint_every=100)
+    d = tmp_path / "old"
+    run_experiment(cfg, d, evaluate_policy=False, command="train")
+    _as_written_before_the_switch(d)
+    assert is_finished(d, cfg, evaluated=False)  # the same run: same hash
+    assert config_from_record(json.loads((d / "config.json").read_text())) == cfg
+    metrics, message = resume_experiment(d, steps=300)
+    assert metrics is not None and "resuming" in message
+    assert metrics["learner"]["name"] == "SPTDGPQ" and metrics["config"]["algo"] == "spt-dgpq"
+    assert metrics["train"]["timesteps"] == 300
+    res = CliRunner().invoke(main, ["evaluate", str(d), "--episodes", "3"])
+    assert res.exit_code == 0, res.output
+    assert json.loads((d / "eval" / METRICS_FILE).read_text())["n_episodes"] == 3
+    again = CliRunner().invoke(main, ["train", "--resume", str(d)])
+    assert again.exit_code == 0 and "nothing to do" in again.output

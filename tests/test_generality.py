@@ -142,6 +142,8 @@ def test_suite_on_two_tasks_table_crosscheck_and_resume(tmp_path: Path) -> None:
         assert [e["start"] for e in episodes] == [o["x0"] for o in oracle]
     md = (out / "generality.md").read_text(encoding="utf-8")
     assert "## Per seed" in md and "## Targets" in md and "exact optimum" in md
+    assert "| aircraft | SPT-CPACE (default) | 0 |" in md  # compare's labels
+    assert "| aircraft | SPT-DGPQ | 0 |" in md and "SPT-DGPQ (default)" not in md
     data = json.loads((out / "generality.json").read_text(encoding="utf-8"))
     assert data["status"]["pending"] == [] and data["status"]["failed"] == []
     assert len(data["summary"]) == 2 * len(methods.split(","))

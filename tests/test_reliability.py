@@ -76,6 +76,8 @@ def train_run(out: Path, *extra: str, steps: int = 300, seed: int = 0) -> Path:
     ok(
         cli(
             "train",
+            "--algo",
+            "spt-dgpq",  # these tests read SPT-DGPQ models and checkpoints
             "--env",
             PITCH,
             "--steps",
@@ -225,6 +227,7 @@ def test_two_train_processes_into_one_out(tmp_path: Path, reaped: list[Any]) -> 
     line naming the first's pid) and writes nothing; the first finishes alone."""
     out = tmp_path / "c"
     common = ["--env", MOTOR, "--out", str(out), "--log-interval", "500", "--no-progress"]
+    common += ["--algo", "spt-dgpq"]
     first = subprocess.Popen(
         spt_cmd("train", "--steps", "30000", "--seed", "0", *common),
         stdout=subprocess.PIPE,

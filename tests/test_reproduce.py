@@ -146,14 +146,17 @@ def test_dqn_is_skipped_with_a_warning_unless_requested(monkeypatch: pytest.Monk
 
     monkeypatch.setattr(peers, "peers_available", lambda: False)
     methods, warns = resolve_methods(ReproduceConfig())
-    assert methods == DGPQ_METHODS
+    assert methods == ("spt-cpace", *DGPQ_METHODS)
     assert len(warns) == 1 and "dqn" in warns[0] and "spt-dgpq[peers]" in warns[0]
     with pytest.raises(ConfigError, match=r"^dqn: needs stable-baselines3 and torch"):
         resolve_methods(ReproduceConfig(methods=("spt-dgpq", "dqn")))
     monkeypatch.setattr(peers, "peers_available", lambda: True)
     assert resolve_methods(ReproduceConfig())[0] == DEFAULT_METHODS
-    assert DEFAULT_METHODS == ("spt-dgpq", "phi-reward", "d-reward", "dqn")  # the paper's + DQN
-    assert set(METHODS) - set(DEFAULT_METHODS) == {"spt-cpace"}  # opt-in
+    # the default learner first, then the paper's rows and DQN: every method
+    assert DEFAULT_METHODS == ("spt-cpace", "spt-dgpq", "phi-reward", "d-reward", "dqn")
+    assert tuple(METHODS) == DEFAULT_METHODS
+    assert METHODS["spt-cpace"].label == "SPT-CPACE (default)"
+    assert METHODS["spt-dgpq"].label == "SPT-DGPQ" and METHODS["spt-dgpq"].paper_key
 
 
 def test_run_specs_seeds_are_held_out_and_shared(tmp_path: Path) -> None:
@@ -357,8 +360,8 @@ def test_run_one_in_process(tmp_path: Path) -> None:
     assert agent.num_timesteps == 120
 
 
-def test_spt_cpace_is_an_opt_in_row(tmp_path: Path) -> None:
-    """``--methods spt-cpace`` trains SPTCPace with library defaults on the SPT reward."""
+def test_spt_cpace_is_the_first_row(tmp_path: Path) -> None:
+    """``spt-cpace`` trains SPTCPace with library defaults on the SPT reward, listed first."""
     cfg = tiny(benchmarks=("pitch",), methods=("spt-dgpq", "spt-cpace"), seeds=1, steps=200)
     specs = make_run_specs(cfg, tmp_path, ("spt-cpace",))
     (spec,) = specs
@@ -372,8 +375,13 @@ def test_spt_cpace_is_an_opt_in_row(tmp_path: Path) -> None:
     assert SPTCPace.load(Path(spec.run_dir) / "model.zip").num_timesteps == 200
     result = run_reproduction(cfg, tmp_path / "table", progress=False)
     table = (tmp_path / "table" / "table2.md").read_text(encoding="utf-8")
-    assert "| SPT-CPACE |" in table and "| SPT-DGPQ |" in table
+    rows = [line.split(" |")[0] for line in table.splitlines() if line.startswith("| ")]
+    assert rows.index("| SPT-CPACE (default)") < rows.index("| SPT-DGPQ")
+    assert "SPT-CPACE (default): the library's default learner" in table
     assert {r["method"] for r in result["runs"]} == {"spt-dgpq", "spt-cpace"}
+    assert result["methods"] == ["spt-cpace", "spt-dgpq"]
+    cpace = next(line for line in table.splitlines() if line.startswith("| SPT-CPACE"))
+    assert "**" in cpace  # the bold best-of-our-rows marks include the default learner
 
 
 def test_rollout_trajectories_run_past_the_first_reach() -> None:

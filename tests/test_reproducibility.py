@@ -35,7 +35,8 @@ PITCH = "spt_dgpq/AircraftPitch-v0"
 MOTOR = "spt_dgpq/DCMotor-v0"
 PENDULUM = "spt_dgpq/InvertedPendulum-v0"
 
-SPEC: dict[str, Any] = {
+SPEC: dict[str, Any] = {  # SPT-DGPQ runs (their saved state is compared array by array)
+    "algo": "spt-dgpq",
     "name": "repro",
     "seeds": [0, 1],
     "steps": 300,
@@ -84,7 +85,9 @@ def assert_same_sweep(a: Path, b: Path) -> None:
         assert_same_run_dir(a / "runs" / name, b / "runs" / name)
 
 
-CFG = ExperimentConfig(env_id=MOTOR, steps=400, eval_episodes=20, seed=7, log_interval=100)
+CFG = ExperimentConfig(
+    env_id=MOTOR, steps=400, eval_episodes=20, seed=7, log_interval=100, algo="spt-dgpq"
+)
 
 
 # --------------------------------------------------------------------------- processes
@@ -118,7 +121,8 @@ def test_same_seed_across_processes(tmp_path: Path) -> None:
 
 
 def test_cli_train_across_processes(tmp_path: Path) -> None:
-    args = ["train", "--env", PITCH, "--steps", "400", "--seed", "4", "--no-progress"]
+    args = ["train", "--algo", "spt-dgpq", "--env", PITCH, "--steps", "400", "--seed", "4"]
+    args += ["--no-progress"]
     for name in ("a", "b"):
         subprocess.run(
             [sys.executable, "-m", "spt_dgpq.cli", *args, "--out", str(tmp_path / name)],

@@ -52,10 +52,11 @@ def test_unset_gamma_follows_the_reward() -> None:
 
 
 def test_pipeline_and_task_files_tie_gamma(tmp_path: Path) -> None:
-    env, agent = ExperimentConfig(env_id=PITCH, learner={"gamma": 0.9}, steps=1).build()
+    dgpq = {"env_id": PITCH, "algo": "spt-dgpq"}  # the learner whose gamma is a setting
+    env, agent = ExperimentConfig(**dgpq, learner={"gamma": 0.9}, steps=1).build()
     assert agent.config.gamma == 0.9 and env.unwrapped.reward_fn.gamma == 0.9
     mismatch = ExperimentConfig(
-        env_id=PITCH, learner={"gamma": 0.9}, env_kwargs={"reward_kwargs": {"gamma": 0.8}}
+        **dgpq, learner={"gamma": 0.9}, env_kwargs={"reward_kwargs": {"gamma": 0.8}}
     )
     with pytest.raises(ConfigError, match=r"^learner\.gamma: 0\.9 differs"):
         mismatch.validate()

@@ -34,8 +34,9 @@ from spt_dgpq.pipeline.sweep import MAX_RUNS, aggregate, load_spec, parse_spec, 
 PITCH = "spt_dgpq/AircraftPitch-v0"
 MOTOR = "spt_dgpq/DCMotor-v0"
 
-TINY: dict[str, Any] = {
+TINY: dict[str, Any] = {  # SPT-DGPQ settings: the spec names its learner
     "name": "tiny",
+    "algo": "spt-dgpq",
     "seeds": [0, 1],
     "steps": 200,
     "eval_episodes": 5,
@@ -45,6 +46,7 @@ TINY: dict[str, Any] = {
 
 TOML = """
 name = "tiny"
+algo = "spt-dgpq"
 seeds = 2
 steps = 200
 eval_episodes = 5
@@ -79,7 +81,7 @@ def test_parse_grid_order_and_columns() -> None:
     spec = parse_spec(TINY)
     assert spec.name == "tiny"
     assert spec.n_runs == 8 and len(spec.points) == 4
-    assert spec.columns == ("env", "reward", "learner.lipschitz")
+    assert spec.columns == ("env", "reward", "algo", "learner.lipschitz")
     assert [(p.params["env"], p.params["learner.lipschitz"]) for p in spec.points] == [
         (PITCH, 0.5),
         (PITCH, 1.0),
@@ -95,13 +97,14 @@ def test_parse_grid_order_and_columns() -> None:
 def test_parse_fixed_env_kwargs_and_seed_count() -> None:
     spec = parse_spec(
         {
-            "seeds": 3,
+            "seeds": 3,  # the phi reward: the default learner is SPT-DGPQ
             "fixed": {"env": PITCH, "reward": "phi", "learner": {"budget": 10}},
             "grid": {"env_kwargs": {"horizon": [20, 30]}},
         }
     )
     assert spec.seeds == (0, 1, 2)
-    assert spec.columns == ("env", "reward", "env_kwargs.horizon")
+    assert spec.columns == ("env", "reward", "algo", "env_kwargs.horizon")
+    assert all(p.params["algo"] == "spt-dgpq" for p in spec.points)
     cfg = spec.points[1].configs[2]
     assert (cfg.env_id, cfg.reward, cfg.seed) == (PITCH, "phi", 2)
     assert cfg.env_kwargs == {"horizon": 30} and cfg.learner == {"budget": 10}
@@ -109,6 +112,7 @@ def test_parse_fixed_env_kwargs_and_seed_count() -> None:
 
 def test_random_samples_are_seeded_and_in_range() -> None:
     raw = {
+        "algo": "spt-dgpq",
         "fixed": {"env": PITCH},
         "random": {
             "samples": 6,
@@ -137,6 +141,7 @@ def test_random_samples_are_seeded_and_in_range() -> None:
 def test_random_crossed_with_grid() -> None:
     spec = parse_spec(
         {
+            "algo": "spt-dgpq",
             "grid": {"env": [PITCH, MOTOR]},
             "random": {"samples": 3, "learner": {"lipschitz": {"low": 0.5, "high": 2.0}}},
         }
@@ -210,7 +215,7 @@ def test_spec_validation_names_the_field(path: str, value: Any, needle: str) -> 
 
 
 def test_spec_too_many_runs() -> None:
-    big = {"seeds": 100, "grid": {"learner": {"budget": list(range(1, 102))}}}
+    big = {"algo": "spt-dgpq", "seeds": 100, "grid": {"learner": {"budget": list(range(1, 102))}}}
     with pytest.raises(ConfigError, match=f"more than {MAX_RUNS} runs"):
         parse_spec(big)
 
@@ -223,7 +228,7 @@ def test_spec_must_be_a_table() -> None:
 def test_load_spec_formats(tmp_path: Path) -> None:
     (tmp_path / "s.toml").write_text(TOML)
     a = load_spec(tmp_path / "s.toml")
-    assert a.n_runs == 4 and a.columns == ("env", "reward")
+    assert a.n_runs == 4 and a.columns == ("env", "reward", "algo")
     (tmp_path / "s.json").write_text(json.dumps(TINY))
     assert load_spec(tmp_path / "s.json").n_runs == 8
     pytest.importorskip("yaml")
@@ -247,7 +252,11 @@ def test_load_spec_name_defaults_to_file_stem(tmp_path: Path) -> None:
         ("bad.yaml", "a: [1, 2", r"^bad.yaml: invalid YAML"),
         ("bad.txt", "steps = 3", r"^SPEC: .* must end in"),
         ("bad.toml", "steps = nan", r"^bad.toml: steps: must be an integer"),
-        ("bad.toml", "[grid.learner]\ngamma = [nan]", r"^bad.toml: point 0 .*learner.gamma"),
+        (
+            "bad.toml",
+            'algo = "spt-dgpq"\n[grid.learner]\ngamma = [nan]',
+            r"^bad.toml: point 0 .*learner.gamma",
+        ),
         ("bad.json", "[1]", r"^bad.json: top level: must be a table"),
     ],
 )
@@ -317,7 +326,7 @@ def test_sweep_writes_runs_and_tables(reference: Path) -> None:
         assert float(s["mean_reach_time_mean"]) == pytest.approx(np.mean(mine))
         assert s["n_seeds"] == "2" and s["n_ok"] == "2"
     md = (reference / "summary.md").read_text()
-    assert "| point | env | reward | learner.lipschitz | seeds ok | success %" in md
+    assert "| point | env | reward | algo | learner.lipschitz | seeds ok | success %" in md
     assert md.count("\n| ") == 5
     report = json.loads((reference / "sweep_report.json").read_text())
     assert report["n_runs"] == 8 and report["failed"] == [] and report["backend"] == "local"
@@ -505,7 +514,7 @@ def test_cli_sweep(tmp_path: Path) -> None:
         main, ["sweep", str(tmp_path / "s.toml"), "-j", "2", "--out", str(out)]
     )
     assert res.exit_code == 0, res.output
-    assert "| point | env | reward | seeds ok |" in res.output
+    assert "| point | env | reward | algo | seeds ok |" in res.output
     assert "4 runs (0 already finished, 4 run now)" in res.output
     assert "[4/4] ok" in res.output
     again = CliRunner().invoke(main, ["sweep", str(tmp_path / "s.toml"), "--out", str(out)])
@@ -515,7 +524,9 @@ def test_cli_sweep(tmp_path: Path) -> None:
 def test_cli_sweep_reports_failures_with_exit_1(tmp_path: Path) -> None:
     spec = {**TINY, "seeds": [0], "grid": {"env": [PITCH]}}
     (tmp_path / "s.json").write_text(json.dumps(spec))
-    cfg = ExperimentConfig(env_id=PITCH, steps=200, eval_episodes=5, log_interval=100)
+    cfg = ExperimentConfig(
+        env_id=PITCH, steps=200, eval_episodes=5, log_interval=100, algo="spt-dgpq"
+    )
     out = tmp_path / "out"
     (out / "runs" / run_name(cfg) / "metrics.json").mkdir(parents=True)
     (out / "runs" / run_name(cfg) / MARKER_FILE).touch()
@@ -544,9 +555,95 @@ def test_cli_sweep_bad_options(tmp_path: Path, args: list[str], needle: str) -> 
 
 
 def test_cli_sweep_bad_spec_is_one_line(tmp_path: Path) -> None:
-    (tmp_path / "s.toml").write_text("[grid.learner]\ngamma = [1.5]\n")
+    (tmp_path / "s.toml").write_text('algo = "spt-dgpq"\n[grid.learner]\ngamma = [1.5]\n')
     res = CliRunner().invoke(main, ["sweep", str(tmp_path / "s.toml")])
     assert res.exit_code == 2
     lines = res.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: s.toml: point 0")
     assert "learner.gamma" in lines[0]
+
+
+# --------------------------------------------------------------------------- the default learner
+
+
+def test_a_spec_without_algo_trains_the_default_learner_per_reward() -> None:
+    spec = parse_spec({"grid": {"env": [PITCH], "reward": ["spt", "phi"]}, "seeds": 1})
+    assert [p.params["algo"] for p in spec.points] == ["spt-cpace", "spt-dgpq"]
+    assert [p.configs[0].algo for p in spec.points] == ["spt-cpace", "spt-dgpq"]
+    named = parse_spec({"algo": "spt-dgpq", "fixed": {"env": PITCH}})
+    assert named.points[0].configs[0].algo == "spt-dgpq"
+    cpace = parse_spec({"fixed": {"env": PITCH, "learner": {"shield_depth": 5}}})
+    assert cpace.points[0].configs[0].learner == {"shield_depth": 5}
+
+
+@pytest.mark.parametrize(
+    ("raw", "needle"),
+    [
+        (
+            {"grid": {"learner": {"lipschitz": [1.0]}}},
+            r"^spec: grid.learner: unknown settings \['lipschitz'\] \(algo 'spt-cpace', the "
+            r"default with reward 'spt'\); \['lipschitz'\] belong to spt-dgpq: add "
+            r'algo = "spt-dgpq" to the spec',
+        ),
+        (
+            {"algo": "spt-dgpq", "fixed": {"learner": {"shield_depth": 3}}},
+            r"fixed.learner: unknown settings \['shield_depth'\] \(algo 'spt-dgpq'\); "
+            r'\[\'shield_depth\'\] belong to spt-cpace: add algo = "spt-cpace"',
+        ),
+        ({"algo": "sac"}, r"^spec: algo: must be one of \['spt-dgpq', 'dqn', 'spt-cpace'\]"),
+        ({"algo": "spt-cpace", "fixed": {"reward": "phi"}}, "point 0 .*needs the SPT reward"),
+    ],
+)
+def test_learner_settings_are_checked_against_the_learner_trained(
+    raw: dict[str, Any], needle: str
+) -> None:
+    with pytest.raises(ConfigError, match=needle) as err:
+        parse_spec(raw)
+    assert "\n" not in str(err.value)
+
+
+def test_example_sweep_names_its_learner() -> None:
+    spec = load_spec(Path(__file__).resolve().parents[1] / "examples" / "sweep_tiny.toml")
+    assert {c.algo for p in spec.points for c in p.configs} == {"spt-dgpq"}
+    assert spec.n_runs == 12
+
+
+def _old_sweep_json(out: Path) -> None:
+    """Rewrite ``out/sweep.json`` as a version before SPT-CPACE became the default wrote it."""
+    record = json.loads((out / "sweep.json").read_text())
+    record["columns"] = [c for c in record["columns"] if c != "algo"]
+    for r in record["runs"]:
+        r.pop("algo")
+        r["params"].pop("algo")
+    (out / "sweep.json").write_text(json.dumps(record))
+
+
+def test_resuming_an_old_default_sweep_is_refused_without_algo(tmp_path: Path) -> None:
+    old = {"name": "old", "seeds": [0], "steps": 20, "eval_episodes": 2, "fixed": {"env": PITCH}}
+    out = tmp_path / "out"
+    first = run_sweep({**old, "algo": "spt-dgpq"}, out, jobs=1)  # what the old default ran
+    assert first.ok and first.n_ran == 1
+    _old_sweep_json(out)
+    runs_before = sorted(p.name for p in (out / "runs").iterdir())
+    with pytest.raises(ConfigError) as err:
+        run_sweep(old, out, jobs=1)  # the same spec file: no algo, now the default SPT-CPACE
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"--out: {out.resolve()} holds")
+    assert "algo 'spt-dgpq'" in msg and "'spt-cpace'" in msg
+    assert 'add algo = "spt-dgpq" to the spec' in msg
+    assert sorted(p.name for p in (out / "runs").iterdir()) == runs_before  # nothing run
+    again = run_sweep({**old, "algo": "spt-dgpq"}, out, jobs=1)  # the named fix resumes it
+    assert again.ok and again.n_skipped == 1 and again.n_ran == 0
+    stored = json.loads((out / "sweep.json").read_text())
+    assert [r["algo"] for r in stored["runs"]] == ["spt-dgpq"]  # recorded from now on
+
+
+def test_resuming_a_default_sweep_keeps_its_learner(tmp_path: Path) -> None:
+    spec = {"name": "new", "seeds": [0], "steps": 20, "eval_episodes": 2, "fixed": {"env": PITCH}}
+    out = tmp_path / "out"
+    first = run_sweep(spec, out, jobs=1)
+    assert first.ok and first.rows[0]["algo"] == "spt-cpace"
+    again = run_sweep(spec, out, jobs=1)
+    assert again.n_skipped == 1 and again.n_ran == 0
+    other = run_sweep({**spec, "algo": "spt-dgpq"}, out, jobs=1)  # named: the user's choice
+    assert other.ok and other.n_ran == 1 and other.rows[0]["algo"] == "spt-dgpq"

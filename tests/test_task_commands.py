@@ -25,12 +25,21 @@ import numpy as np
 import pytest
 from click.testing import CliRunner, Result
 
+from spt_dgpq._errors import ConfigError
 from spt_dgpq.cli import main
 from spt_dgpq.envs import TASK_ENV_ID, _taskcode, load_task
 from spt_dgpq.learner.peers import peers_available
 from spt_dgpq.pipeline import compare as compare_module
 from spt_dgpq.pipeline import compare_oracle
-from spt_dgpq.pipeline.compare import CompareConfig, compare_session, execute_tasks, run_compare
+from spt_dgpq.pipeline.compare import (
+    DEFAULT_METHODS,
+    METHODS,
+    CompareConfig,
+    compare_session,
+    execute_tasks,
+    run_compare,
+)
+from spt_dgpq.pipeline.compare import experiment as compare_experiment
 from spt_dgpq.pipeline.rundir import eval_seed, held_out_starts, read_run_config
 
 TINY = """
@@ -218,7 +227,7 @@ def test_compare_table_resume_and_mismatch(tiny: Path, tmp_path: Path) -> None:
     out = tmp_path / "cmp"
     args = ["compare", "--task", tiny, "--steps", 150, "--seeds", 2, "--starts", 4]
     res = ok(run(*args, "--jobs", 2, "--out", out, "--no-figures", "--no-progress"))
-    methods = ["spt-dgpq", "spt-cpace", "dgpq-paper"] + (["dqn"] if peers_available() else [])
+    methods = ["spt-cpace", "spt-dgpq", "dgpq-paper"] + (["dqn"] if peers_available() else [])
     rows = read_csv(out / "compare.csv")
     keys = [(r["method"], r["seed"]) for r in rows]
     expected = [(m, s) for m in [*methods, "optimum"] for s in ("0", "1", "mean")]
@@ -239,9 +248,10 @@ def test_compare_table_resume_and_mismatch(tiny: Path, tmp_path: Path) -> None:
         "| method | seed | success % | collision % | mean reach time | time / optimum | train s |"
         in md
     )
-    assert "SPT-DGPQ (default)" in md and "DGPQ (paper)" in md and "exact optimum" in md
-    assert "SPT-CPACE" in md and "printed" not in md  # the printed variant is opt-in
-    assert "SPT-DGPQ (default)" in res.stdout
+    assert "SPT-CPACE (default)" in md and "DGPQ (paper)" in md and "exact optimum" in md
+    assert "| SPT-DGPQ |" in md and "SPT-DGPQ (default)" not in md
+    assert "printed" not in md  # the printed variant is opt-in
+    assert "SPT-CPACE (default)" in res.stdout
     # every run saw the same held-out starts as the oracle; the counts are those of the records
     for k in (0, 1):
         oracle = read_csv(out / "oracle" / f"seed{k}.csv")
@@ -482,3 +492,41 @@ def test_sweep_with_task_files(tiny: Path, car: Path, tmp_path: Path) -> None:
 def test_envs_mentions_the_task_id() -> None:
     res = ok(run("envs"))
     assert "spt_dgpq/Task-v0" in res.stdout and "note:" not in res.stderr
+
+
+# --------------------------------------------------------------------------- compare's methods
+
+
+def test_compare_lists_the_default_learner_first() -> None:
+    assert [m.key for m in METHODS] == [
+        "spt-cpace",
+        "spt-dgpq",
+        "dgpq-paper",
+        "dqn",
+        "dgpq-printed",
+    ]
+    assert [m.label for m in METHODS[:3]] == ["SPT-CPACE (default)", "SPT-DGPQ", "DGPQ (paper)"]
+    assert DEFAULT_METHODS == ("spt-cpace", "spt-dgpq", "dgpq-paper", "dqn")
+
+
+def test_compare_routes_each_learner_setting_to_the_learners_that_have_it() -> None:
+    learner = {"lipschitz": 0.5, "shield_depth": 3, "lower_floor": 0.1}
+    cfg = CompareConfig(env_id="spt_dgpq/AircraftPitch-v0", learner=learner)
+    by_key = {m.key: m for m in METHODS}
+
+    def settings(key: str) -> dict[str, Any]:
+        exp = compare_experiment(cfg, by_key[key], 0)
+        assert exp.algo == by_key[key].algo
+        return dict(exp.learner)
+
+    assert settings("spt-cpace") == {"shield_depth": 3, "lower_floor": 0.1}
+    assert settings("spt-dgpq") == {"lipschitz": 0.5, "lower_floor": 0.1}
+    assert settings("dgpq-paper") == {"lipschitz": 0.5, "lower_floor": 0.1, "deploy": "optimistic"}
+    assert settings("dqn") == {}
+    with pytest.raises(ConfigError) as err:  # taken by no method run: never dropped silently
+        CompareConfig(env_id=TASK_ENV_ID, methods=("spt-cpace",), learner={"lipschitz": 0.5})
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith("learner: setting 'lipschitz' is for spt-dgpq")
+    assert "add spt-dgpq to methods (--methods)" in msg
+    with pytest.raises(ConfigError, match=r"^learner: unknown setting 'bogus'"):
+        CompareConfig(env_id=TASK_ENV_ID, learner={"bogus": 1})

@@ -1,5 +1,10 @@
 """spt-dgpq: safe and PAC time-optimal reach-avoid control with Delayed GP Q-learning.
 
+Learners: :class:`SPTCPace` (SPT-CPACE, the library's default: the optimistic Lipschitz fixed
+point over all stored transitions, SPT reward) and :class:`SPTDGPQ` (SPT-DGPQ, the paper's
+method; ``deploy="optimistic"`` is the paper's DGPQ output policy). Both have the
+Stable-Baselines3-shaped ``learn`` / ``predict`` / ``save`` / ``load`` API.
+
 Importing the package registers the benchmark environments with Gymnasium
 (``spt_dgpq/DCMotor-v0``, ``spt_dgpq/AircraftPitch-v0``, ``spt_dgpq/InvertedPendulum-v0``).
 

@@ -14,6 +14,7 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq._pool import one_line
 from spt_dgpq._version import __version__
 from spt_dgpq.learner.config import DGPQConfig
+from spt_dgpq.learner.cpace_config import CPaceConfig
 
 __all__ = ["fail", "main", "parse_env_kwargs", "parse_overrides", "split_list"]
 
@@ -69,6 +70,7 @@ def main() -> None:
     """SPT-DGPQ: safe and PAC time-optimal reach-avoid control with Delayed GP Q-learning.
 
     Typical use: `spt-dgpq train --out runs/motor`, then `spt-dgpq evaluate runs/motor`.
+    The default learner is SPT-CPACE; `--algo spt-dgpq` trains the paper's SPT-DGPQ.
     `spt-dgpq demo` runs everything on a small default.
     """
 
@@ -76,9 +78,13 @@ def main() -> None:
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """Parse ``--set KEY=VALUE`` items into learner-config overrides.
 
-    Keys are :class:`~spt_dgpq.learner.config.DGPQConfig` field names (``-`` may stand for
-    ``_``); values are parsed as JSON (``0.9``, ``[0.1, 0.2]``, ``null``), falling back to the
-    raw string (``metric=l2``). A repeated key keeps the last value.
+    Keys are field names of a learner's config class
+    (:class:`~spt_dgpq.learner.cpace_config.CPaceConfig` of the default SPT-CPACE or
+    :class:`~spt_dgpq.learner.config.DGPQConfig` of SPT-DGPQ; ``-`` may stand for ``_``);
+    which learner takes them is checked by :class:`~spt_dgpq.pipeline.config.ExperimentConfig`
+    (a key of the other learner is named with the ``--algo`` that takes it). Values are parsed
+    as JSON (``0.9``, ``[0.1, 0.2]``, ``null``), falling back to the raw string
+    (``metric=l2``). A repeated key keeps the last value.
 
     Args:
         items: The ``KEY=VALUE`` strings.
@@ -89,7 +95,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     Raises:
         ConfigError: On a malformed item or an unknown key (the key is named).
     """
-    allowed = sorted(f.name for f in fields(DGPQConfig))
+    allowed = sorted({f.name for cls in (CPaceConfig, DGPQConfig) for f in fields(cls)})
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")

@@ -15,20 +15,28 @@ from spt_dgpq.cli._tasks import task_option
 from spt_dgpq.envs.registration import BENCHMARK_IDS
 from spt_dgpq.envs.taskfile import load_task
 from spt_dgpq.pipeline.casestudy import CaseStudyConfig, run_case_study, summary_markdown
-from spt_dgpq.pipeline.demo import run_demo
+from spt_dgpq.pipeline.config import DEFAULT_ALGO
+from spt_dgpq.pipeline.demo import DEMO_ALGOS, run_demo
 from spt_dgpq.pipeline.reproduce import ReproduceConfig, run_reproduction
 from spt_dgpq.pipeline.sweep import load_spec, run_sweep
 
 __all__ = ["case_study", "demo", "reproduce", "sweep"]
 
 
-@main.command(short_help="Random policy vs. a short SPT-DGPQ run on the 3 benchmarks.")
+@main.command(short_help="Random policy vs. a short SPT-CPACE run on the 3 benchmarks.")
 @click.option(
     "--steps",
     type=click.IntRange(min=0),
     default=4000,
     show_default=True,
-    help="SPT-DGPQ training steps per benchmark.",
+    help="Training steps per benchmark.",
+)
+@click.option(
+    "--algo",
+    type=click.Choice(list(DEMO_ALGOS)),
+    default=DEFAULT_ALGO,
+    show_default=True,
+    help="Learner: SPT-CPACE (the library's default) or SPT-DGPQ (the paper's).",
 )
 @click.option(
     "--episodes",
@@ -44,23 +52,24 @@ __all__ = ["case_study", "demo", "reproduce", "sweep"]
     default=Path("runs/demo"),
     show_default=True,
 )
-def demo(steps: int, episodes: int, seed: int, out: Path) -> None:
-    """The main job on a small default: random policy vs. a short SPT-DGPQ training.
+def demo(steps: int, episodes: int, seed: int, out: Path, algo: str = DEFAULT_ALGO) -> None:
+    """The main job on a small default: random policy vs. a short training of the learner.
 
-    For each benchmark: print its settings, evaluate a uniformly random policy and an
-    SPT-DGPQ agent trained for --steps steps on --episodes episodes (seed 1_000_000 + --seed),
-    print a Markdown table and write results.json into --out.
+    For each benchmark: print its settings, evaluate a uniformly random policy and the
+    default learner SPT-CPACE (SPT-DGPQ with --algo spt-dgpq) trained for --steps steps on
+    --episodes episodes (seed 1_000_000 + --seed), print a Markdown table and write
+    results.json into --out.
     """
 
     def show(env_id: str, settings: dict[str, Any], rows: list[dict[str, Any]]) -> None:
         for line in settings_lines(env_id, settings):
             click.echo(line)
         click.echo(
-            f"  random: {pct(rows[0]['success_rate'])} % reached; spt-dgpq: "
+            f"  random: {pct(rows[0]['success_rate'])} % reached; {algo}: "
             f"{pct(rows[1]['success_rate'])} % reached"
         )
 
-    res = run_demo(steps, episodes, seed, out, on_benchmark=show)
+    res = run_demo(steps, episodes, seed, out, on_benchmark=show, algo=algo)
     click.echo("")
     for line in demo_table(res["results"]):
         click.echo(line)
@@ -166,7 +175,7 @@ def sweep(
         )
 
 
-@main.command(short_help="Reproduce the paper's Table II (+ a DQN peer) with figures.")
+@main.command(short_help="The paper's Table II (+ SPT-CPACE and a DQN peer) with figures.")
 @click.option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
@@ -201,8 +210,8 @@ def sweep(
     "--methods",
     default=None,
     metavar="LIST",
-    help="Comma-separated subset of spt-dgpq,phi-reward,d-reward,dqn,spt-cpace [default: "
-    "spt-dgpq,phi-reward,d-reward,dqn (the paper's rows and DQN); dqn only if the [peers] extra "
+    help="Comma-separated subset of spt-cpace,spt-dgpq,phi-reward,d-reward,dqn [default: all: "
+    "the default learner SPT-CPACE, the paper's rows and DQN; dqn only if the [peers] extra "
     "is installed].",
 )
 @click.option(
@@ -269,7 +278,7 @@ def reproduce(
     )
 
 
-@main.command("case-study", short_help="Learned vs exact optimal reach times (paper VI-F).")
+@main.command("case-study", short_help="SPT-DGPQ's vs exact optimal reach times (paper VI-F).")
 @click.option(
     "--out",
     type=click.Path(path_type=Path),
@@ -306,6 +315,9 @@ def case_study(
     task_file: Path | None = None,
 ) -> None:
     """Train SPT-DGPQ, compute exact optimal times for many starts and report the gaps.
+
+    The learner is the paper's SPT-DGPQ (section VI-F studies its PAC guarantee), not the
+    library's default SPT-CPACE.
 
     With --task FILE the case study runs on that task (setting task-<name>; add built-in
     settings with an explicit --settings).

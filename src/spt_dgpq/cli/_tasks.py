@@ -142,7 +142,7 @@ def oracle(
     click.echo(f"wrote {rep.files[0]} and {rep.files[1]}")
 
 
-@main.command(short_help="SPT-DGPQ vs the paper's DGPQ vs DQN vs the exact optimum on a task.")
+@main.command(short_help="The learners (SPT-CPACE, SPT-DGPQ, DGPQ, DQN) vs the exact optimum.")
 @task_option
 @click.option("--env", "env_id", default=None, metavar="ID", help="A registered env id.")
 @click.option("--env-kwargs", metavar="JSON", default=None, help="JSON object for gym.make.")
@@ -193,7 +193,8 @@ def oracle(
     "settings",
     multiple=True,
     metavar="KEY=VALUE",
-    help="A learner setting (DGPQConfig field) for both SPT-DGPQ methods, e.g. lipschitz=0.1.",
+    help="A learner setting, given to every method whose learner has it: a CPaceConfig field "
+    "to SPT-CPACE, a DGPQConfig field (e.g. lipschitz=0.1) to the SPT-DGPQ methods.",
 )
 @click.option(
     "--figures/--no-figures",
@@ -219,10 +220,11 @@ def compare(
 ) -> None:
     """Compare the learners with library defaults and the exact optimum on one task.
 
-    SPT-DGPQ (default settings), the paper's DGPQ (the optimistic table as the policy) and SB3
-    DQN (with the [peers] extra) are trained on --seeds seeds and evaluated on the same
-    held-out starts, which the exact oracle also solves. Writes OUT/compare.md, compare.csv,
-    results.json, the run directories and (when available) figures/.
+    SPT-CPACE (the library's default learner), SPT-DGPQ, the paper's DGPQ (the optimistic
+    table as the policy) and SB3 DQN (with the [peers] extra) are trained on --seeds seeds and
+    evaluated on the same held-out starts, which the exact oracle also solves. Writes
+    OUT/compare.md, compare.csv, results.json, the run directories and (when available)
+    figures/.
     """
     target = resolve_target(task_file, env_id, env_kwargs)
     cfg = CompareConfig(

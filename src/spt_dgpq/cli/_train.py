@@ -102,7 +102,7 @@ def _prepare_out(
     cfg: ExperimentConfig, out: Path | None, overwrite: bool, name: str | None = None
 ) -> Path:
     """The run directory: claimed as ours; another run there needs ``--overwrite``."""
-    run_dir = make_run_dir(out, name or cfg.env_id, cfg.algo, cfg.reward, cfg.seed)
+    run_dir = make_run_dir(out, name or cfg.env_id, cfg.resolved_algo, cfg.reward, cfg.seed)
     with writer_lock(run_dir, "spt-dgpq train"):
         if overwrite:
             clear_run_files(run_dir)
@@ -127,26 +127,28 @@ def _prepare_out(
     type=click.Path(file_okay=False),
     callback=lambda ctx, param, value: _out_dir(value),
     default=None,
-    help="Run directory [default: runs/<env>__spt-dgpq__<reward>__seed<k>__<time>]; must be "
+    help="Run directory [default: runs/<env>__<algo>__<reward>__seed<k>__<time>]; must be "
     "new, empty or one of ours.",
 )
 @click.option("--reward", type=click.Choice(REWARDS), default="spt", show_default=True)
 @click.option(
     "--algo",
     type=click.Choice(_TRAIN_ALGOS),
-    default="spt-dgpq",
-    show_default=True,
-    help="Learner: SPT-DGPQ (the paper's DGPQ with the lower-envelope deploy) or SPT-CPACE "
-    "(the optimistic Lipschitz fixed point over all stored transitions; spt reward only).",
+    default=None,
+    help="Learner: SPT-CPACE (the library's default: the optimistic Lipschitz fixed point over "
+    "all stored transitions; spt reward only) or SPT-DGPQ (the paper's DGPQ with the "
+    "lower-envelope deploy) [default: spt-cpace with --reward spt, spt-dgpq with --reward "
+    "phi or distance].",
 )
 @click.option(
     "--set",
     "settings",
     multiple=True,
     metavar="KEY=VALUE",
-    help="Override a learner setting (a DGPQConfig field, a CPaceConfig field with --algo "
-    "spt-cpace; VALUE is JSON or a string). "
-    "With the spt reward, gamma also sets the reward's gamma (Eq. 8 must use the same).",
+    help="Override a learner setting of the trained learner (a CPaceConfig field for "
+    "SPT-CPACE, a DGPQConfig field with --algo spt-dgpq; VALUE is JSON or a string). "
+    "With SPT-DGPQ and the spt reward, gamma also sets the reward's gamma (Eq. 8 must use "
+    "the same).",
 )
 @click.option("--env-kwargs", metavar="JSON", default=None, help="JSON object for gym.make.")
 @click.option(
@@ -199,9 +201,12 @@ def train(
     resume_dir: Path | None = None,
     overwrite: bool = False,
     task_file: Path | None = None,
-    algo: str = "spt-dgpq",
+    algo: str | None = None,
 ) -> None:
-    """Train SPT-DGPQ (or SPT-CPACE with --algo) and write a run directory.
+    """Train the default learner SPT-CPACE (SPT-DGPQ with --algo spt-dgpq) and write a run dir.
+
+    With --reward phi or distance the default is SPT-DGPQ (SPT-CPACE learns on the spt reward
+    only).
 
     The directory gets model.zip, config.json, versions.json, progress.csv, train_stats.json
     and metrics.json (and checkpoint.zip with --checkpoint-every). Training the same settings
@@ -215,18 +220,26 @@ def train(
     target = resolve_target(task_file, given_env, env_kwargs, required=False)
     if target.spec is not None and not _explicit("reward"):
         reward = target.spec.reward["name"]  # the task file's reward
-    cfg = ExperimentConfig(
-        env_id=target.env_id,
-        reward=reward,
-        env_kwargs=target.env_kwargs,
-        learner=parse_overrides(settings),
-        seed=seed,
-        steps=steps,
-        log_interval=log_interval,
-        checkpoint_every=checkpoint_every,
-        algo=algo,
-    )
-    cfg.validate()  # before any directory is made
+    try:
+        cfg = ExperimentConfig(
+            env_id=target.env_id,
+            reward=reward,
+            env_kwargs=target.env_kwargs,
+            learner=parse_overrides(settings),
+            seed=seed,
+            steps=steps,
+            log_interval=log_interval,
+            checkpoint_every=checkpoint_every,
+            algo=algo,
+        )
+        cfg.validate()  # before any directory is made
+    except ConfigError as exc:  # the learner settings are the --set options here
+        text = str(exc)
+        for name in _TRAIN_ALGOS:  # the fix is an option here
+            text = text.replace(f"algo='{name}' (--algo {name})", f"--algo {name}")
+        raise ConfigError(
+            "--set: " + text.removeprefix("learner: ") if text.startswith("learner") else text
+        ) from None
     run_dir = _prepare_out(cfg, out, overwrite, f"task-{target.label}" if target.spec else None)
     if is_finished(run_dir, cfg, evaluated=False):
         click.echo(f"{run_dir} already holds this finished run; nothing to do")
@@ -257,8 +270,10 @@ def train(
     "--deploy",
     type=click.Choice(["lower", "optimistic"]),
     default=None,
-    help="Policy to evaluate: the lower envelope of demonstrated returns or the optimistic "
-    "DGPQ table (the paper's output) [default: the model's setting].",
+    help="Policy to evaluate: 'lower' (SPT-DGPQ: the lower envelope of demonstrated returns; "
+    "SPT-CPACE: the pessimistic values where known) or 'optimistic' (SPT-DGPQ: the optimistic "
+    "DGPQ table, the paper's output; SPT-CPACE: its optimistic values, as in training) "
+    "[default: the model's setting].",
 )
 @click.option(
     "--plots",

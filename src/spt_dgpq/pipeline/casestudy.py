@@ -9,7 +9,8 @@ not reach the target).
 
 Each setting is one :func:`~spt_dgpq.pipeline.experiment.run_experiment` run (training seed
 ``seed``, held-out starts of seed ``1_000_000 + seed``) in ``OUT/<setting>/``, followed by
-the oracle on the same starts.
+the oracle on the same starts. The learner is the paper's SPT-DGPQ (``algo="spt-dgpq"``,
+whose PAC guarantee the section studies), not the library's default SPT-CPACE.
 
 Settings: ``"case-study"`` is the paper's adapted DC motor (actions ``{-2, -1, 1, 2}``,
 ``T = 30``); ``"dc-motor"`` and ``"aircraft-pitch"`` are the full benchmarks. Any task file
@@ -195,6 +196,7 @@ def _one_setting(name: str, cfg: CaseStudyConfig, out: Path) -> dict[str, Any]:
     make_kwargs = dict(kwargs, reward_kwargs={"r_max_rule": cfg.r_max_rule})
     exp = ExperimentConfig(
         env_id=env_id,
+        algo="spt-dgpq",  # the paper's learner (not the library's default SPT-CPACE)
         env_kwargs=make_kwargs,
         seed=cfg.seed,
         steps=cfg.steps,

@@ -1,8 +1,9 @@
 """``spt-dgpq compare``: the library's learners against each other and the exact optimum.
 
-For one task (a task file or a registered env id), every method of :data:`METHODS` is trained
-with library defaults for ``steps`` steps on each of ``seeds`` training seeds and evaluated on
-that seed's held-out starts (:func:`~spt_dgpq.pipeline.rundir.held_out_starts`, seed
+For one task (a task file or a registered env id), every method of :data:`METHODS` (the
+library's default learner SPT-CPACE first, then SPT-DGPQ, the paper's DGPQ and SB3 DQN) is
+trained with library defaults for ``steps`` steps on each of ``seeds`` training seeds and
+evaluated on that seed's held-out starts (:func:`~spt_dgpq.pipeline.rundir.held_out_starts`, seed
 ``1_000_000 + k``); the exact oracle (:mod:`spt_dgpq.analysis.oracle`) solves the same starts.
 One table (markdown + CSV) gives per seed and as a mean over seeds: success %, collision %,
 mean reach time over successful episodes, time / optimum (the mean of ``t / t*`` over the
@@ -36,7 +37,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,9 @@ from spt_dgpq.analysis.oracle import min_reach_times
 from spt_dgpq.envs.factory import make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.config import DGPQConfig
+from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.learner.cpace_config import CPaceConfig
 from spt_dgpq.learner.peers import PEERS_MISSING_MESSAGE, peers_available
 from spt_dgpq.pipeline.compare_oracle import cached_oracle, oracle_one
 from spt_dgpq.pipeline.compare_table import (
@@ -81,6 +85,7 @@ from spt_dgpq.pipeline.rundir import (
 __all__ = [
     "COLUMNS",
     "DEFAULT_METHODS",
+    "LEARNER_KEYS",
     "METHODS",
     "CompareConfig",
     "CompareMethod",
@@ -104,7 +109,8 @@ class CompareMethod:
     Attributes:
         key: Folder and CSV name (``OUT/runs/<key>/``).
         label: Name in the table.
-        algo: ``"spt-dgpq"`` or ``"dqn"`` (:data:`~spt_dgpq.pipeline.config.ALGOS`).
+        algo: ``"spt-cpace"``, ``"spt-dgpq"`` or ``"dqn"``
+            (:data:`~spt_dgpq.pipeline.config.ALGOS`).
         learner: Learner settings on top of the library defaults.
         needs_peers: Needs the ``[peers]`` extra (skipped with a note when missing).
         default: Run when no ``methods`` are given (``False``: only on request, e.g.
@@ -119,16 +125,18 @@ class CompareMethod:
     default: bool = True
 
 
-#: The compared methods, in table order. To add a learner (e.g. a new default with
-#: ``algorithm="dgpq"``), add a row: a key, a label, the algo and its learner settings.
+#: The compared methods, in table order. To add a learner, add a row: a key, a label, the algo
+#: and its learner settings. The first is the library's default learner, SPT-CPACE
+#: (:class:`~spt_dgpq.learner.cpace.SPTCPace` with its defaults); ``spt-dgpq`` is the
+#: paper's learner with this library's deploy, ``dgpq-paper`` the paper's output policy.
 #: ``dgpq-printed`` (the SPT paper's Algorithm 1 exactly as printed, with the paper's output
 #: policy) is a measurement of the paper, not a user's choice: it runs only on request.
-#: ``spt-cpace`` is :class:`~spt_dgpq.learner.SPTCPace` with its defaults (``--set`` settings
-#: are DGPQConfig fields and apply to the SPT-DGPQ methods only).
+#: The keys (folder names) are those of earlier versions, so their finished runs are reused.
 METHODS: tuple[CompareMethod, ...] = (
-    CompareMethod("spt-dgpq", "SPT-DGPQ (default)", "spt-dgpq", {}),
-    CompareMethod("spt-cpace", "SPT-CPACE", "spt-cpace", {}),
+    CompareMethod("spt-cpace", "SPT-CPACE (default)", "spt-cpace", {}),
+    CompareMethod("spt-dgpq", "SPT-DGPQ", "spt-dgpq", {}),
     CompareMethod("dgpq-paper", "DGPQ (paper)", "spt-dgpq", {"deploy": "optimistic"}),
+    CompareMethod("dqn", "SB3 DQN", "dqn", {}, needs_peers=True),
     CompareMethod(
         "dgpq-printed",
         "Alg. 1 as printed (paper)",
@@ -136,11 +144,22 @@ METHODS: tuple[CompareMethod, ...] = (
         {"algorithm": "printed", "deploy": "optimistic"},
         default=False,
     ),
-    CompareMethod("dqn", "SB3 DQN", "dqn", {}, needs_peers=True),
 )
 _BY_KEY = {m.key: m for m in METHODS}
 #: The methods run when none are given.
 DEFAULT_METHODS: tuple[str, ...] = tuple(m.key for m in METHODS if m.default)
+#: The learner settings each algo takes from :attr:`CompareConfig.learner` (``--set``): the
+#: fields of its config class (DQN takes none). A key of both classes goes to both.
+LEARNER_KEYS: dict[str, frozenset[str]] = {
+    "spt-cpace": frozenset(f.name for f in fields(CPaceConfig)),
+    "spt-dgpq": frozenset(f.name for f in fields(DGPQConfig)),
+    "dqn": frozenset(),
+}
+#: The learner classes whose saved models the figures load (the others give records).
+_LEARNER_CLASSES: dict[str, type[SPTCPace] | type[SPTDGPQ]] = {
+    "spt-cpace": SPTCPace,
+    "spt-dgpq": SPTDGPQ,
+}
 
 
 @dataclass(frozen=True)
@@ -160,8 +179,12 @@ class CompareConfig:
         methods: Keys of :data:`METHODS` (``None``: :data:`DEFAULT_METHODS`; ``dqn`` only
             with ``[peers]``).
         figures: Draw the state-space figures (with a gap map for a 2-D task).
-        learner: DGPQConfig settings for every SPT-DGPQ method (under each method's own
-            settings; e.g. a tuned ``lipschitz`` for your task). DQN is not affected.
+        learner: Learner settings (``--set``), each routed by its name to the methods whose
+            learner has that field: a :class:`~spt_dgpq.learner.cpace_config.CPaceConfig`
+            field to SPT-CPACE, a :class:`~spt_dgpq.learner.config.DGPQConfig` field (e.g. a
+            tuned ``lipschitz`` for your task) to every SPT-DGPQ method (under each method's
+            own settings), a field of both (``deploy``, ``lower_floor``) to both. DQN is not
+            affected. A key that no method run takes is an error.
     """
 
     env_id: str
@@ -193,6 +216,28 @@ class CompareConfig:
                     raise ConfigError(f"methods: unknown method {m!r}; use {', '.join(_BY_KEY)}")
         object.__setattr__(self, "env_kwargs", plain_json(self.env_kwargs))
         object.__setattr__(self, "learner", plain_json(self.learner))
+        self._check_learner_keys()
+
+    def _check_learner_keys(self) -> None:
+        """Every ``learner`` key is taken by some method run (or it would be dropped)."""
+        keys = self.methods if self.methods is not None else DEFAULT_METHODS
+        algos = {_BY_KEY[k].algo for k in keys}
+        taken = set().union(*(LEARNER_KEYS[a] for a in algos))
+        for key in sorted(self.learner):
+            if key in taken:
+                continue
+            owners = [a for a in ("spt-cpace", "spt-dgpq") if key in LEARNER_KEYS[a]]
+            if owners:
+                users = [m.key for m in METHODS if m.algo in owners]
+                raise ConfigError(
+                    f"learner: setting {key!r} is for {' and '.join(owners)}, which no method "
+                    f"run uses; add {users[0]} to methods (--methods) or drop it"
+                )
+            allowed = sorted(set().union(*(LEARNER_KEYS[a] for a in algos)))
+            raise ConfigError(
+                f"learner: unknown setting {key!r} for methods {', '.join(keys)}; allowed: "
+                f"{', '.join(allowed)}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly settings."""
@@ -238,10 +283,13 @@ def resolve_methods(cfg: CompareConfig) -> tuple[list[CompareMethod], list[str]]
 
 
 def experiment(cfg: CompareConfig, method: CompareMethod, seed: int) -> ExperimentConfig:
-    """The :class:`~spt_dgpq.pipeline.config.ExperimentConfig` of one method and seed."""
-    learner = (
-        {**cfg.learner, **method.learner} if method.algo == "spt-dgpq" else dict(method.learner)
-    )
+    """The :class:`~spt_dgpq.pipeline.config.ExperimentConfig` of one method and seed.
+
+    The method's learner settings are those of ``cfg.learner`` its learner has a field for
+    (:data:`LEARNER_KEYS`), under the method's own.
+    """
+    mine = {k: v for k, v in cfg.learner.items() if k in LEARNER_KEYS[method.algo]}
+    learner = {**mine, **method.learner}
     return ExperimentConfig(
         env_id=cfg.env_id,
         reward="spt",
@@ -322,10 +370,11 @@ def _draw_figures(
         starts = held_out_starts(inner.task, eval_seed(cfg.seed), cfg.starts)
         starts = starts[: min(cfg.starts, _FIGURE_STARTS)]
         shown: dict[str, Any] = {}
+        main = next((m for m in methods if m.algo in _LEARNER_CLASSES), None)
         for m in methods:
             d = out / "runs" / m.key / f"seed{cfg.seed}"
-            if m.key == METHODS[0].key:  # the main method as a policy: it also gets a gap map
-                shown[m.label] = SPTDGPQ.load(d / MODEL_FILE, env=env)
+            if m is main:  # the first learner run (SPT-CPACE by default) also gets a gap map
+                shown[m.label] = _LEARNER_CLASSES[m.algo].load(d / MODEL_FILE, env=env)
                 continue
             data = read_json_object(d / TRAJECTORIES_FILE)
             if data is not None and len(data.get("trajectories", [])) == len(starts):

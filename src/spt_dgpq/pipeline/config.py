@@ -7,6 +7,12 @@ Config is data: a frozen dataclass validated at construction (one-line
 ``stability``) enter the
 hash only when they differ from their defaults, so the hashes (and the run names) of 0.1.0
 configs are unchanged.
+
+The default learner is SPT-CPACE (:class:`~spt_dgpq.learner.cpace.SPTCPace`) with the SPT
+reward and SPT-DGPQ with the phi / distance rewards (:func:`default_algo`). A *stored*
+experiment without an ``algo`` key (a run directory, a checkpoint or a sweep written before
+SPT-CPACE became the default) was an SPT-DGPQ run: :meth:`ExperimentConfig.from_record` reads
+it so, and its hash (which leaves out ``algo="spt-dgpq"``) is unchanged.
 """
 
 from __future__ import annotations
@@ -28,24 +34,43 @@ from spt_dgpq.pipeline.rundir import curve_seed, eval_seed
 
 __all__ = [
     "ALGOS",
+    "DEFAULT_ALGO",
     "RESUMABLE_ALGOS",
+    "STORED_DEFAULT_ALGO",
     "ExperimentConfig",
     "as_config",
     "config_hash",
+    "default_algo",
     "hash_fields",
     "run_name",
 ]
 
-#: Learners a run can train: SPT-DGPQ (:class:`~spt_dgpq.learner.agent.SPTDGPQ`), the SB3
-#: DQN peer (:mod:`spt_dgpq.learner.peers`, needs the ``[peers]`` extra) or SPT-CPACE
-#: (:class:`~spt_dgpq.learner.cpace.SPTCPace`, the SPT reward only).
+#: Learners a run can train: SPT-DGPQ (:class:`~spt_dgpq.learner.agent.SPTDGPQ`, the paper's
+#: learner), the SB3 DQN peer (:mod:`spt_dgpq.learner.peers`, needs the ``[peers]`` extra) or
+#: SPT-CPACE (:class:`~spt_dgpq.learner.cpace.SPTCPace`, the SPT reward only; the default).
 ALGOS = ("spt-dgpq", "dqn", "spt-cpace")
 #: The algos whose runs checkpoint and resume (learners of this package).
 RESUMABLE_ALGOS = ("spt-dgpq", "spt-cpace")
+#: The library's default learner (with the SPT reward; :func:`default_algo`).
+DEFAULT_ALGO = "spt-cpace"
+#: What a stored experiment without an ``algo`` key ran: the default when it was written.
+STORED_DEFAULT_ALGO = "spt-dgpq"
+#: The learner classes' names in messages.
+_LEARNER_NAMES = {"spt-dgpq": "SPT-DGPQ", "spt-cpace": "SPT-CPACE", "dqn": "DQN"}
+
+
+def default_algo(reward: str) -> str:
+    """The learner trained when none is chosen: SPT-CPACE with the SPT reward, else SPT-DGPQ.
+
+    SPT-CPACE learns on the SPT reward only; the phi / distance rewards (the paper's
+    baselines) train SPT-DGPQ.
+    """
+    return DEFAULT_ALGO if reward == "spt" else STORED_DEFAULT_ALGO
+
 
 # fields added after 0.1.0 and their defaults (left out of the hash while at the default)
 _LATER_FIELDS: dict[str, Any] = {
-    "algo": "spt-dgpq",
+    "algo": STORED_DEFAULT_ALGO,
     "curve_every": 0,
     "curve_episodes": 20,
     "curve_seed": None,
@@ -64,11 +89,12 @@ class ExperimentConfig:
         env_kwargs: Further ``gymnasium.make`` arguments (not ``reward``). With the SPT reward
             and a ``gamma`` learner override, ``reward_kwargs.gamma`` defaults to it (as
             ``spt-dgpq train`` does), so Eq. 8 uses the learner's discount.
-        learner: Learner settings: :class:`~spt_dgpq.learner.config.DGPQConfig` overrides for
-            ``algo="spt-dgpq"`` (unset fields take the per-benchmark default, then the
-            DGPQConfig default), DQN hyperparameter overrides for ``algo="dqn"``,
+        learner: Learner settings of the chosen (or default) ``algo``:
             :class:`~spt_dgpq.learner.cpace_config.CPaceConfig` fields for
-            ``algo="spt-cpace"`` (validated here).
+            ``algo="spt-cpace"``, :class:`~spt_dgpq.learner.config.DGPQConfig` overrides for
+            ``algo="spt-dgpq"`` (unset fields take the per-benchmark default, then the
+            DGPQConfig default), DQN hyperparameter overrides for ``algo="dqn"`` (the keys
+            of the two learners of this package are validated here).
         seed: Training seed (learner generator and the env's first reset), ``>= 0``.
         steps: Training steps, ``>= 0``.
         eval_episodes: Held-out evaluation episodes, ``>= 1``.
@@ -77,7 +103,13 @@ class ExperimentConfig:
             is redone from the start; with it, from the last checkpoint). SPT-DGPQ and
             SPT-CPACE only.
         log_interval: Steps between ``progress.csv`` rows.
-        algo: ``"spt-dgpq"``, ``"dqn"`` or ``"spt-cpace"`` (:data:`ALGOS`).
+        algo: ``"spt-dgpq"``, ``"dqn"`` or ``"spt-cpace"`` (:data:`ALGOS`); ``None`` (the
+            default) resolves at construction to the library's default learner
+            (:func:`default_algo`): ``"spt-cpace"`` with ``reward="spt"``, ``"spt-dgpq"``
+            with ``"phi"`` or ``"distance"`` (SPT-CPACE learns on the SPT reward only). The
+            resolved value is what :meth:`to_dict` writes and the hash sees (``"spt-dgpq"``
+            is left out of the hash, so configs of earlier versions keep theirs). A stored
+            experiment without ``algo`` is read with :meth:`from_record` (SPT-DGPQ).
         curve_every: Steps between learning-curve checkpoints (the greedy policy is evaluated
             on ``curve_episodes`` fixed starts at step 0, every ``curve_every`` steps and at
             the end); 0: no curve.
@@ -101,7 +133,7 @@ class ExperimentConfig:
     eval_seed: int | None = None
     checkpoint_every: int | None = None
     log_interval: int = 1000
-    algo: str = "spt-dgpq"
+    algo: str | None = None
     curve_every: int = 0
     curve_episodes: int = 20
     curve_seed: int | None = None
@@ -113,6 +145,8 @@ class ExperimentConfig:
             raise ConfigError(f"env_id: must be a registered env id (got {self.env_id!r})")
         if self.reward not in REWARDS:
             raise ConfigError(f"reward: must be one of {list(REWARDS)} (got {self.reward!r})")
+        if self.algo is None:
+            object.__setattr__(self, "algo", default_algo(self.reward))
         if self.algo not in ALGOS:
             raise ConfigError(f"algo: must be one of {list(ALGOS)} (got {self.algo!r})")
         for name in ("env_kwargs", "learner"):
@@ -124,12 +158,7 @@ class ExperimentConfig:
         if "reward" in self.env_kwargs:
             raise ConfigError("env_kwargs: 'reward' is chosen with the reward field")
         if self.algo == "spt-dgpq":
-            allowed = sorted(f.name for f in fields(DGPQConfig))
-            unknown = sorted(set(self.learner) - set(allowed))
-            if unknown:
-                raise ConfigError(
-                    f"learner: unknown settings {unknown}; allowed: {', '.join(allowed)}"
-                )
+            self._check_keys(DGPQConfig)
         elif self.algo == "spt-cpace":
             self._check_cpace()
         elif self.checkpoint_every is not None:
@@ -143,14 +172,38 @@ class ExperimentConfig:
                 f"reward: algo 'spt-cpace' needs the SPT reward (got {self.reward!r}); pass "
                 "reward='spt'"
             )
-        allowed = sorted(f.name for f in fields(CPaceConfig))
-        unknown = sorted(set(self.learner) - set(allowed))
-        if unknown:
-            raise ConfigError(f"learner: unknown settings {unknown}; allowed: {', '.join(allowed)}")
+        self._check_keys(CPaceConfig)
         try:
             CPaceConfig.from_dict(dict(self.learner))
         except ConfigError as exc:
             raise ConfigError(f"learner.{exc}") from None
+
+    def _check_keys(self, config_class: type[DGPQConfig] | type[CPaceConfig]) -> None:
+        """Every learner key is a field of the chosen learner's config class.
+
+        Raises:
+            ConfigError: One line naming the unknown keys, the learner and the fix (a key of
+                the other learner names the ``algo`` that takes it).
+        """
+        allowed = sorted(f.name for f in fields(config_class))
+        unknown = sorted(set(self.learner) - set(allowed))
+        if not unknown:
+            return
+        algo = self.resolved_algo
+        other = "spt-cpace" if algo == "spt-dgpq" else "spt-dgpq"
+        other_class = CPaceConfig if other == "spt-cpace" else DGPQConfig
+        theirs = sorted(set(unknown) & {f.name for f in fields(other_class)})
+        hint = ""
+        if theirs:
+            hint = (
+                f"; {theirs} {'is a' if len(theirs) == 1 else 'are'} {other_class.__name__} "
+                f"setting{'' if len(theirs) == 1 else 's'} of {_LEARNER_NAMES[other]}: pass "
+                f"algo='{other}' (--algo {other})"
+            )
+        raise ConfigError(
+            f"learner: unknown {_LEARNER_NAMES[algo]} (algo '{algo}') settings "
+            f"{unknown}{hint}; allowed: {', '.join(allowed)}"
+        )
 
     def _check_numbers(self) -> None:
         integer(self.seed, "seed", 0)
@@ -167,6 +220,12 @@ class ExperimentConfig:
             raise ConfigError(f"stability: must be true, false or null (got {self.stability!r})")
 
     # ------------------------------------------------------------------ derived
+    @property
+    def resolved_algo(self) -> str:
+        """``algo`` as resolved at construction (:func:`default_algo` when given as ``None``)."""
+        assert self.algo is not None  # resolved in __post_init__
+        return self.algo
+
     @property
     def resolved_eval_seed(self) -> int:
         """``eval_seed``, or ``1_000_000 + seed`` when unset (:func:`~.rundir.eval_seed`)."""
@@ -208,6 +267,21 @@ class ExperimentConfig:
         if unknown:
             raise ConfigError(f"config: unknown keys {unknown}; allowed: {', '.join(known)}")
         return cls(**{str(k): v for k, v in spec.items()})
+
+    @classmethod
+    def from_record(cls, spec: Mapping[str, Any]) -> ExperimentConfig:
+        """Build from a *stored* experiment (a ``config.json``, a checkpoint, a sweep record).
+
+        As :meth:`from_dict`, except that a missing ``algo`` means ``"spt-dgpq"``
+        (:data:`STORED_DEFAULT_ALGO`): what a record without it ran when it was written, before
+        SPT-CPACE became the default.
+
+        Raises:
+            ConfigError: As :meth:`from_dict`.
+        """
+        if isinstance(spec, Mapping) and spec.get("algo") is None:
+            spec = {**spec, "algo": STORED_DEFAULT_ALGO}
+        return cls.from_dict(spec)
 
     def build(self) -> tuple[Any, Any]:
         """Make the env and an untrained agent (full validation of both settings).

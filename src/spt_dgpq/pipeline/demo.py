@@ -1,4 +1,8 @@
-"""``spt-dgpq demo``: a uniformly random policy against a short SPT-DGPQ run per benchmark."""
+"""``spt-dgpq demo``: a uniformly random policy against a short run of a learner per benchmark.
+
+The learner is the library's default, SPT-CPACE (:class:`~spt_dgpq.learner.cpace.SPTCPace`),
+or the paper's SPT-DGPQ (:class:`~spt_dgpq.learner.agent.SPTDGPQ`) with ``algo="spt-dgpq"``.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_json
 from spt_dgpq._version import __version__
 from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate
@@ -14,9 +19,17 @@ from spt_dgpq.analysis.rollouts import UniformRandomPolicy
 from spt_dgpq.envs.factory import DEFAULT_ENV, env_settings, make_env
 from spt_dgpq.envs.registration import BENCHMARK_IDS
 from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.pipeline.config import DEFAULT_ALGO
 from spt_dgpq.pipeline.rundir import eval_seed, make_run_dir, write_run_metadata
 
-__all__ = ["run_demo"]
+__all__ = ["DEMO_ALGOS", "run_demo"]
+
+#: The learners the demo trains (their ``algo`` names): the default first.
+DEMO_ALGOS: dict[str, type[SPTCPace] | type[SPTDGPQ]] = {
+    "spt-cpace": SPTCPace,
+    "spt-dgpq": SPTDGPQ,
+}
 
 
 def _row(benchmark: str, policy: str, res: EvaluationResult, seconds: float) -> dict[str, Any]:
@@ -38,19 +51,28 @@ def run_demo(
     seed: int,
     out: str | os.PathLike[str],
     on_benchmark: Callable[[str, dict[str, Any], list[dict[str, Any]]], None] | None = None,
+    algo: str = DEFAULT_ALGO,
 ) -> dict[str, Any]:
-    """Evaluate a random policy and an SPT-DGPQ agent trained for ``steps`` on each benchmark.
+    """Evaluate a random policy and a learner trained for ``steps`` on each benchmark.
 
     Args:
-        steps: SPT-DGPQ training steps per benchmark.
+        steps: Training steps per benchmark.
         episodes: Evaluation episodes per policy (seed ``1_000_000 + seed``).
         seed: Training seed (and the random policy's seed).
         out: Output directory; gets ``config.json``, ``versions.json`` and ``results.json``.
         on_benchmark: Called as ``on_benchmark(env_id, settings, rows)`` after each benchmark.
+        algo: The learner: ``"spt-cpace"`` (the default, SPT-CPACE) or ``"spt-dgpq"``
+            (:data:`DEMO_ALGOS`); its rows are labelled ``"<algo> (<steps> steps)"``.
 
     Returns:
         The ``results.json`` payload plus ``out_dir``.
+
+    Raises:
+        ConfigError: Unknown ``algo``.
     """
+    if algo not in DEMO_ALGOS:
+        raise ConfigError(f"algo: must be one of {list(DEMO_ALGOS)} (got {algo!r})")
+    learner_cls = DEMO_ALGOS[algo]
     ev_seed = eval_seed(seed)
     out_dir = make_run_dir(out, DEFAULT_ENV)
     rows: list[dict[str, Any]] = []
@@ -66,9 +88,9 @@ def run_demo(
         res = evaluate(rnd, eval_env, n_episodes=episodes, seed=ev_seed)
         rows.append(_row(name, "random", res, time.perf_counter() - t0))
         t0 = time.perf_counter()
-        agent = SPTDGPQ(env, seed=seed).learn(steps)
+        agent = learner_cls(env, seed=seed).learn(steps)
         res = evaluate(agent, eval_env, n_episodes=episodes, seed=ev_seed)
-        row = _row(name, f"spt-dgpq ({steps} steps)", res, time.perf_counter() - t0)
+        row = _row(name, f"{algo} ({steps} steps)", res, time.perf_counter() - t0)
         row["train_stats"] = agent.get_stats()
         rows.append(row)
         env.close()
@@ -80,6 +102,7 @@ def run_demo(
         "steps": steps,
         "episodes": episodes,
         "seed": seed,
+        "algo": algo,
         "eval_seed": ev_seed,
         "benchmarks": list(BENCHMARK_IDS),
         "spt_dgpq_version": __version__,

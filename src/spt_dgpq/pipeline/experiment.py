@@ -114,7 +114,9 @@ def config_from_record(record: Mapping[str, Any], where: str = "RUN_DIR") -> Exp
 
     Reads the ``experiment`` entry, or for run directories of 0.1.0's ``spt-dgpq train`` the
     top-level ``env_id``, ``reward``, ``env_kwargs``, ``seed``, ``steps``, ``overrides``,
-    ``log_interval`` and ``checkpoint_every`` keys.
+    ``log_interval`` and ``checkpoint_every`` keys. A record without ``algo`` is an SPT-DGPQ
+    run (:meth:`ExperimentConfig.from_record`: the default when it was written), whatever the
+    library's default is now.
 
     Raises:
         ConfigError: The record holds no valid experiment (naming ``where``).
@@ -123,7 +125,7 @@ def config_from_record(record: Mapping[str, Any], where: str = "RUN_DIR") -> Exp
     exp = record.get("experiment")
     if isinstance(exp, Mapping):
         try:
-            return ExperimentConfig.from_dict(exp)
+            return ExperimentConfig.from_record(exp)
         except ConfigError as exc:
             raise ConfigError(f"{where}: config.json holds an invalid experiment ({exc})") from None
     legacy = {
@@ -137,7 +139,7 @@ def config_from_record(record: Mapping[str, Any], where: str = "RUN_DIR") -> Exp
         "checkpoint_every": record.get("checkpoint_every"),
     }
     try:
-        return ExperimentConfig.from_dict(legacy)
+        return ExperimentConfig.from_record(legacy)
     except ConfigError as exc:  # e.g. seed "abc" or NaN: an error, never a silent default
         raise ConfigError(
             f"{where}: config.json lacks valid env_id, reward, env_kwargs, seed, steps or "
@@ -407,7 +409,9 @@ def _prepare_dir(
     cfg: ExperimentConfig, run_dir: str | os.PathLike[str] | None, field_name: str
 ) -> Path:
     if run_dir is None:
-        d = make_run_dir(None, cfg.env_id, cfg.algo, cfg.reward, cfg.seed, field=field_name)
+        d = make_run_dir(
+            None, cfg.env_id, cfg.resolved_algo, cfg.reward, cfg.seed, field=field_name
+        )
     else:
         d = make_run_dir(run_dir, cfg.env_id, field=field_name)
     check_same_experiment(d, cfg, field_name)

@@ -14,6 +14,7 @@ from typing import Any
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.pipeline.config import _LATER_FIELDS
 
 __all__ = [
     "RESUMABLE_FIELDS",
@@ -46,6 +47,19 @@ def difference(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:
 RESUMABLE_FIELDS = ("steps", "checkpoint_every")
 
 
+def _run_fields(experiment: Mapping[str, Any]) -> dict[str, Any]:
+    """An experiment record without the resumable fields, with every field it may lack.
+
+    A record written before a field existed meant its default then (a missing ``algo`` is an
+    SPT-DGPQ run, not the library's default learner of today).
+    """
+    out = {k: v for k, v in experiment.items() if k not in RESUMABLE_FIELDS}
+    for key, default in _LATER_FIELDS.items():
+        if out.get(key) is None:
+            out[key] = default
+    return out
+
+
 def settings_difference(saved: _Agent, reference: _Agent) -> str | None:
     """The first of seed, learner setting and experiment field that differs (``None``: none)."""
     if saved.seed != reference.seed:
@@ -55,8 +69,7 @@ def settings_difference(saved: _Agent, reference: _Agent) -> str | None:
         if mine[key] != theirs.get(key):
             return f"learner {key}={theirs.get(key)!r} there, {mine[key]!r} here"
     if saved.experiment is not None and reference.experiment is not None:
-        a = {k: v for k, v in saved.experiment.items() if k not in RESUMABLE_FIELDS}
-        b = {k: v for k, v in reference.experiment.items() if k not in RESUMABLE_FIELDS}
+        a, b = _run_fields(saved.experiment), _run_fields(reference.experiment)
         if a != b:
             return difference(a, b)
     return None

@@ -1,4 +1,4 @@
-"""One-command reproduction of the paper's Table II (section VI), plus a DQN peer.
+"""One-command reproduction of the paper's Table II (section VI), plus SPT-CPACE and a DQN peer.
 
 :func:`run_reproduction` trains every method on every benchmark over several seeds,
 evaluates each run on held-out starts and writes one output directory::
@@ -12,12 +12,13 @@ evaluates each run on held-out starts and writes one output directory::
       <benchmark>/<method>/seed<k>/   one run directory (spt_dgpq.pipeline.rundir), with
                                       curve.csv and trajectories.json
 
-Methods (:data:`METHODS`): ``spt-dgpq`` (DGPQ with the SPT reward, Eq. 9), ``phi-reward``
-(DGPQ with the windowed STL robustness reward), ``d-reward`` (DGPQ with the distance
-heuristic) and ``dqn`` (Stable-Baselines3 DQN with the SPT reward, optional ``[peers]``
-extra; see :mod:`spt_dgpq.learner.peers`); opt-in ``spt-cpace`` (issue 11's
-:class:`~spt_dgpq.learner.cpace.SPTCPace` with the SPT reward, library defaults; not a row of
-the paper).
+Methods (:data:`METHODS`, all run by default): ``spt-cpace`` (the library's default learner,
+:class:`~spt_dgpq.learner.cpace.SPTCPace` with the SPT reward and library defaults; not a row
+of the paper, listed first as "SPT-CPACE (default)"), the paper's rows ``spt-dgpq`` (DGPQ
+with the SPT reward, Eq. 9), ``phi-reward`` (DGPQ with the windowed STL robustness reward)
+and ``d-reward`` (DGPQ with the distance heuristic), and ``dqn`` (Stable-Baselines3 DQN with
+the SPT reward, optional ``[peers]`` extra; see :mod:`spt_dgpq.learner.peers`). The
+Fig. 2-style trajectory figures show the paper's SPT-DGPQ when it is run.
 
 Protocol:
 

@@ -49,6 +49,7 @@ def draw_figures(
             labels={m: METHODS[m].label for m in METHODS},
             horizons=horizons,
         )
+    # Fig. 2 of the paper shows SPT-DGPQ: its trajectories when it ran, else the first method's
     traj_method = "spt-dgpq" if "spt-dgpq" in methods else methods[0]
     for b in config.benchmarks:
         path = out / short_name(b) / traj_method / "seed0" / TRAJECTORIES_FILE

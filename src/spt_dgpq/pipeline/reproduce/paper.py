@@ -36,17 +36,19 @@ class MethodInfo:
     paper_key: str | None
 
 
-#: The methods, in table order.
+#: The methods, in table order: the library's default learner SPT-CPACE (not in the paper)
+#: first, then the paper's rows (SPT-DGPQ and the two baseline rewards, which train SPT-DGPQ
+#: too) and the DQN peer.
 METHODS: dict[str, MethodInfo] = {
+    "spt-cpace": MethodInfo("SPT-CPACE (default)", "cpace", "spt", None),
     "spt-dgpq": MethodInfo("SPT-DGPQ", "dgpq", "spt", "spt-dgpq"),
     "phi-reward": MethodInfo("φ-reward", "dgpq", "phi", "phi-reward"),
     "d-reward": MethodInfo("d-reward", "dgpq", "distance", "d-reward"),
     "dqn": MethodInfo("DQN (SB3)", "dqn", "spt", None),
-    "spt-cpace": MethodInfo("SPT-CPACE", "cpace", "spt", None),
 }
-#: What ``methods=None`` runs: the paper's rows and DQN (``dqn`` only when the ``[peers]``
-#: extra is installed); ``spt-cpace`` (issue 11's learner, not in the paper) is opt-in.
-DEFAULT_METHODS: tuple[str, ...] = ("spt-dgpq", "phi-reward", "d-reward", "dqn")
+#: What ``methods=None`` runs: every method, i.e. the default learner, the paper's rows and
+#: DQN (``dqn`` only when the ``[peers]`` extra is installed).
+DEFAULT_METHODS: tuple[str, ...] = ("spt-cpace", "spt-dgpq", "phi-reward", "d-reward", "dqn")
 
 #: Column-group titles, as in the paper.
 BENCHMARK_TITLES: dict[str, str] = {

@@ -214,6 +214,11 @@ def table2_notes(
         "for like with the paper's.",
         "Italic rows: the paper's Table II (no training times reported).",
     ]
+    if "spt-cpace" in methods:
+        lines.append(
+            "SPT-CPACE (default): the library's default learner (spt_dgpq.SPTCPace, SPT reward, "
+            "library defaults), not a method of the paper; docs/deviations.md."
+        )
     if "dqn" in methods:
         lines.append(
             "DQN (SB3): stable-baselines3 DQN on the same env with the same SPT reward "

@@ -5,9 +5,12 @@ points; every point and seed is one :func:`~spt_dgpq.pipeline.experiment.run_exp
 writing its own run directory ``OUT/runs/<env>__<reward>__seed<k>__<hash>``.
 
 Running: finished runs (``metrics.json`` with the config's hash) are never redone, so
-re-running the same command resumes a sweep. A run whose worker raised or died is retried up
-to ``max_retries`` times and reported. One sweep at a time writes to ``OUT`` (it holds
-:func:`~spt_dgpq.pipeline.lock.writer_lock`); backends in
+re-running the same command resumes a sweep. A spec without ``algo`` trains the library's
+default learner; resuming a sweep directory whose ``sweep.json`` ran another learner for the
+same point and seed (e.g. SPT-DGPQ, the default before SPT-CPACE) is an error naming the
+fix (``algo = "spt-dgpq"`` in the spec), never a silent mix of learners. A run whose worker
+raised or died is retried up to ``max_retries`` times and reported. One sweep at a time
+writes to ``OUT`` (it holds :func:`~spt_dgpq.pipeline.lock.writer_lock`); backends in
 :mod:`~spt_dgpq.pipeline.sweep.backends`: ``"local"`` (a process pool of ``spawn`` workers)
 and ``"ray"`` (``pip install 'spt-dgpq[ray]'``).
 
@@ -20,6 +23,7 @@ whatever the backend, the number of jobs or the interruptions.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -30,9 +34,10 @@ from typing import Any
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_json
 from spt_dgpq._pool import PoolTask
-from spt_dgpq.pipeline.config import run_name
+from spt_dgpq.pipeline.config import STORED_DEFAULT_ALGO, run_name
 from spt_dgpq.pipeline.experiment import is_finished
 from spt_dgpq.pipeline.lock import writer_lock
+from spt_dgpq.pipeline.rundir import read_json_object
 from spt_dgpq.pipeline.sweep.backends import (
     BACKENDS,
     backend_label,
@@ -64,6 +69,7 @@ __all__ = [
     "SweepResult",
     "SweepSpec",
     "aggregate",
+    "check_stored_algos",
     "load_spec",
     "parse_spec",
     "run_sweep",
@@ -198,8 +204,48 @@ def _execute(tasks: list[PoolTask], opts: _Options) -> tuple[int, str]:
     return run_ray(tasks, opts.jobs, opts.address, opts.max_retries, progress), where
 
 
+def _run_key(params: Mapping[str, Any], seed: Any) -> str:
+    """A run's point (its parameters but the learner) and seed, as a comparable key."""
+    rest = {k: v for k, v in params.items() if k != "algo"}
+    return json.dumps([rest, seed], sort_keys=True, default=str)
+
+
+def check_stored_algos(spec: SweepSpec, out: Path) -> None:
+    """Refuse to resume a sweep whose stored runs trained another learner than ``spec`` would.
+
+    ``out/sweep.json`` records every run's point, seed and ``algo`` (none before SPT-CPACE
+    became the default: those runs trained SPT-DGPQ). A spec that names no ``algo`` and now
+    resolves a stored point and seed to another learner would silently train a second learner
+    beside the first; a spec that names ``algo`` chose it.
+
+    Raises:
+        ConfigError: One line naming the stored and the new learner and the fix.
+    """
+    if spec.raw.get("algo") is not None:
+        return
+    stored = read_json_object(out / "sweep.json")
+    runs = stored.get("runs") if stored is not None else None
+    if not isinstance(runs, list):
+        return
+    before: dict[str, str] = {}
+    for r in runs:
+        if isinstance(r, Mapping) and isinstance(r.get("params"), Mapping):
+            algo = r.get("algo") or r["params"].get("algo") or STORED_DEFAULT_ALGO
+            before[_run_key(r["params"], r.get("seed"))] = str(algo)
+    for point in spec.points:
+        for cfg in point.configs:
+            old = before.get(_run_key(point.params, cfg.seed))
+            if old is not None and old != cfg.algo:
+                raise ConfigError(
+                    f"--out: {out} holds this sweep's runs with algo '{old}' (the default when "
+                    f"they were made), the spec without algo now trains '{cfg.algo}'; add "
+                    f'algo = "{old}" to the spec to resume them, or pass another --out'
+                )
+
+
 def _run_locked(spec: SweepSpec, out: Path, opts: _Options) -> SweepResult:
     t0 = time.perf_counter()
+    check_stored_algos(spec, out)
     tasks, skipped = _tasks(spec, out)
     atomic_write_json(out / "sweep.json", sweep_record(spec))
     if opts.echo is not None:
@@ -259,8 +305,9 @@ def run_sweep(
         tables then list them with status ``failed``).
 
     Raises:
-        ConfigError: Invalid spec or arguments, Ray missing or unreachable, or another
-            process writing to ``out_dir``.
+        ConfigError: Invalid spec or arguments, Ray missing or unreachable, another process
+            writing to ``out_dir``, or ``out_dir`` holding the same runs trained with another
+            learner than the spec's default (:func:`check_stored_algos`).
     """
     _check_arguments(backend, jobs, address, max_retries)
     if not isinstance(spec, SweepSpec):

@@ -46,7 +46,11 @@ TABLE_FILES = ("results.csv", "summary.csv", "summary.md", "sweep_report.json")
 
 
 def sweep_record(spec: SweepSpec) -> dict[str, Any]:
-    """The contents of ``sweep.json``: the spec, its columns and seeds, and every run."""
+    """The contents of ``sweep.json``: the spec, its columns and seeds, and every run.
+
+    Every run records its resolved ``algo`` (a run of a ``sweep.json`` without it, written
+    before SPT-CPACE became the default, trained SPT-DGPQ).
+    """
     return {
         "name": spec.name,
         "spec": spec.raw,
@@ -57,6 +61,7 @@ def sweep_record(spec: SweepSpec) -> dict[str, Any]:
                 "run": run_name(cfg),
                 "point": p.index,
                 "seed": cfg.seed,
+                "algo": cfg.algo,
                 "config_hash": config_hash(cfg),
                 "params": p.params,
             }

@@ -4,6 +4,7 @@ A sweep spec (TOML, YAML or JSON) names the points; every point and seed is one
 :class:`~spt_dgpq.pipeline.config.ExperimentConfig`. Example::
 
     name = "tiny"
+    algo = "spt-dgpq"          # the learner; default: spt-cpace (spt reward), else spt-dgpq
     seeds = [0, 1, 2]          # or a count: seeds = 3 means 0, 1, 2
     steps = 300                # training steps per run
     eval_episodes = 10
@@ -12,7 +13,7 @@ A sweep spec (TOML, YAML or JSON) names the points; every point and seed is one
     [grid]                     # the Cartesian product of these lists
     env = ["spt_dgpq/AircraftPitch-v0", "spt_dgpq/DCMotor-v0"]
     reward = ["spt"]
-    [grid.learner]             # DGPQConfig fields
+    [grid.learner]             # fields of the learner's config (DGPQConfig for spt-dgpq)
     lipschitz = [0.5, 1.0]
     [grid.env_kwargs]          # gymnasium.make arguments
     horizon = [30]
@@ -34,8 +35,14 @@ or ``fixed.env``; the path is relative to the spec) runs ``spt_dgpq/Task-v0`` on
 be passed explicitly (``spt-dgpq sweep SPEC --task my_task.toml``): user code is never
 imported because a spec names it.
 
-Top-level keys: ``name``, ``seeds``, ``steps``, ``eval_episodes``, ``eval_seed``,
-``checkpoint_every``, ``log_interval``, ``grid``, ``fixed``, ``random``. ``grid`` and
+Top-level keys: ``name``, ``algo``, ``seeds``, ``steps``, ``eval_episodes``, ``eval_seed``,
+``checkpoint_every``, ``log_interval``, ``grid``, ``fixed``, ``random``. ``algo`` is the
+learner of every run (:data:`~spt_dgpq.pipeline.config.ALGOS`); without it each point trains
+the library's default (:func:`~spt_dgpq.pipeline.config.default_algo`): SPT-CPACE with the
+SPT reward, SPT-DGPQ with ``phi`` / ``distance``. The learner settings are fields of that
+learner's config class (:class:`~spt_dgpq.learner.cpace_config.CPaceConfig` or
+:class:`~spt_dgpq.learner.config.DGPQConfig`; DQN hyperparameters for ``"dqn"``), and
+every point has an ``algo`` column. ``grid`` and
 ``fixed`` take ``env``, ``reward``, ``learner`` and ``env_kwargs`` (lists in ``grid``, single
 values in ``fixed``); a key may be set in only one of ``grid``, ``fixed`` and ``random``.
 Every point is validated before anything runs (unknown keys, wrong types, out-of-range values,
@@ -64,7 +71,8 @@ from spt_dgpq._pool import one_line
 from spt_dgpq.envs.factory import DEFAULT_ENV
 from spt_dgpq.envs.taskfile import TASK_ENV_ID, load_task
 from spt_dgpq.learner.config import DGPQConfig
-from spt_dgpq.pipeline.config import ExperimentConfig
+from spt_dgpq.learner.cpace_config import CPaceConfig
+from spt_dgpq.pipeline.config import ALGOS, ExperimentConfig, default_algo
 
 __all__ = ["MAX_RUNS", "SweepPoint", "SweepSpec", "load_spec", "parse_spec"]
 
@@ -73,6 +81,7 @@ MAX_RUNS = 10_000
 
 _TOP_KEYS = (
     "name",
+    "algo",
     "seeds",
     "steps",
     "eval_episodes",
@@ -102,8 +111,8 @@ class SweepPoint:
 
     Attributes:
         index: Position in the sweep (0-based).
-        params: Column name -> value (``env``, ``reward`` and every varied setting, e.g.
-            ``learner.lipschitz``).
+        params: Column name -> value (``env``, ``reward``, ``algo`` (as resolved) and every
+            varied setting, e.g. ``learner.lipschitz``).
         configs: One :class:`~spt_dgpq.pipeline.config.ExperimentConfig` per seed.
     """
 
@@ -341,14 +350,47 @@ def _settings(
         for k, v in g.items():
             _dedupe(_nonempty_list(v, f"grid.{part}.{k}"), f"grid.{part}.{k}")
         out[part] = {"grid": g, "fixed": f, "random": r}
-    allowed = sorted(fl.name for fl in fields(DGPQConfig))
-    for where in _WHERE:
-        unknown = sorted(set(out["learner"][where]) - set(allowed))
-        if unknown:
-            raise _fail(
-                f"{where}.learner", f"unknown settings {unknown}; allowed: {', '.join(allowed)}"
-            )
     return out
+
+
+def _algo(top: Mapping[str, Any]) -> str | None:
+    """The spec's ``algo`` (``None``: the default learner of each point's reward)."""
+    value = top.get("algo")
+    if value is not None and value not in ALGOS:
+        raise _fail("algo", f"must be one of {list(ALGOS)} (got {value!r})")
+    return value
+
+
+#: The config class whose fields are each learner's settings (DQN: checked when built).
+_LEARNER_CONFIGS: dict[str, type[DGPQConfig] | type[CPaceConfig]] = {
+    "spt-dgpq": DGPQConfig,
+    "spt-cpace": CPaceConfig,
+}
+
+
+def _check_learner_keys(settings: _Settings, algo: str | None, rewards: Sequence[str]) -> None:
+    """Every learner key is a field of the learner each point trains (one line naming it)."""
+    for reward in rewards:
+        chosen = algo if algo is not None else default_algo(reward)
+        if chosen not in _LEARNER_CONFIGS:
+            continue
+        allowed = sorted(fl.name for fl in fields(_LEARNER_CONFIGS[chosen]))
+        for where in _WHERE:
+            unknown = sorted(set(settings["learner"][where]) - set(allowed))
+            if not unknown:
+                continue
+            why = f"algo '{chosen}'" + (
+                "" if algo is not None else f", the default with reward '{reward}'"
+            )
+            other = "spt-dgpq" if chosen == "spt-cpace" else "spt-cpace"
+            theirs = sorted(set(unknown) & {fl.name for fl in fields(_LEARNER_CONFIGS[other])})
+            hint = (
+                f'; {theirs} belong to {other}: add algo = "{other}" to the spec' if theirs else ""
+            )
+            raise _fail(
+                f"{where}.learner",
+                f"unknown settings {unknown} ({why}){hint}; allowed: {', '.join(allowed)}",
+            )
 
 
 def _samples(rand: Mapping[str, Any], settings: _Settings) -> list[_Sample]:
@@ -392,10 +434,12 @@ class _Plan:
     seeds: tuple[int, ...]
     base: dict[str, Any]
     tasks: dict[str, dict[str, Any]] = field(default_factory=dict)
+    algo: str | None = None
 
     @property
     def columns(self) -> list[str]:
-        return ["env", "reward"] + [f"{p}.{k}" for p, k in self.grid_keys + self.random_keys]
+        varied = [f"{p}.{k}" for p, k in self.grid_keys + self.random_keys]
+        return ["env", "reward", "algo", *varied]
 
     @property
     def grid_values(self) -> list[list[Any]]:
@@ -416,7 +460,8 @@ def _configs(
     """A point's parameter columns and its config per seed."""
     learner = dict(plan.settings["learner"]["fixed"])
     env_kwargs = dict(plan.settings["env_kwargs"]["fixed"])
-    params: dict[str, Any] = {"env": env_id, "reward": reward}
+    algo = plan.algo if plan.algo is not None else default_algo(reward)
+    params: dict[str, Any] = {"env": env_id, "reward": reward, "algo": algo}
     for (part, k), v in chosen:
         (learner if part == "learner" else env_kwargs)[k] = v
         params[f"{part}.{k}"] = v
@@ -430,6 +475,7 @@ def _configs(
                 env_kwargs=env_kwargs if task is None else {**task, **env_kwargs},
                 learner=learner,
                 seed=seed,
+                algo=algo,
                 **plan.base,
             )
         except ConfigError as exc:
@@ -505,7 +551,9 @@ def _parse(
     envs = _one_of(grid, fixed, "env", DEFAULT_ENV)
     tasks = _task_envs(envs, "env" in grid, base_dir)
     rewards = _one_of(grid, fixed, "reward", "spt")
+    algo = _algo(top)
     settings = _settings(grid, fixed, rand)
+    _check_learner_keys(settings, algo, rewards)
     samples = _samples(rand, settings)
     plan = _Plan(
         envs=envs,
@@ -517,6 +565,7 @@ def _parse(
         seeds=seeds,
         base=base,
         tasks=tasks,
+        algo=algo,
     )
     plan.check_size()
     return SweepSpec(
