@@ -530,3 +530,34 @@ def test_compare_routes_each_learner_setting_to_the_learners_that_have_it() -> N
     assert "add spt-dgpq to methods (--methods)" in msg
     with pytest.raises(ConfigError, match=r"^learner: unknown setting 'bogus'"):
         CompareConfig(env_id=TASK_ENV_ID, learner={"bogus": 1})
+
+
+def test_compare_figures_show_the_default_learner_as_a_policy(
+    tiny: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first learner run (SPT-CPACE by default) is drawn from its model (with a gap map)."""
+    from spt_dgpq.analysis import taskplots
+    from spt_dgpq.learner.cpace import SPTCPace
+
+    seen: dict[str, Any] = {}
+
+    def draw(env: Any, starts: Any, shown: dict[str, Any], *args: Any, **kwargs: Any) -> list[Path]:
+        seen.update(shown)
+        return []
+
+    monkeypatch.setattr(taskplots, "draw_compare_figures", draw)
+    cfg = CompareConfig(
+        env_id=TASK_ENV_ID,
+        env_kwargs=load_task(tiny).env_kwargs(),
+        label="tiny",
+        steps=100,
+        seeds=1,
+        starts=3,
+        jobs=1,
+        max_nodes=20_000,
+        methods=("spt-cpace", "spt-dgpq"),
+    )
+    run_compare(cfg, tmp_path / "fig", progress=False, echo=lambda m: None)
+    assert list(seen) == ["SPT-CPACE (default)", "SPT-DGPQ"]
+    assert isinstance(seen["SPT-CPACE (default)"], SPTCPace)
+    assert isinstance(seen["SPT-DGPQ"], list) and len(seen["SPT-DGPQ"]) == 3  # its records
