@@ -278,7 +278,9 @@ def reproduce(
     )
 
 
-@main.command("case-study", short_help="SPT-DGPQ's vs exact optimal reach times (paper VI-F).")
+@main.command(
+    "case-study", short_help="SPT-DGPQ's learned vs exact optimal reach times (paper VI-F)."
+)
 @click.option(
     "--out",
     type=click.Path(path_type=Path),

@@ -58,7 +58,7 @@ _FIXED_BY_RUN = (
     ("algo", "--algo"),
 )
 #: The learners ``train --algo`` offers (DQN runs go through ``compare`` / sweeps).
-_TRAIN_ALGOS = ("spt-dgpq", "spt-cpace")
+_TRAIN_ALGOS = ("spt-cpace", "spt-dgpq")
 
 
 def _out_dir(value: str | None) -> Path | None:
@@ -112,7 +112,7 @@ def _prepare_out(
     return run_dir
 
 
-@main.command()
+@main.command(short_help="Train a learner (SPT-CPACE; SPT-DGPQ with --algo spt-dgpq).")
 @click.option("--env", "env_id", default=DEFAULT_ENV, show_default=True, help="Env id.")
 @click.option(
     "--steps",
