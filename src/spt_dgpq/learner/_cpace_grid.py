@@ -261,6 +261,9 @@ def _nearest_ml(
                     for k in range(d):
                         dist += abs(X[j, k] - p[k])
                     if dist <= R and j != skip:
+                        if dist == 0.0:
+                            # a duplicate: every other lies in this list, older (lower index)
+                            return j, dist
                         if dist < bd:
                             bd = dist
                             best = j
