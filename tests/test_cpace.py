@@ -432,11 +432,37 @@ def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     np.testing.assert_array_equal(python.predict(obs)[0], compiled.predict(obs)[0])
 
 
+def single_level_nearest(
+    X: np.ndarray, act: np.ndarray, n: int, p: np.ndarray, b: int, R: float, skip: int
+) -> tuple[int, float]:
+    """Brute force of the rule of a single grid of side ``R`` scanned cell by cell.
+
+    The nearest sample of action ``b`` within ``R`` (L1, summed in coordinate order as the
+    kernels do), not ``skip``; of equal distances the one whose coarse cell comes first in
+    ``offs`` order (offsets in {-1, 0, 1}, the last coordinate fastest), then the higher index.
+    """
+    idx = np.flatnonzero(act[:n] == b)
+    idx = idx[idx != skip]
+    dist = np.zeros(idx.shape[0])
+    for k in range(X.shape[1]):
+        dist += np.abs(X[idx, k] - p[k])
+    keep = dist <= R
+    idx, dist = idx[keep], dist[keep]
+    if idx.shape[0] == 0:
+        return -1, K.BIG
+    inv = 1.0 / R
+    m = np.zeros(idx.shape[0], np.int64)
+    for k in range(X.shape[1]):
+        m = m * 3 + (np.floor(X[idx, k] * inv) - np.floor(p[k] * inv)).astype(np.int64) + 1
+    w = np.lexsort((-idx, m, dist))[0]
+    return int(idx[w]), float(dist[w])
+
+
 def test_multi_level_nearest_equals_the_single_level_scan() -> None:
-    """The level search finds what one scan of the coarse grid finds, ties included."""
+    """The level search finds what one scan of a coarse grid finds, ties included."""
     agent = SPTCPace(point_env(), seed=4).learn(700)
     G, H = K.views_py(*agent._fb)
-    X, R, n = G[0], float(agent.par[7]), agent.n
+    X, act, R, n = G[0], G[2], float(agent.par[7]), agent.n
     rng = np.random.default_rng(0)
     lo, hi = X[:n].min(axis=0) - R, X[:n].max(axis=0) + R
     queries = [rng.uniform(lo, hi) for _ in range(150)]
@@ -447,17 +473,16 @@ def test_multi_level_nearest_equals_the_single_level_scan() -> None:
         for b in range(agent.n_actions):
             for skip in (-1, int(rng.integers(n))):
                 got = K.nearest(X, H, p, b, R, skip)
-                ref = _cpace_grid._nearest(X, H[0], H[1], H[2], H[3][0], H[5], H[6], p, b, R, skip)
-                assert (int(got[0]), float(got[1])) == (int(ref[0]), float(ref[1]))
+                ref = single_level_nearest(X, act, n, p, b, R, skip)
+                assert (int(got[0]), float(got[1])) == ref
     # stored neighbours are the all-pairs nearest samples of each action within R
     s = compact_state(agent.buffers, n)
     boot = np.flatnonzero(s["done"] == 0)
     dist = np.abs(s["Y"][boot, None, :] - s["X"][None, :, :]).sum(axis=2)
     for b in range(agent.n_actions):
         db = np.where((s["act"] == b)[None, :] & (dist <= R), dist, np.inf)
-        np.testing.assert_array_equal(
-            s["dd"][boot, b], np.where(np.isinf(db.min(1)), K.BIG, db.min(1))
-        )
+        best = np.where(np.isinf(db.min(1)), K.BIG, db.min(1))
+        np.testing.assert_array_equal(s["dd"][boot, b], best)
 
 
 def test_ties_between_duplicate_samples_go_to_the_newest() -> None:
@@ -472,13 +497,15 @@ def test_ties_between_duplicate_samples_go_to_the_newest() -> None:
     env = ReachAvoidEnv(env.dynamics, fixed, [[1, 0], [0, 1], [-1, 0], [0, -1]])
     agent = SPTCPace(env, seed=1).learn(1500)
     G, H = K.views_py(*agent._fb)
-    X, R, n = G[0], float(agent.par[7]), agent.n
+    X, act, R, n = G[0], G[2], float(agent.par[7]), agent.n
     _, counts = np.unique(X[:n], axis=0, return_counts=True)
     assert counts.max() > 3  # the test needs exact duplicates
     for j in range(0, n, 7):
-        b = int(G[2][j])
-        ref = _cpace_grid._nearest(X, H[0], H[1], H[2], H[3][0], H[5], H[6], X[j], b, R, -1)
-        assert K.nearest(X, H, X[j], b, R, -1) == ref
+        b = int(act[j])
+        for skip in (-1, j):
+            ref = single_level_nearest(X, act, n, X[j], b, R, skip)
+            got = K.nearest(X, H, X[j], b, R, skip)
+            assert (int(got[0]), float(got[1])) == ref
 
 
 def test_merge_radius_skips_redundant_transitions_and_keeps_the_fixed_point() -> None:

@@ -150,47 +150,6 @@ def _grid_add(
     hfirst[s] = item
 
 
-def _nearest(
-    X: FloatArray,
-    hkeys: IntArray,
-    hused: Int8Array,
-    hfirst: IntArray,
-    nxt: IntArray,
-    offs: IntArray,
-    key: IntArray,
-    p: FloatArray,
-    tag: int,
-    R: float,
-    skip: int,
-) -> tuple[int, float]:
-    """Nearest item (L1) of ``tag`` to ``p`` within ``R``: ``(index or -1, distance or BIG)``.
-
-    Item ``skip`` is left out (``-1``: none). Cells are scanned in the fixed order of ``offs``
-    and each list newest first; of equal distances the first found wins (deterministic).
-    """
-    d = X.shape[1]
-    inv = 1.0 / R
-    best = -1
-    bd = BIG
-    for m in range(offs.shape[0]):
-        for k in range(d):
-            key[k] = _cell(p, k, inv) + offs[m, k]
-        key[d] = tag
-        s, found = _slot(hkeys, hused, key, d + 1)
-        if not found:
-            continue
-        j = hfirst[s]
-        while j >= 0:
-            dist = 0.0
-            for k in range(d):
-                dist += abs(X[j, k] - p[k])
-            if dist <= R and dist < bd and j != skip:
-                bd = dist
-                best = j
-            j = nxt[j]
-    return best, bd
-
-
 def nearest(
     X: FloatArray, H: tuple[Any, ...], p: FloatArray, tag: int, R: float, skip: int
 ) -> tuple[int, float]:
@@ -238,7 +197,12 @@ def _nearest_ml(
     R: float,
     skip: int,
 ) -> tuple[int, float]:
-    """:func:`_nearest` over the levels, finest first (the same result, ties included)."""
+    """Nearest item (L1) of ``tag`` to ``p`` within ``R``: ``(index or -1, distance or BIG)``.
+
+    Item ``skip`` is left out (``-1``: none). The levels are scanned finest first (see the
+    module docstring); the result is that of one scan of the coarse grid's ``3^d`` cells in
+    ``offs`` order, each list newest first, where of equal distances the first found wins.
+    """
     d = X.shape[1]
     inv = 1.0 / R
     best = -1
