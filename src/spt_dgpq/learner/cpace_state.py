@@ -217,7 +217,9 @@ def alloc_buffers(
         ``(buffers, capacity, slots)``: the named views (plus ``fb``, ``ib``, ``bb``,
         ``meta``).
     """
+    keys: int | None = None  # hash keys the samples need (at most the keys in use)
     if state and "fb" in state:
+        keys = int(state["hcount"][0])
         state = compact_state(state, n)
     d = st.offset.shape[0]
     M = st.tlo.shape[0]
@@ -225,7 +227,9 @@ def alloc_buffers(
     C = max(int(capacity), n + 1)
     S = _pow2(slots)
     if state:
-        S = max(S, _pow2(4 * (_grid_cells(state, st.R, A) + 2)))
+        if keys is None:  # a loaded state: count them
+            keys = _grid_cells(state, st.R, A)
+        S = max(S, _pow2(4 * (keys + 2)))
     nf, ni, nb = K.layout(C, d, A, M, S, NO)
     fb, ib, bb = np.zeros(nf), np.zeros(ni, np.int64), np.zeros(nb, np.int8)
     meta = np.array([C, d, A, M, S, NO], np.int64)
