@@ -135,7 +135,7 @@ _BY_NAME = {t.name: t for t in TASKS}
 SUCCESS_MIN = 99.0  # % of the oracle-feasible starts
 COLLISION_MAX = 0.5  # %
 RATIO_MAX = 1.15  # mean time / optimum
-TRAIN_FRACTION = 0.2  # of DQN's training wall time
+TRAIN_FRACTION = 0.2  # of DQN's training wall time (and, load-robust, of its CPU time)
 _DQN = "dqn"
 
 QUICK = {"steps": 300, "starts": 6, "seeds": 1, "max_nodes": 3_000}
@@ -154,6 +154,7 @@ ROW_COLUMNS = (
     "time_over_bound",
     "bound_episodes",
     "train_s",
+    "train_cpu_s",
     "starts",
     "successes",
     "collisions",
@@ -188,12 +189,19 @@ def _time_vs(t: float | None, td: float | None) -> bool | None:
 
 def _vs_dqn(mine: dict[str, Any], dqn: dict[str, Any] | None) -> dict[str, bool | None]:
     if dqn is None:
-        return {"success_vs_dqn": None, "time_vs_dqn": None, "train_vs_dqn": None}
+        return {
+            "success_vs_dqn": None,
+            "time_vs_dqn": None,
+            "train_vs_dqn": None,
+            "train_cpu_vs_dqn": None,
+        }
     t, td = mine["mean_reach_time"], dqn["mean_reach_time"]
+    cpu, cpu_d = mine.get("train_cpu_s"), dqn.get("train_cpu_s")
     return {
         "success_vs_dqn": mine["success_pct"] >= dqn["success_pct"],
         "time_vs_dqn": _time_vs(t, td),
         "train_vs_dqn": mine["train_s"] <= TRAIN_FRACTION * dqn["train_s"],
+        "train_cpu_vs_dqn": None if cpu is None or cpu_d is None else cpu <= TRAIN_FRACTION * cpu_d,
     }
 
 
@@ -242,7 +250,7 @@ def summarize(rows: Sequence[dict[str, Any]], seeds: int) -> list[dict[str, Any]
         for key in checks[0]:
             summary[key] = _all([c[key] for c in checks])
         if method == _DQN:
-            for key in ("success_vs_dqn", "time_vs_dqn", "train_vs_dqn"):
+            for key in ("success_vs_dqn", "time_vs_dqn", "train_vs_dqn", "train_cpu_vs_dqn"):
                 summary[key] = None
         out.append(summary)
     return out
@@ -261,7 +269,7 @@ def _optimum_line(r: dict[str, Any]) -> str:
     return (
         f"| {r['task']} | exact optimum | {r['seed']} | proved {proved}/{n} | "
         f"{_fmt(r['success_feasible_pct'], 1)} | - | {_fmt(r['mean_reach_time'], 2)} | "
-        f"1 ({proved}) | {bound} | oracle {_fmt(r['train_s'], 1)} |"
+        f"1 ({proved}) | {bound} | oracle {_fmt(r['train_s'], 1)} | - |"
     )
 
 
@@ -273,7 +281,8 @@ def _method_line(r: dict[str, Any]) -> str:
         f"| {r['task']} | {r['label']} | {r['seed']} | {_fmt(r['success_pct'], 1)} | "
         f"{_fmt(r['success_feasible_pct'], 1)} | {_fmt(r['collision_pct'], 1)} | "
         f"{_fmt(r['mean_reach_time'], 2)} | {_fmt(r['time_over_optimum'], 3)} "
-        f"({r['ratio_episodes']}) | {bound} | {_fmt(r['train_s'], 1)} |"
+        f"({r['ratio_episodes']}) | {bound} | {_fmt(r['train_s'], 1)} | "
+        f"{_fmt(r.get('train_cpu_s'), 1)} |"
     )
 
 
@@ -286,8 +295,9 @@ def rows_table(rows: Sequence[dict[str, Any]]) -> str:
     """
     lines = [
         "| task | method | seed | success % | success % of feasible | collision % | "
-        "mean reach time | time / optimum (n) | time / bound (n, unproved) | train s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "mean reach time | time / optimum (n) | time / bound (n, unproved) | train s | "
+        "train CPU s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [_optimum_line(r) if r["method"] == "optimum" else _method_line(r) for r in rows]
     return "\n".join(lines) + "\n"
@@ -298,8 +308,9 @@ def targets_table(summary: Sequence[dict[str, Any]]) -> str:
     lines = [
         "| task | method | seeds | worst seed: success % of feasible | max collision % | "
         "max time / optimum | max train s | success >= 99 | collision <= 0.5 | "
-        "time/opt <= 1.15 | success >= DQN | time <= DQN | train <= DQN/5 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "time/opt <= 1.15 | success >= DQN | time <= DQN | train <= DQN/5 | "
+        "train CPU <= DQN/5 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summary:
         seeds = f"{s['seeds_done']}" + ("" if s["complete"] else " (incomplete)")
@@ -309,7 +320,7 @@ def targets_table(summary: Sequence[dict[str, Any]]) -> str:
             f"{_fmt(s['worst_collision_pct'], 1)} | {_fmt(s['worst_time_over_optimum'], 3)} | "
             f"{_fmt(s['max_train_s'], 1)} | {_check(s['success'])} | {_check(s['collision'])} | "
             f"{_check(s['ratio'])} | {_check(s['success_vs_dqn'])} | {_check(s['time_vs_dqn'])} | "
-            f"{_check(s['train_vs_dqn'])} |"
+            f"{_check(s['train_vs_dqn'])} | {_check(s['train_cpu_vs_dqn'])} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -85,10 +85,12 @@ def _row(seed: int, **kw: Any) -> dict[str, Any]:
 def test_summary_checks_every_seed_not_the_mean() -> None:
     dqn = dict(method="dqn", label="DQN", success_pct=99.0, mean_reach_time=12.0, train_s=10.0)
     rows = [
-        _row(0),
-        _row(1, success_pct=98.5, success_feasible_pct=99.2, time_over_optimum=1.2),
-        _row(0, **dqn),
-        _row(1, **dqn),
+        _row(0, train_cpu_s=1.0),
+        _row(
+            1, success_pct=98.5, success_feasible_pct=99.2, time_over_optimum=1.2, train_cpu_s=3.0
+        ),
+        _row(0, **dqn, train_cpu_s=10.0),
+        _row(1, **dqn, train_cpu_s=10.0),
     ]
     (mine, theirs) = gen.summarize(rows, seeds=2)
     assert mine["complete"] and mine["seeds_done"] == 2
@@ -98,13 +100,18 @@ def test_summary_checks_every_seed_not_the_mean() -> None:
     assert mine["collision"] is True and mine["time_vs_dqn"] is True
     assert mine["success_vs_dqn"] is False  # seed 1: 98.5 < 99.0
     assert mine["train_vs_dqn"] is True  # 1.0 <= 10.0 / 5
+    assert mine["train_cpu_vs_dqn"] is False  # seed 1: 3.0 CPU s > 10.0 / 5
     assert theirs["success_vs_dqn"] is None and theirs["method"] == "dqn"
+    assert theirs["train_cpu_vs_dqn"] is None
     table = gen.targets_table([mine, theirs])
     assert "| t | SPT | 2 | 99.2 (seed 1) |" in table and "FAIL" in table
     # a method that reaches where DQN never does is faster; one that never reaches is not
     assert gen._time_vs(20.0, None) is True and gen._time_vs(None, 5.0) is False
     (one,) = gen.summarize([_row(0)], seeds=3)
     assert one["complete"] is False and one["success_vs_dqn"] is None
+    # records without CPU seconds (written before they were kept): no CPU verdict
+    (old,) = gen.summarize([_row(0), _row(0, **dqn)], seeds=1)[:1]
+    assert old["train_cpu_vs_dqn"] is None and old["train_vs_dqn"] is True
 
 
 @pytest.mark.slow

@@ -235,6 +235,8 @@ def test_compare_table_resume_and_mismatch(tiny: Path, tmp_path: Path) -> None:
     for r in rows:
         assert 0.0 <= float(r["success_pct"]) <= 100.0
         assert float(r["train_s"]) >= 0.0
+        if r["method"] != "optimum":  # the learners' training CPU seconds are kept too
+            assert 0.0 < float(r["train_cpu_s"]) <= 2.0 * float(r["train_s"]) + 1.0
         assert int(r["starts"]) == (8 if r["seed"] == "mean" else 4)
     opt = [r for r in rows if r["method"] == "optimum" and r["seed"] != "mean"]
     assert all(

@@ -67,6 +67,7 @@ COLUMNS = (
     "mean_reach_time",
     "time_over_optimum",
     "train_s",
+    "train_cpu_s",
     "starts",
     "ratio_episodes",
     "proved_optima",
@@ -128,6 +129,7 @@ def run_row(
         "mean_reach_time": _mean(times),
         "time_over_optimum": _mean(ratios),
         "train_s": float(metrics["run_info"]["train_s"]),
+        "train_cpu_s": _cpu_s(metrics["run_info"]),
         "starts": len(records),
         "ratio_episodes": len(ratios),
         **_oracle_counts(oracle),
@@ -138,6 +140,12 @@ def run_row(
         "bound_episodes": len(bound_ratios),
         "mean_upper_bound": None,
     }
+
+
+def _cpu_s(run_info: Mapping[str, Any]) -> float | None:
+    """The run's training CPU seconds (``None`` for records written before they were kept)."""
+    v = run_info.get("train_cpu_s")
+    return None if v is None else float(v)
 
 
 def _pct(count: int, total: int) -> float | None:
@@ -176,6 +184,7 @@ def optimum_row(seed: int, oracle: dict[str, Any]) -> dict[str, Any]:
         "mean_reach_time": s["mean_optimal"],
         "time_over_optimum": 1.0 if s["proved"] else None,
         "train_s": float(s["wall_s"]),
+        "train_cpu_s": None,
         "starts": n,
         "ratio_episodes": int(s["proved"]),
         **counts,
@@ -194,6 +203,7 @@ _MEAN_KEYS = (
     "mean_reach_time",
     "time_over_optimum",
     "train_s",
+    "train_cpu_s",
     "success_feasible_pct",
     "time_over_bound",
     "mean_upper_bound",
