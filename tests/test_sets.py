@@ -20,7 +20,15 @@ from scipy.optimize import lsq_linear
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.benchmarks import PendulumStartSet
-from spt_dgpq.sets import Ball, Box, StateSet, Union, as_state_batch, set_from_dict
+from spt_dgpq.sets import (
+    Ball,
+    Box,
+    StateSet,
+    Union,
+    as_state_batch,
+    point_distance_fn,
+    set_from_dict,
+)
 from spt_dgpq.tasks import ReachAvoidTask
 
 SLACK = 1e-12
@@ -642,3 +650,43 @@ def test_user_defined_set_works_in_task():
     u = Union([sq_target, Ball([3.0, 0.0], 0.5)])
     assert u.distance([1.0, 0.0]) == pytest.approx(0.5)
     assert u.max_distance_over_box(np.array([-1.0, -1.0]), np.array([1.0, 1.0])) >= 0.5
+
+
+def _same_bits(a: float, b: float) -> bool:
+    return (a == b or (a != a and b != b)) and math.copysign(1.0, a) == math.copysign(1.0, b)
+
+
+@pytest.mark.parametrize("d", [1, 2, 3, 4, 5, 7])
+def test_point_distance_fn_has_the_batch_bits(d: int) -> None:
+    """The env's fast point path equals ``distance`` bit for bit (signs of zero included)."""
+    rng = np.random.default_rng(40 + d)
+    regions: list[StateSet] = [
+        Box(-rng.random(d), rng.random(d)),
+        Box(np.zeros(d), np.r_[np.zeros(1), np.ones(d - 1)]),  # a degenerate side
+        Ball(rng.standard_normal(d), 0.7),
+        Union([Box(np.zeros(d), np.ones(d)), Box(np.ones(d), 2.0 * np.ones(d))]),  # touching
+        Union([Box(-rng.random(d), rng.random(d)), Ball(rng.standard_normal(d), 0.5)]),
+    ]
+    for region in regions:
+        fn = point_distance_fn(region)
+        assert fn is not None, region
+        pts = rng.standard_normal((3000, d)) * rng.choice([1e-3, 1.0, 10.0], (3000, 1))
+        lo, hi = region.bounding_box()
+        pts[:500, 0] = lo[0]  # on faces and corners: the zero's sign is decided there
+        pts[500:1000, -1] = hi[-1]
+        pts[1000:1100] = 1.0
+        pts[1100:1200] = 0.0
+        ref = region.distance(pts)
+        for p, r in zip(pts.tolist(), ref.tolist(), strict=True):
+            assert _same_bits(fn(p), r), (region, p)
+
+
+def test_point_distance_fn_declines_what_it_cannot_match() -> None:
+    class Shifted(Box):
+        def _signed_distance(self, xs: np.ndarray) -> np.ndarray:
+            return super()._signed_distance(xs) + 1.0
+
+    assert point_distance_fn(Shifted([0.0], [1.0])) is None  # a subclass: its own rule
+    assert point_distance_fn(Box(np.zeros(8), np.ones(8))) is None  # beyond the checked order
+    assert point_distance_fn(Union([Box([0.0], [1.0]), Shifted([2.0], [3.0])])) is None
+    assert point_distance_fn(PendulumStartSet((-0.5, 0.7), (-1.0, 1.0))) is None  # not a box

@@ -39,6 +39,7 @@ __all__ = [
     "as_real_array",
     "as_state_batch",
     "describe_set",
+    "point_distance_fn",
     "register_set_type",
     "registered_set_types",
     "set_from_dict",
@@ -455,3 +456,111 @@ def describe_set(region: StateSet) -> str:
     if callable(describe):
         return str(describe())
     return json.dumps(region.to_dict(), separators=(",", ":"))
+
+
+#: Largest dimension of the exact point path (:func:`point_distance_fn`).
+_POINT_MAX_DIM = 7
+
+
+def _sum_squares(v: list[float]) -> float:
+    """``sum(v_k ** 2)`` in the order of numpy's ``einsum("ij,ij->i")`` row sums (d <= 7).
+
+    That order is two accumulators, even and odd indices, added at the end; the point path
+    must give the batch path's bits, so :func:`point_distance_fn` checks it before use.
+    """
+    even = 0.0
+    odd = 0.0
+    for k in range(0, len(v), 2):
+        even += v[k] * v[k]
+    for k in range(1, len(v), 2):
+        odd += v[k] * v[k]
+    return even + odd
+
+
+def _box_point(box: Box) -> Callable[[list[float]], float]:
+    lo, hi = box.low.tolist(), box.high.tolist()
+    pairs = list(zip(lo, hi, strict=True))
+
+    def dist(x: list[float]) -> float:
+        # numpy's maximum / minimum return the second operand on a tie (the sign of a zero)
+        out: list[float] = []
+        depth = math.nan
+        for k, ((low, high), v) in enumerate(zip(pairs, x, strict=True)):
+            below = low - v
+            above = v - high
+            m = below if below > above else above
+            out.append(m if m > 0.0 else 0.0)
+            nb, na = -below, -above
+            mn = nb if nb < na else na
+            depth = mn if k == 0 or not depth < mn else depth
+        d = math.sqrt(_sum_squares(out))
+        if d > 0.0:
+            return d
+        return -(depth if depth > 0.0 else 0.0)
+
+    return dist
+
+
+def _ball_point(ball: Ball) -> Callable[[list[float]], float]:
+    c = ball.center.tolist()
+    r = ball.radius
+
+    def dist(x: list[float]) -> float:
+        return math.sqrt(_sum_squares([v - ck for v, ck in zip(x, c, strict=True)])) - r
+
+    return dist
+
+
+def _union_point(fns: list[Callable[[list[float]], float]]) -> Callable[[list[float]], float]:
+    def dist(x: list[float]) -> float:
+        best = fns[0](x)
+        for f in fns[1:]:
+            v = f(x)
+            if best == best and not best < v:  # np.min: NaN stays, a tie takes the later
+                best = v
+        return best
+
+    return dist
+
+
+def _point_fn(region: Any) -> Callable[[list[float]], float] | None:
+    kind = type(region)
+    if kind is Box:
+        return _box_point(region)
+    if kind is Ball:
+        return _ball_point(region)
+    if kind is Union:
+        fns = [_point_fn(m) for m in region.members]
+        if all(f is not None for f in fns):
+            return _union_point(cast("list[Callable[[list[float]], float]]", fns))
+    return None
+
+
+def point_distance_fn(region: StateSet) -> Callable[[list[float]], float] | None:
+    """A fast signed distance of one finite state given as a list of floats, or ``None``.
+
+    For the library's :class:`Box`, :class:`Ball` and :class:`Union` of those (exact
+    classes, dimension <= 7) the result has the same bits as ``region.distance(x)``; the
+    function is checked against it on fixed probe points (inside, outside, on faces) and
+    ``None`` is returned where they differ (another numpy build may sum in another order)
+    or for any other set. The env's step calls it twice per step, where the batch path's
+    numpy overhead (~5 us per call) was about a tenth of a training step.
+    """
+    if region.dim > _POINT_MAX_DIM:
+        return None
+    fn = _point_fn(region)
+    if fn is None:
+        return None
+    lo, hi = region.bounding_box()
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    centre, half = (lo + hi) / 2.0, np.maximum((hi - lo) / 2.0, 1e-3)
+    probe_rng = np.random.default_rng(20261215)  # fixed probes, not the user's randomness
+    u = probe_rng.uniform(-3.0, 3.0, size=(64, region.dim))
+    probes = centre + u * half
+    probes = np.concatenate([probes, lo[None, :], hi[None, :], centre[None, :]])
+    batch = np.asarray(region.distance(probes), dtype=np.float64)
+    for p, ref in zip(probes.tolist(), batch.tolist(), strict=True):
+        got = fn(p)
+        if got != ref or math.copysign(1.0, got) != math.copysign(1.0, ref):
+            return None
+    return fn

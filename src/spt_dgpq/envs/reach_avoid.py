@@ -17,7 +17,7 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq.drawing import TaskCanvas, TaskWindow, state_labels
 from spt_dgpq.envs.dynamics import Dynamics, as_control
 from spt_dgpq.rewards import Reward, make_reward
-from spt_dgpq.sets import SetBase, as_real_array
+from spt_dgpq.sets import SetBase, as_real_array, point_distance_fn
 from spt_dgpq.tasks import ReachAvoidTask
 
 __all__ = ["ReachAvoidEnv"]
@@ -351,7 +351,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         reason: str | None = None
         cost = 0.0
         non_finite: str | None = None
-        if not all(-_F32_MAX <= v <= _F32_MAX for v in nxt.tolist()):  # False for NaN too
+        vals = nxt.tolist()
+        if not all(-_F32_MAX <= v <= _F32_MAX for v in vals):  # False for NaN too
             # keep the last finite state so observations stay finite; a finite state beyond
             # the float32 range would give an inf observation (and a model that never loads)
             non_finite = "state" if not np.all(np.isfinite(nxt)) else "observation"
@@ -361,8 +362,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             reward = self.reward_fn.step(dt, du, False, False)
         else:
             self._state = nxt
-            dt = self._d_target(nxt)
-            du = self._d_unsafe(nxt)
+            dt = self._d_target(nxt, vals)
+            du = self._d_unsafe(nxt, vals)
             reached = dt <= 0.0
             unsafe = du <= self._margin
             if unsafe:
@@ -466,13 +467,17 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         }
 
 
-def _point_distance(region: Any) -> Callable[[FloatArray], float]:
-    """Signed distance of one finite float64 state ``(d,)``, without re-validating it.
+def _point_distance(region: Any) -> Callable[[FloatArray, list[float]], float]:
+    """Signed distance of one finite float64 state, given as ``(x, x.tolist())``.
 
-    The library's sets compute it exactly as ``region.distance(x)`` does (same bits); other
+    The library's sets compute it exactly as ``region.distance(x)`` does (same bits; boxes,
+    balls and their unions on the list, :func:`~spt_dgpq.sets.point_distance_fn`); other
     :class:`~spt_dgpq.sets.StateSet` implementations go through their ``distance``.
     """
+    fast = point_distance_fn(region)
+    if fast is not None:
+        return lambda x, xl: fast(xl)
     if isinstance(region, SetBase) and type(region).distance is SetBase.distance:
         signed = region._signed_distance
-        return lambda x: float(signed(x[None, :])[0])
-    return lambda x: float(region.distance(x))
+        return lambda x, xl: float(signed(x[None, :])[0])
+    return lambda x, xl: float(region.distance(x))
