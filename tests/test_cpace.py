@@ -24,10 +24,11 @@ from spt_dgpq._errors import SaveFileError
 from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
 from spt_dgpq.learner import _cpace_grid, _cpace_shield, _cpace_values
 from spt_dgpq.learner import _cpace_kernels as K
+from spt_dgpq.learner import cpace as cpace_module
 from spt_dgpq.learner.agent import SPTDGPQ
 from spt_dgpq.learner.cpace import SPTCPace
 from spt_dgpq.learner.cpace_config import CPaceConfig
-from spt_dgpq.learner.cpace_state import compact_state
+from spt_dgpq.learner.cpace_state import MAX_LEVELS, compact_state, grid_levels
 from spt_dgpq.sets import Ball, Box, Union
 from spt_dgpq.tasks import ReachAvoidTask
 
@@ -483,6 +484,50 @@ def test_multi_level_nearest_equals_the_single_level_scan() -> None:
         db = np.where((s["act"] == b)[None, :] & (dist <= R), dist, np.inf)
         best = np.where(np.isinf(db.min(1)), K.BIG, db.min(1))
         np.testing.assert_array_equal(s["dd"][boot, b], best)
+
+
+@pytest.mark.parametrize("schedule", ["fixed-1", "fixed-8", "growing"])
+def test_the_grid_level_count_changes_speed_only(
+    schedule: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Any level count (fixed, or re-chosen mid-run with a grid rebuild) learns the same."""
+    ref = SPTCPace(point_env(), seed=6).learn(2600)
+    calls: list[int] = []
+
+    def levels(X: np.ndarray, R: float) -> int:
+        calls.append(X.shape[0])
+        if schedule == "growing":
+            return min(3 + len(calls), MAX_LEVELS)
+        return int(schedule.split("-")[1])
+
+    monkeypatch.setattr(cpace_module, "grid_levels", levels)
+    ck = tmp_path / "ck.zip"
+    copies: list[Path] = []
+
+    def keep(agent: SPTCPace) -> None:
+        if ck.exists() and not copies:
+            copies.append(Path(shutil.copy(ck, tmp_path / "copy.zip")))
+
+    agent = SPTCPace(point_env(), seed=6)
+    agent.learn(2600, callback=keep, checkpoint_every=1300, checkpoint_path=ck)
+    assert calls and calls[0] == 1024
+    if schedule == "growing":
+        assert agent.levels == min(3 + len(calls), MAX_LEVELS) and agent.levels > 4
+    assert_same(ref, agent)
+    resumed = SPTCPace.load_checkpoint(copies[0], env=point_env())  # re-chooses its levels
+    assert resumed.num_timesteps >= 1300
+    resumed.learn(resumed.target_timesteps - resumed.num_timesteps, reset_num_timesteps=False)
+    assert_same(ref, resumed)
+
+
+def test_grid_levels_refine_only_where_samples_crowd() -> None:
+    rng = np.random.default_rng(0)
+    spread = rng.uniform(0.0, 100.0, size=(20_000, 3))
+    assert grid_levels(spread, 10.0) == 4
+    segment = np.column_stack([rng.uniform(0.0, 10.0, 20_000), np.zeros((20_000, 2))])
+    assert 4 < grid_levels(segment, 10.0) <= MAX_LEVELS
+    assert grid_levels(np.zeros((20_000, 3)), 10.0) == MAX_LEVELS  # one point: capped
+    assert grid_levels(np.empty((0, 3)), 10.0) == 4
 
 
 def test_ties_between_duplicate_samples_go_to_the_newest() -> None:

@@ -32,7 +32,7 @@ would cost ~30 us per call; three buffers cost nothing). ``G`` (index, name, sha
 23 mcq     ``(C, A)`` model cap of ``Q(y_j, b)`` through ``nn[j, b]`` (cached ``_cap_q``)
 == ======= ==========================================================================
 
-``H``: the hash grid, ``LEVELS`` grids in one open-addressing table. Key = cell
+``H``: the hash grid, ``levels`` grids in one open-addressing table. Key = cell
 coordinates + tag; items of a cell form a linked list, newest first. Level ``k`` has cells of
 side ``r_k = R / 3^k``. Tags: ``k * LEVEL_TAG + b`` the samples ``x_j`` of action ``b`` at
 level ``k`` (level 0: tag ``b``, cells of side ``R``); ``BAND + k * LEVEL_TAG + b`` the
@@ -42,7 +42,7 @@ band list of action ``b`` at level ``k``: bootstrapping successors ``y_j`` (item
 were listed. Every edge is in exactly one band list; as ``dd`` only shrinks, its band only
 grows, and an edge found in a coarser list than its band is moved (at most
 ``MOVES_PER_STEP`` per reverse search; one left behind stays valid, only slower to find).
-Arrays: 0 hkeys ``(S, d + 1)``, 1 hused ``(S,)``, 2 hfirst ``(S,)``, 3 nextX ``(LEVELS, C)``,
+Arrays: 0 hkeys ``(S, d + 1)``, 1 hused ``(S,)``, 2 hfirst ``(S,)``, 3 nextX ``(levels, C)``,
 4 nextB ``(C A,)``, 5 offs ``(3^d, d)`` (the cell offsets), 6 key ``(d + 1,)`` scratch,
 7 hcount ``(1,)`` used slots, 8 hits ``(C,)`` scratch, 9 moves ``(1,)`` scratch.
 
@@ -73,7 +73,6 @@ from spt_dgpq.learner._kernels import NUMBA_ENABLED, njit_kernel
 __all__ = [
     "BAND",
     "BIG",
-    "LEVELS",
     "LEVEL_TAG",
     "MOVES_PER_STEP",
     "NEG",
@@ -93,8 +92,6 @@ BIG = 1.0e18
 #: int8 array of any shape.
 Int8Array = NDArray[np.int8]
 
-#: Grid levels (cell sides ``R``, ``R / 3``, ``R / 9``, ...).
-LEVELS = 4
 #: Tag offset of level ``k`` (``k * LEVEL_TAG``).
 LEVEL_TAG = 1_000_000
 #: Tag offset of the band lists.
@@ -176,10 +173,10 @@ def _side(R: float, lev: int) -> float:
     return r
 
 
-def band(dist: float, R: float) -> int:
-    """The band of a neighbour distance: the finest level ``k`` with ``dist <= r_k``."""
+def band(dist: float, R: float, levels: int) -> int:
+    """The band of a neighbour distance: the finest level ``k < levels`` with ``dist <= r_k``."""
     k = 0
-    while k < LEVELS - 1 and dist <= _side(R, k + 1) * _SAFE:
+    while k < levels - 1 and dist <= _side(R, k + 1) * _SAFE:
         k += 1
     return k
 
@@ -207,7 +204,7 @@ def _nearest_ml(
     inv = 1.0 / R
     best = -1
     bd = BIG
-    for lev in range(LEVELS - 1, -1, -1):
+    for lev in range(nxt.shape[0] - 1, -1, -1):
         r = _side(R, lev)
         invl = 1.0 / r
         nl = nxt[lev]
@@ -244,7 +241,7 @@ def _nearest_ml(
 
 def _grid_add_x(H: tuple[Any, ...], i: int, x: FloatArray, a: int, d: int, R: float) -> None:
     """Put sample ``i`` (features ``x``, action ``a``) into the grid of every level."""
-    for lev in range(LEVELS):
+    for lev in range(H[3].shape[0]):
         _grid_add(H, H[3][lev], i, x, lev * LEVEL_TAG + a, d, 1.0 / _side(R, lev))
 
 
@@ -265,14 +262,14 @@ def _grid_rebuild(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, n: in
         _grid_add_x(H, i, X[i], act[i], d, R)
         if done[i] == 0:
             for b in range(A):
-                _band_add(H, i * A + b, Y[i], b, band(dd[i, b], R), d, R)
+                _band_add(H, i * A + b, Y[i], b, band(dd[i, b], R, H[3].shape[0]), d, R)
 
 
 # ---------------------------------------------------------------------------- flat buffers
-def layout(C: int, d: int, A: int, M: int, S: int, NO: int) -> tuple[int, int, int]:
+def layout(C: int, d: int, A: int, M: int, S: int, NO: int, levels: int) -> tuple[int, int, int]:
     """Sizes of the float64, int64 and int8 buffers for the given dimensions."""
     nf = 2 * C * d + 4 * C + 3 * C * A + 2 * M * d + 2 * d
-    ni = (5 + LEVELS) * C + 4 * C * A + 4 + S + S * (d + 1) + NO * d + (d + 1) + 2
+    ni = (5 + levels) * C + 4 * C * A + 4 + S + S * (d + 1) + NO * d + (d + 1) + 2
     nb = 2 * C + S
     return nf, ni, nb
 
@@ -281,7 +278,7 @@ def views(
     fb: FloatArray, ib: IntArray, bb: Int8Array, meta: IntArray
 ) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
     """``(G, H)``: the arrays of the module docstring, as views of the three buffers."""
-    C, d, A, M, S, NO = meta[0], meta[1], meta[2], meta[3], meta[4], meta[5]
+    C, d, A, M, S, NO, levels = meta[0], meta[1], meta[2], meta[3], meta[4], meta[5], meta[6]
     o = 0
     X = fb[o : o + C * d].reshape((C, d))
     o += C * d
@@ -323,8 +320,8 @@ def views(
     o += C
     ncoll = ib[o : o + 1]
     o += 1
-    nextX = ib[o : o + LEVELS * C].reshape((LEVELS, C))
-    o += LEVELS * C
+    nextX = ib[o : o + levels * C].reshape((levels, C))
+    o += levels * C
     nextB = ib[o : o + C * A]
     o += C * A
     hfirst = ib[o : o + S]

@@ -43,7 +43,6 @@ from spt_dgpq.learner._cpace_grid import (
     BAND,
     BIG,
     LEVEL_TAG,
-    LEVELS,
     MOVES_PER_STEP,
     NEG,
     Int8Array,
@@ -76,7 +75,6 @@ from spt_dgpq.learner._kernels import NUMBA_ENABLED, njit_kernel
 
 __all__ = [
     "BIG",
-    "LEVELS",
     "MOVES_PER_STEP",
     "NEG",
     "NUMBA_ENABLED",
@@ -169,7 +167,7 @@ def _forward(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
         if dist < ncd[i, act[c]]:
             ncd[i, act[c]] = dist
     for b in range(A):
-        _band_add(H, i * A + b, y, b, band(dd[i, b], R), d, R)
+        _band_add(H, i * A + b, y, b, band(dd[i, b], R, H[3].shape[0]), d, R)
 
 
 def _collision(G: tuple[Any, ...], par: FloatArray, i: int, a: int) -> None:
@@ -211,7 +209,8 @@ def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
     d = X.shape[1]
     nh = 0
     moves[0] = 0
-    for lev in range(LEVELS):
+    nlev = H[3].shape[0]
+    for lev in range(nlev):
         invl = 1.0 / _side(R, lev)
         for m in range(offs.shape[0]):
             for k in range(d):
@@ -225,7 +224,7 @@ def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
             while e >= 0:
                 j = e // A
                 nxt = nextB[e]
-                bj = band(dd[j, a], R)
+                bj = band(dd[j, a], R, nlev)
                 if bj > lev and moves[0] < MOVES_PER_STEP:
                     moves[0] += 1
                     if prev < 0:

@@ -61,7 +61,14 @@ from spt_dgpq.learner.cpace_config import (
     derive_settings,
     unsafe_arrays,
 )
-from spt_dgpq.learner.cpace_state import CPaceStats, Warmup, alloc_buffers
+from spt_dgpq.learner.cpace_state import (
+    DEFAULT_LEVELS,
+    LEVEL_CHECK,
+    CPaceStats,
+    Warmup,
+    alloc_buffers,
+    grid_levels,
+)
 from spt_dgpq.learner.logger import Logger
 from spt_dgpq.learner.persist import CHECKPOINT_FILE
 from spt_dgpq.rewards import SPTReward
@@ -152,6 +159,10 @@ class SPTCPace:
         self.n = 0
         self.capacity = 0
         self.hash_slots = 0
+        #: Grid levels (speed only, :func:`~spt_dgpq.learner.cpace_state.grid_levels`),
+        #: re-chosen whenever the sample count reaches ``_level_check`` (then doubled).
+        self.levels = DEFAULT_LEVELS
+        self._level_check = LEVEL_CHECK
         self.umax_seen = np.ones(self.dim)
         self.buffers: dict[str, np.ndarray] = {}
         self.par = np.zeros(10)
@@ -195,16 +206,27 @@ class SPTCPace:
         st = self.settings
         assert st is not None
         self.buffers, self.capacity, self.hash_slots = alloc_buffers(
-            self.buffers, self.n, capacity, slots, self.n_actions, st, self.par
+            self.buffers, self.n, capacity, slots, self.n_actions, st, self.par, self.levels
         )
+
+    def _recheck_levels(self) -> None:
+        """Re-choose the grid levels from the samples so far; rebuild the grid if they change."""
+        st = self.settings
+        assert st is not None
+        while self._level_check <= self.n:
+            self._level_check *= 2
+        levels = grid_levels(self.buffers["X"][: self.n], st.R)
+        if levels != self.levels:
+            self.levels = levels
+            self._alloc(self.capacity, self.hash_slots)
 
     def _slots_short(self) -> bool:
         """Whether one more sample could fill the hash table past half.
 
-        A sample adds at most ``LEVELS + A + MOVES_PER_STEP`` keys (its grid cells, its band
+        A sample adds at most ``levels + A + MOVES_PER_STEP`` keys (its grid cells, its band
         lists, the band-list moves of its reverse search).
         """
-        new = K.LEVELS + self.n_actions + K.MOVES_PER_STEP
+        new = self.levels + self.n_actions + K.MOVES_PER_STEP
         return 2 * (int(self.buffers["hcount"][0]) + new) > self.hash_slots
 
     @property
@@ -412,6 +434,8 @@ class SPTCPace:
         """Add one transition (after the warm-up) and sweep; sets the next step's values."""
         st = self.settings
         assert st is not None
+        if self.n >= self._level_check:
+            self._recheck_levels()
         if self.n >= self.capacity:
             self._alloc(2 * self.capacity, self.hash_slots)
         if self._slots_short():

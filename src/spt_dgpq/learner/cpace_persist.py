@@ -31,11 +31,13 @@ from spt_dgpq._version import __version__
 from spt_dgpq.learner import persist as _dgpq
 from spt_dgpq.learner.cpace_config import CPaceConfig, DerivedSettings
 from spt_dgpq.learner.cpace_state import (
+    LEVEL_CHECK,
     CPaceStats,
     Warmup,
     alloc_buffers,
     check_compact,
     compact_state,
+    grid_levels,
 )
 from spt_dgpq.learner.persist import Resumption, agent_identity
 from spt_dgpq.learner.savefile import (
@@ -285,6 +287,10 @@ def _restore_state(
         raise SaveFileError(f"{path}: corrupt learner state ({why}); re-save the agent")
     agent._make_par()
     agent.n = n
+    agent.levels = grid_levels(state["X"][:n], agent.settings.R)
+    agent._level_check = LEVEL_CHECK
+    while agent._level_check <= n:
+        agent._level_check *= 2
     agent.buffers, agent.capacity, agent.hash_slots = alloc_buffers(
-        state, n, n + 1, 1024, A, agent.settings, agent.par
+        state, n, n + 1, 1024, A, agent.settings, agent.par, agent.levels
     )

@@ -26,12 +26,26 @@ if TYPE_CHECKING:  # the agent imports this module; only the type is needed here
 
 __all__ = [
     "COMPACT_KEYS",
+    "DEFAULT_LEVELS",
+    "LEVEL_CHECK",
+    "MAX_LEVELS",
     "CPaceStats",
     "Warmup",
     "alloc_buffers",
     "check_compact",
     "compact_state",
+    "grid_levels",
 ]
+
+#: The fewest grid levels (and the count of every version before it was chosen).
+DEFAULT_LEVELS = 4
+#: Most grid levels.
+MAX_LEVELS = 8
+#: Sample count of the first level check (then at every doubling).
+LEVEL_CHECK = 1024
+#: Sample-weighted mean number of samples per finest cell above which :func:`grid_levels`
+#: adds a level.
+LEVEL_OCCUPANCY = 256.0
 
 _NAMES_G = ("X", "Y", "act", "rew", "done", "cap", "q", "ql", "nn", "dd", "head", "enext",
             "eprev", "queue", "inq", "qstate", "tlo", "thi", "umax", "buf", "ncd", "coll",
@@ -170,18 +184,18 @@ def compact_state(buffers: dict[str, np.ndarray], n: int) -> dict[str, np.ndarra
     return out
 
 
-def _grid_cells(state: dict[str, np.ndarray], R: float, A: int) -> int:
+def _grid_cells(state: dict[str, np.ndarray], R: float, A: int, levels: int) -> int:
     """Distinct hash keys the samples of ``state`` occupy (every level, the band lists)."""
     X, Y, act = state["X"], state["Y"], state["act"]
     boot = state["done"] == 0
     dd = state["dd"].reshape(-1, A)
-    sides = [R / 3.0**lev for lev in range(K.LEVELS)]
+    sides = [R / 3.0**lev for lev in range(levels)]
     keys = [
         np.column_stack([np.floor(X / r), act + lev * 1_000_000]) for lev, r in enumerate(sides)
     ]
     for b in range(A):
         bands = np.zeros(dd.shape[0], np.int64)
-        for lev in range(1, K.LEVELS):
+        for lev in range(1, levels):
             bands[dd[:, b] <= sides[lev]] = lev
         for lev, r in enumerate(sides):
             sel = boot & (bands == lev)
@@ -189,6 +203,32 @@ def _grid_cells(state: dict[str, np.ndarray], R: float, A: int) -> int:
             keys.append(np.column_stack([np.floor(Y[sel] / r), tag]))
     allk = np.concatenate(keys)
     return int(np.unique(allk, axis=0).shape[0]) if allk.shape[0] else 0
+
+
+def grid_levels(X: FloatArray, R: float) -> int:
+    """Levels of the neighbour-search grid for the sample features ``X`` ``(n, d)``.
+
+    A search scans the ``3^d`` cells around a point at every level down to the finest, and
+    every sample listed in the finest ones; where samples crowd into few cells (an initial
+    set of lower dimension than the state: the aircraft's segment of pitch angles gets
+    every episode's first sample) a finer level pays, elsewhere it only adds lookups.
+    Levels are added from :data:`DEFAULT_LEVELS` while the sample-weighted mean occupancy
+    of the finest cells exceeds :data:`LEVEL_OCCUPANCY`, up to :data:`MAX_LEVELS`. Speed
+    only: the search is exact at any level count, so the results never depend on it.
+    """
+    levels = DEFAULT_LEVELS
+    if X.shape[0] == 0 or not R > 0.0:
+        return levels
+    # one int64 per cell (a hash of its coordinates: a rare collision only merges two cells)
+    mix = np.array([0x9E3779B97F4A7C15 >> (3 * k) | 1 for k in range(X.shape[1])], np.uint64)
+    while levels < MAX_LEVELS:
+        scaled = np.clip(np.floor(X * (3.0 ** (levels - 1) / R)), -(2.0**62), 2.0**62)
+        cells = scaled.astype(np.int64).view(np.uint64)
+        _, counts = np.unique(cells @ mix, return_counts=True)
+        if float(counts @ counts) / float(counts.sum()) <= LEVEL_OCCUPANCY:
+            break
+        levels += 1
+    return levels
 
 
 def alloc_buffers(
@@ -199,6 +239,7 @@ def alloc_buffers(
     A: int,
     st: DerivedSettings,
     par: FloatArray,
+    levels: int = DEFAULT_LEVELS,
 ) -> tuple[dict[str, np.ndarray], int, int]:
     """Fresh buffers for ``capacity`` samples holding ``state`` (compact or full buffers).
 
@@ -212,6 +253,7 @@ def alloc_buffers(
         A: Number of actions.
         st: The derived settings (target boxes, neighbour radius).
         par: The kernels' parameter vector.
+        levels: Levels of the neighbour-search grid (:func:`grid_levels`).
 
     Returns:
         ``(buffers, capacity, slots)``: the named views (plus ``fb``, ``ib``, ``bb``,
@@ -219,7 +261,8 @@ def alloc_buffers(
     """
     keys: int | None = None  # hash keys the samples need (at most the keys in use)
     if state and "fb" in state:
-        keys = int(state["hcount"][0])
+        if int(state["meta"][6]) == levels:  # else the new levels' keys are counted below
+            keys = int(state["hcount"][0])
         state = compact_state(state, n)
     d = st.offset.shape[0]
     M = st.tlo.shape[0]
@@ -227,12 +270,12 @@ def alloc_buffers(
     C = max(int(capacity), n + 1)
     S = _pow2(slots)
     if state:
-        if keys is None:  # a loaded state: count them
-            keys = _grid_cells(state, st.R, A)
+        if keys is None:  # a loaded state or new levels: count them
+            keys = _grid_cells(state, st.R, A, levels)
         S = max(S, _pow2(4 * (keys + 2)))
-    nf, ni, nb = K.layout(C, d, A, M, S, NO)
+    nf, ni, nb = K.layout(C, d, A, M, S, NO, levels)
     fb, ib, bb = np.zeros(nf), np.zeros(ni, np.int64), np.zeros(nb, np.int8)
-    meta = np.array([C, d, A, M, S, NO], np.int64)
+    meta = np.array([C, d, A, M, S, NO, levels], np.int64)
     G, H = K.views_py(fb, ib, bb, meta)
     new: dict[str, np.ndarray] = dict(zip(_NAMES_G + _NAMES_H, G + H, strict=True))
     for k in ("nn", "head", "enext", "eprev", "hfirst", "nextX", "nextB", "coll"):
