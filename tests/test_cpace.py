@@ -9,6 +9,7 @@ compared bit for bit with their uncompiled Python versions.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import shutil
 import zipfile
@@ -518,6 +519,27 @@ def test_the_grid_level_count_changes_speed_only(
     assert resumed.num_timesteps >= 1300
     resumed.learn(resumed.target_timesteps - resumed.num_timesteps, reset_num_timesteps=False)
     assert_same(ref, resumed)
+
+
+def test_cell_bound_never_exceeds_the_distance_to_a_point_of_the_cell() -> None:
+    """The pruning bound of a block cell is a lower bound of every member's L1 distance."""
+    rng = np.random.default_rng(1)
+    for d in (1, 2, 3, 4):
+        offs = np.array(list(itertools.product((-1, 0, 1), repeat=d)), np.int64)
+        key = np.zeros(d + 1, np.int64)
+        for _ in range(200):
+            r = float(rng.choice([1e-3, 0.37, 5.0]))
+            p = rng.uniform(-50.0, 50.0, d) * r
+            if rng.random() < 0.2:
+                p = np.floor(p / r) * r  # on a cell corner
+            q = p + rng.uniform(-2.0 * r, 2.0 * r, (400, d))
+            cq = np.floor(q * (1.0 / r)).astype(np.int64)
+            tol = _cpace_grid._margin(p, d, r)
+            for m in range(offs.shape[0]):
+                bound = _cpace_grid._block_cell(p, offs, m, d, r, 1.0 / r, key)
+                inside = np.all(cq == key[:d], axis=1)
+                if inside.any():
+                    assert bound <= np.abs(q[inside] - p).sum(axis=1).min() + tol
 
 
 def test_grid_levels_refine_only_where_samples_crowd() -> None:

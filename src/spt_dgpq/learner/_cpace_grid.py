@@ -108,6 +108,36 @@ def _cell(x: FloatArray, k: int, inv_cell: float) -> np.int64:
     return np.int64(np.floor(x[k] * inv_cell))
 
 
+def _block_cell(
+    p: FloatArray, offs: IntArray, m: int, d: int, r: float, invl: float, key: IntArray
+) -> float:
+    """Put cell ``m`` of the ``3^d`` block around ``p`` into ``key``; a bound of its distance.
+
+    The cells have side ``r``; the bound is a lower bound of the L1 distance from ``p`` to
+    the cell (0 for ``p``'s own cell): the sum of ``p``'s gaps to the faces the cell lies
+    across (:func:`_margin` covers their rounding). A search skips a cell whose bound
+    exceeds what it looks for (cell pruning).
+    """
+    gap = 0.0
+    for k in range(d):
+        c = _cell(p, k, invl)
+        o = offs[m, k]
+        key[k] = c + o
+        if o < 0:
+            gap += p[k] - c * r
+        elif o > 0:
+            gap += (c + 1) * r - p[k]
+    return gap
+
+
+def _margin(p: FloatArray, d: int, R: float) -> float:
+    """Rounding margin of :func:`_block_cell`'s bound at ``p``."""
+    s = R
+    for k in range(d):
+        s += abs(p[k])
+    return 1e-9 * s
+
+
 def _slot(hkeys: IntArray, hused: Int8Array, key: IntArray, d1: int) -> tuple[np.int64, bool]:
     """``(slot, found)`` of ``key`` in the open-addressing table (FNV-1a, linear probing)."""
     mask = hused.shape[0] - 1
@@ -204,13 +234,15 @@ def _nearest_ml(
     inv = 1.0 / R
     best = -1
     bd = BIG
+    tol = _margin(p, d, R)
     for lev in range(nxt.shape[0] - 1, -1, -1):
         r = _side(R, lev)
         invl = 1.0 / r
         nl = nxt[lev]
         for m in range(offs.shape[0]):
-            for k in range(d):
-                key[k] = _cell(p, k, invl) + offs[m, k]
+            # only what could end the search here: within r, and no farther than the best
+            if _block_cell(p, offs, m, d, r, invl, key) > (bd if bd < r else r) + tol:
+                continue
             key[d] = lev * LEVEL_TAG + tag
             s, found = _slot(hkeys, hused, key, d + 1)
             if not found:

@@ -47,9 +47,10 @@ from spt_dgpq.learner._cpace_grid import (
     NEG,
     Int8Array,
     _band_add,
-    _cell,
+    _block_cell,
     _grid_add_x,
     _grid_rebuild,
+    _margin,
     _nearest_ml,
     _order,
     _side,
@@ -210,11 +211,15 @@ def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
     nh = 0
     moves[0] = 0
     nlev = H[3].shape[0]
+    tol = _margin(x, d, R)
     for lev in range(nlev):
-        invl = 1.0 / _side(R, lev)
+        r = _side(R, lev)
+        invl = 1.0 / r
         for m in range(offs.shape[0]):
-            for k in range(d):
-                key[k] = _cell(x, k, invl) + offs[m, k]
+            # a successor listed at this level is within r of its neighbour: a cell farther
+            # than r from x holds none that switches
+            if _block_cell(x, offs, m, d, r, invl, key) > r + tol:
+                continue
             key[d] = BAND + lev * LEVEL_TAG + a
             s, found = _slot(hkeys, hused, key, d + 1)
             if not found:
