@@ -319,3 +319,32 @@ def test_task_is_frozen():
     task = make_task()
     with pytest.raises(AttributeError):
         task.horizon = 5  # type: ignore[misc]
+
+
+def test_one_start_is_drawn_as_the_batch_rule_draws_it() -> None:
+    """``sample_initial(rng)`` (the env's reset, point distances) equals the batch path."""
+    tasks = [
+        ReachAvoidTask(
+            initial_set=Box([-1.0, -1.0], [1.0, 1.0]),
+            target=Box([0.2, 0.2], [0.9, 0.9]),  # overlaps the initial set: rejections
+            unsafe=Union([Ball([-0.5, -0.5], 0.4), Box([-1.0, 0.5], [-0.5, 1.0])]),
+            horizon=10,
+            safety_margin=0.1,
+        ),
+        ReachAvoidTask(
+            initial_set=Ball([0.0, 0.0, 0.0], 1.0),
+            target=Ball([3.0, 0.0, 0.0], 0.5),
+            unsafe=Box([0.5, -2.0, -2.0], [1.0, 2.0, 2.0]),
+            horizon=10,
+        ),
+    ]
+    for task in tasks:
+        assert task._one_start_check() is not False
+        for seed in range(30):
+            r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+            for _ in range(5):
+                one = task.sample_initial(r1)
+                ref = task.sample_initial(r2, 1)[0]
+                assert one.dtype == np.float64 and one.shape == (task.dim,)
+                np.testing.assert_array_equal(one, ref)
+            assert r1.bit_generator.state == r2.bit_generator.state

@@ -15,7 +15,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.sets import StateSet, as_state_batch, set_from_dict
+from spt_dgpq.sets import (
+    Ball,
+    Box,
+    StateSet,
+    Union,
+    as_state_batch,
+    point_distance_fn,
+    set_from_dict,
+)
 
 __all__ = ["ReachAvoidTask"]
 
@@ -56,6 +64,7 @@ class ReachAvoidTask:
     state_bounds: StateSet | None = None
     max_sample_tries: int = 1000
     _d_max: float = field(init=False, repr=False, compare=False)
+    _start_check: Any = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         for name in ("initial_set", "target", "unsafe"):
@@ -184,6 +193,8 @@ class ReachAvoidTask:
         want = 1 if n is None else int(n)
         if want <= 0:
             return np.empty((0, self.dim))
+        if n is None and self._one_start_check() is not False:
+            return self._sample_one(rng)
         batch = max(16, 2 * want)
         found: list[FloatArray] = []
         total = 0
@@ -201,6 +212,33 @@ class ReachAvoidTask:
             )
         out = np.concatenate(found)[:want]
         return out[0] if n is None else out
+
+    def _one_start_check(self) -> Any:
+        """``(d_target, d_unsafe)`` point functions for :meth:`_sample_one`, else ``False``.
+
+        Only for the library's sets (float64 samples; distances with the batch path's bits).
+        """
+        if self._start_check is None:
+            check: Any = False
+            if type(self.initial_set) in (Box, Ball, Union):
+                dt, du = point_distance_fn(self.target), point_distance_fn(self.unsafe)
+                if dt is not None and du is not None:
+                    check = (dt, du)
+            object.__setattr__(self, "_start_check", check)
+        return self._start_check
+
+    def _sample_one(self, rng: np.random.Generator) -> FloatArray:
+        """One start, as the batch rule draws it (same generator calls, same state)."""
+        dt, du = self._one_start_check()
+        margin = self.safety_margin
+        for _ in range(self.max_sample_tries):
+            for row in self.initial_set.sample(rng, 16).tolist():
+                if dt(row) > 0.0 and du(row) > margin:
+                    return np.array(row)
+        raise ConfigError(
+            f"initial_set: found only 0 of 1 starts outside the target and the "
+            f"unsafe set in {self.max_sample_tries} rounds; enlarge the initial set"
+        )
 
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict[str, Any]:
