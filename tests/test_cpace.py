@@ -535,8 +535,10 @@ def test_cell_bound_never_exceeds_the_distance_to_a_point_of_the_cell() -> None:
             q = p + rng.uniform(-2.0 * r, 2.0 * r, (400, d))
             cq = np.floor(q * (1.0 / r)).astype(np.int64)
             tol = _cpace_grid._margin(p, d, r)
+            c0, glo, ghi = np.empty(d, np.int64), np.empty(d), np.empty(d)
+            _cpace_grid._block_prep(p, d, r, 1.0 / r, c0, glo, ghi)
             for m in range(offs.shape[0]):
-                bound = _cpace_grid._block_cell(p, offs, m, d, r, 1.0 / r, key)
+                bound = _cpace_grid._block_cell(offs, m, d, c0, glo, ghi, key)
                 inside = np.all(cq == key[:d], axis=1)
                 if inside.any():
                     assert bound <= np.abs(q[inside] - p).sum(axis=1).min() + tol

@@ -108,26 +108,52 @@ def _cell(x: FloatArray, k: int, inv_cell: float) -> np.int64:
     return np.int64(np.floor(x[k] * inv_cell))
 
 
+def _block_prep(
+    p: FloatArray, d: int, r: float, invl: float, c0: IntArray, glo: FloatArray, ghi: FloatArray
+) -> None:
+    """``p``'s cell ``c0`` at side ``r`` and its gaps to the cell's lower and upper faces."""
+    for k in range(d):
+        c = _cell(p, k, invl)
+        c0[k] = c
+        glo[k] = p[k] - c * r
+        ghi[k] = (c + 1) * r - p[k]
+
+
 def _block_cell(
-    p: FloatArray, offs: IntArray, m: int, d: int, r: float, invl: float, key: IntArray
+    offs: IntArray, m: int, d: int, c0: IntArray, glo: FloatArray, ghi: FloatArray, key: IntArray
 ) -> float:
     """Put cell ``m`` of the ``3^d`` block around ``p`` into ``key``; a bound of its distance.
 
-    The cells have side ``r``; the bound is a lower bound of the L1 distance from ``p`` to
-    the cell (0 for ``p``'s own cell): the sum of ``p``'s gaps to the faces the cell lies
-    across (:func:`_margin` covers their rounding). A search skips a cell whose bound
-    exceeds what it looks for (cell pruning).
+    ``c0``, ``glo``, ``ghi`` are :func:`_block_prep`'s. The bound is a lower bound of the L1
+    distance from ``p`` to the cell (0 for ``p``'s own cell): the sum of ``p``'s gaps to the
+    faces the cell lies across (:func:`_margin` covers their rounding). A search skips a
+    cell whose bound exceeds what it looks for (cell pruning).
     """
     gap = 0.0
     for k in range(d):
-        c = _cell(p, k, invl)
         o = offs[m, k]
-        key[k] = c + o
+        key[k] = c0[k] + o
         if o < 0:
-            gap += p[k] - c * r
+            gap += glo[k]
         elif o > 0:
-            gap += (c + 1) * r - p[k]
+            gap += ghi[k]
     return gap
+
+
+def level_sides(R: float, levels: int) -> FloatArray:
+    """``[_side(R, 0), ..., _side(R, levels - 1)]``."""
+    out = np.empty(levels)
+    for lev in range(levels):
+        out[lev] = _side(R, lev)
+    return out
+
+
+def band_of(dist: float, sides: FloatArray) -> int:
+    """:func:`band` with the level sides precomputed (``sides[k] = _side(R, k)``)."""
+    k = 0
+    while k < sides.shape[0] - 1 and dist <= sides[k + 1] * _SAFE:
+        k += 1
+    return k
 
 
 def _margin(p: FloatArray, d: int, R: float) -> float:
@@ -235,13 +261,17 @@ def _nearest_ml(
     best = -1
     bd = BIG
     tol = _margin(p, d, R)
+    c0 = np.empty(d, np.int64)
+    glo = np.empty(d)
+    ghi = np.empty(d)
     for lev in range(nxt.shape[0] - 1, -1, -1):
         r = _side(R, lev)
         invl = 1.0 / r
         nl = nxt[lev]
+        _block_prep(p, d, r, invl, c0, glo, ghi)
         for m in range(offs.shape[0]):
             # only what could end the search here: within r, and no farther than the best
-            if _block_cell(p, offs, m, d, r, invl, key) > (bd if bd < r else r) + tol:
+            if _block_cell(offs, m, d, c0, glo, ghi, key) > (bd if bd < r else r) + tol:
                 continue
             key[d] = lev * LEVEL_TAG + tag
             s, found = _slot(hkeys, hused, key, d + 1)

@@ -48,15 +48,17 @@ from spt_dgpq.learner._cpace_grid import (
     Int8Array,
     _band_add,
     _block_cell,
+    _block_prep,
     _grid_add_x,
     _grid_rebuild,
     _margin,
     _nearest_ml,
     _order,
-    _side,
     _slot,
     band,
+    band_of,
     layout,
+    level_sides,
     nearest,
     views,
     views_py,
@@ -212,13 +214,18 @@ def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
     moves[0] = 0
     nlev = H[3].shape[0]
     tol = _margin(x, d, R)
+    sides = level_sides(R, nlev)
+    c0 = np.empty(d, np.int64)
+    glo = np.empty(d)
+    ghi = np.empty(d)
     for lev in range(nlev):
-        r = _side(R, lev)
+        r = sides[lev]
         invl = 1.0 / r
+        _block_prep(x, d, r, invl, c0, glo, ghi)
         for m in range(offs.shape[0]):
             # a successor listed at this level is within r of its neighbour: a cell farther
             # than r from x holds none that switches
-            if _block_cell(x, offs, m, d, r, invl, key) > r + tol:
+            if _block_cell(offs, m, d, c0, glo, ghi, key) > r + tol:
                 continue
             key[d] = BAND + lev * LEVEL_TAG + a
             s, found = _slot(hkeys, hused, key, d + 1)
@@ -229,7 +236,7 @@ def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
             while e >= 0:
                 j = e // A
                 nxt = nextB[e]
-                bj = band(dd[j, a], R, nlev)
+                bj = band_of(dd[j, a], sides)
                 if bj > lev and moves[0] < MOVES_PER_STEP:
                     moves[0] += 1
                     if prev < 0:
