@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from spt_dgpq._checks import FloatArray, IntArray
 from spt_dgpq.learner import _cpace_kernels as K
@@ -185,24 +186,36 @@ def compact_state(buffers: dict[str, np.ndarray], n: int) -> dict[str, np.ndarra
 
 
 def _grid_cells(state: dict[str, np.ndarray], R: float, A: int, levels: int) -> int:
-    """Distinct hash keys the samples of ``state`` occupy (every level, the band lists)."""
+    """Distinct hash keys the samples of ``state`` occupy (every level, the band lists).
+
+    Counted on one 64-bit hash per key (:func:`_cell_hash`; a collision, as rare as in any
+    64-bit hash, would undercount by one, and the table is sized at 4x the count).
+    """
     X, Y, act = state["X"], state["Y"], state["act"]
     boot = state["done"] == 0
     dd = state["dd"].reshape(-1, A)
     sides = [R / 3.0**lev for lev in range(levels)]
-    keys = [
-        np.column_stack([np.floor(X / r), act + lev * 1_000_000]) for lev, r in enumerate(sides)
-    ]
+    keys = [_cell_hash(X, r, act + lev * 1_000_000) for lev, r in enumerate(sides)]
     for b in range(A):
         bands = np.zeros(dd.shape[0], np.int64)
         for lev in range(1, levels):
             bands[dd[:, b] <= sides[lev]] = lev
         for lev, r in enumerate(sides):
             sel = boot & (bands == lev)
-            tag = np.full(int(sel.sum()), 500_000 + lev * 1_000_000 + b)
-            keys.append(np.column_stack([np.floor(Y[sel] / r), tag]))
+            keys.append(
+                _cell_hash(Y[sel], r, np.full(int(sel.sum()), 500_000 + lev * 1_000_000 + b))
+            )
     allk = np.concatenate(keys)
-    return int(np.unique(allk, axis=0).shape[0]) if allk.shape[0] else 0
+    return int(np.unique(allk).shape[0]) if allk.shape[0] else 0
+
+
+def _cell_hash(P: FloatArray, side: float, tag: IntArray) -> NDArray[np.uint64]:
+    """One 64-bit hash per point of ``P`` ``(n, d)``: its cell at ``side`` and its tag."""
+    d = P.shape[1]
+    mix = np.array([0x9E3779B97F4A7C15 >> (3 * k) | 1 for k in range(d + 1)], np.uint64)
+    cells = np.clip(np.floor(P / side), -(2.0**62), 2.0**62).astype(np.int64).view(np.uint64)
+    out: NDArray[np.uint64] = cells @ mix[:d] + tag.astype(np.int64).view(np.uint64) * mix[d]
+    return out
 
 
 def grid_levels(X: FloatArray, R: float) -> int:
@@ -219,12 +232,10 @@ def grid_levels(X: FloatArray, R: float) -> int:
     levels = DEFAULT_LEVELS
     if X.shape[0] == 0 or not R > 0.0:
         return levels
-    # one int64 per cell (a hash of its coordinates: a rare collision only merges two cells)
-    mix = np.array([0x9E3779B97F4A7C15 >> (3 * k) | 1 for k in range(X.shape[1])], np.uint64)
+    none = np.zeros(X.shape[0], np.int64)
     while levels < MAX_LEVELS:
-        scaled = np.clip(np.floor(X * (3.0 ** (levels - 1) / R)), -(2.0**62), 2.0**62)
-        cells = scaled.astype(np.int64).view(np.uint64)
-        _, counts = np.unique(cells @ mix, return_counts=True)
+        # one hash per cell (a collision, as rare as in any 64-bit hash, merges two cells)
+        _, counts = np.unique(_cell_hash(X, R / 3.0 ** (levels - 1), none), return_counts=True)
         if float(counts @ counts) / float(counts.sum()) <= LEVEL_OCCUPANCY:
             break
         levels += 1
