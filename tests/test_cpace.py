@@ -23,7 +23,7 @@ import pytest
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq._errors import SaveFileError
 from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
-from spt_dgpq.learner import _cpace_grid, _cpace_shield, _cpace_values
+from spt_dgpq.learner import _cpace_grid, _cpace_reach, _cpace_shield, _cpace_values
 from spt_dgpq.learner import _cpace_kernels as K
 from spt_dgpq.learner import cpace as cpace_module
 from spt_dgpq.learner.agent import SPTDGPQ
@@ -421,10 +421,10 @@ def test_fully_swept_training_equals_brute_force() -> None:
 def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     """The uncompiled Python functions give the same run bit for bit (numba-free installs)."""
     compiled = SPTCPace(point_env(horizon=15), seed=5, shield_depth=6, shield_nodes=40).learn(90)
-    modules = (_cpace_grid, _cpace_values, K, _cpace_shield)
+    modules = (_cpace_grid, _cpace_values, K, _cpace_shield, _cpace_reach)
     for mod in modules:
         for name, fn in mod.PYTHON.items():
-            quiet = name in K._ENTRY or name in ("shield", "error_rates")
+            quiet = name in K._ENTRY or name in ("shield", "error_rates", "reach_depths")
             for target in modules:  # also where it was imported by name
                 if hasattr(target, name):
                     monkeypatch.setattr(target, name, K._quiet(fn) if quiet else fn)

@@ -15,15 +15,25 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from spt_dgpq._checks import FloatArray, IntArray
-from spt_dgpq.learner import _cpace_shield
+from spt_dgpq.learner import _cpace_reach, _cpace_shield
 
 if TYPE_CHECKING:  # the agent imports this module
     from spt_dgpq.learner.cpace import SPTCPace
 
-__all__ = ["ERROR_QUANTILE", "ERROR_SAMPLES", "greedy_shielded", "model_error_rate", "shield_mask"]
+__all__ = [
+    "ERROR_QUANTILE",
+    "ERROR_SAMPLES",
+    "REACH_TIE",
+    "greedy_shielded",
+    "model_error_rate",
+    "reach_lower",
+    "shield_mask",
+]
 
 #: Quantile of the leave-one-out error rates that is ``kappa``.
 ERROR_QUANTILE = 0.9
+#: The reach look-ahead's values of actions that reach in equally many steps differ by this.
+REACH_TIE = 1e-12
 #: About this many evenly spaced stored samples are measured.
 ERROR_SAMPLES = 4000
 
@@ -57,6 +67,55 @@ def _kappas(agent: SPTCPace) -> tuple[float, ...]:
     return (kappa, 0.0) if kappa > 0 else (0.0,)
 
 
+def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
+    """The pessimistic values ``ol`` ``(A,)`` raised by the reach look-ahead.
+
+    Where the learned model reaches the target in ``k <= reach_depth`` steps starting with
+    action ``b`` (:func:`~spt_dgpq.learner._cpace_reach.reach_depths`, with the path's
+    predicted states outside the unsafe set inflated by the shield's measured ``kappa``),
+    ``b``'s value is at least ``gamma^(k - 1)``. ``ol`` itself where the look-ahead is off.
+    """
+    cfg = agent.config
+    sets = agent._reach_sets
+    st = agent.settings
+    off = cfg.reach_depth == 0 or cfg.deploy == "optimistic"
+    if off or sets is None or st is None or agent.n == 0:
+        return ol
+    steps = np.zeros(agent.n_actions, np.int64)
+    inside = np.empty(agent.n_actions)
+    _cpace_reach.reach_depths(
+        *agent._fb,
+        agent.par,
+        x,
+        int(cfg.reach_depth),
+        sets[0],
+        sets[1],
+        float(agent.inner.task.safety_margin),
+        _kappas(agent)[0],
+        st.offset,
+        st.unit,
+        int(cfg.reach_nodes),
+        steps,
+        inside,
+    )
+    if not steps.any():
+        return ol
+    out: FloatArray = ol.copy()
+    # Ties between raised actions go to the one whose predicted state lies deepest in the
+    # target (the most robust to model error): each later one in that order is one REACH_TIE
+    # lower.
+    order = np.lexsort((inside, steps))
+    rank = 0
+    for b in order:
+        if steps[b] == 0:
+            continue
+        v = agent.gamma ** (steps[b] - 1.0) - REACH_TIE * rank
+        if v > out[b]:
+            out[b] = v
+            rank += 1
+    return out
+
+
 def shield_mask(agent: SPTCPace, x: FloatArray) -> IntArray:
     """``(A,)`` 1 where the shield allows an action at features ``x``, else 0.
 
@@ -82,11 +141,12 @@ def greedy_shielded(agent: SPTCPace, observation: FloatArray) -> int:
     """
     oq, ol = agent.values(observation)
     cfg = agent.config
+    x = agent.features(observation)
+    ol = reach_lower(agent, x, ol)
     known: list[int] = []
     if cfg.deploy in ("lower", "sample"):
         known = [int(b) for b in np.argsort(-ol, kind="stable") if ol[b] > cfg.lower_floor]
     rest = [int(b) for b in np.argsort(-oq, kind="stable") if int(b) not in known]
-    x = agent.features(observation)
     ok = np.zeros(agent.n_actions, np.int64)
     for kappa in _kappas(agent):
         for b in known + rest:

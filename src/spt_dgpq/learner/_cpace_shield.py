@@ -36,8 +36,8 @@ from spt_dgpq.learner._kernels import njit_kernel
 __all__ = ["PYTHON", "error_rates", "shield"]
 
 
-def _unsafe_raw(xr: FloatArray, balls: FloatArray, boxes: FloatArray, margin: float) -> bool:
-    """Whether a raw state is within ``margin`` of the unsafe set (signed distance)."""
+def _sdist(xr: FloatArray, balls: FloatArray, boxes: FloatArray) -> float:
+    """Signed distance of a raw state to a union of balls and boxes (``BIG`` if empty)."""
     d = xr.shape[0]
     best = BIG
     for m in range(balls.shape[0]):
@@ -60,7 +60,12 @@ def _unsafe_raw(xr: FloatArray, balls: FloatArray, boxes: FloatArray, margin: fl
         v = np.sqrt(out) if out > 0 else inside
         if v < best:
             best = v
-    return bool(best <= margin)
+    return best
+
+
+def _unsafe_raw(xr: FloatArray, balls: FloatArray, boxes: FloatArray, margin: float) -> bool:
+    """Whether a raw state is within ``margin`` of the unsafe set (signed distance)."""
+    return bool(_sdist(xr, balls, boxes) <= margin)
 
 
 def _visit(vkeys: IntArray, vused: Int8Array, x: FloatArray, depth: int, d: int) -> bool:
@@ -275,6 +280,7 @@ def error_rates(
 
 #: The uncompiled functions, by name.
 PYTHON: dict[str, Callable[..., Any]] = {
+    "_sdist": _sdist,
     "_unsafe_raw": _unsafe_raw,
     "_visit": _visit,
     "_model_step": _model_step,

@@ -86,7 +86,7 @@ def dist_columns(pts: FloatArray, x: FloatArray, code: int) -> FloatArray:
         np.sqrt(out, out=out)
     else:
         np.abs(diff, out=diff)
-        out = np.maximum.reduce(diff, axis=0)
+        out = np.asarray(np.maximum.reduce(diff, axis=0), dtype=np.float64)
     return out
 
 

@@ -151,6 +151,8 @@ class SPTCPace:
                 f"Unions of them), got {type(inner.task.unsafe).__name__}; pass shield_depth=0"
             )
         self._unsafe = unsafe
+        target = unsafe_arrays(inner.task.target, self.dim)
+        self._reach_sets = None if unsafe is None or target is None else (target, unsafe)
         self.rng = np.random.default_rng(self.seed)
         self.stats = CPaceStats()
         self.num_timesteps = 0
@@ -279,6 +281,8 @@ class SPTCPace:
         obs = np.asarray(observation, dtype=np.float64)
         oq, ol = self.values(obs)
         cfg = self.config
+        if self.n:
+            ol = _cpace_deploy.reach_lower(self, self.features(obs), ol)
         if cfg.shield_depth > 0 and self.n:
             ok = self._shield(obs)
             if ok.any():

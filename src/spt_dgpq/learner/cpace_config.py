@@ -47,6 +47,8 @@ _INT_FIELDS: tuple[tuple[str, int], ...] = (
     ("episode_backups", 0),
     ("shield_depth", 0),
     ("shield_nodes", 1),
+    ("reach_depth", 0),
+    ("reach_nodes", 1),
 )
 #: String fields and their allowed values.
 _CHOICES: dict[str, tuple[str, ...]] = {
@@ -97,6 +99,13 @@ class CPaceConfig:
             (raw L2 error per L1 feature unit), ``dist`` the distances to the samples the
             predictions of the path came from (0: the margin only). Where no action passes,
             the margin-only rule decides.
+        reach_depth: Deploy: where the learned one-step model says a sequence of at most
+            ``reach_depth`` actions starting with ``b`` reaches the target in ``k`` steps
+            (every predicted state before outside the unsafe set inflated as by the shield),
+            the pessimistic value of ``b`` is at least ``gamma^(k - 1)``, the value of
+            reaching on step ``k`` (0: off). Needs a target and an unsafe set of balls and
+            boxes (or unions of them); off otherwise.
+        reach_nodes: States the reach look-ahead keeps per step of its search at most.
         safety_radius: With ``> 0``, deploy avoids actions with a stored collision of that
             action near the state (see ``safety_rule``), unless every action has one.
         model_cap: Cap the optimistic ``Q(s, b)`` by ``gamma^h(s + delta_b)``, ``delta_b``
@@ -130,6 +139,8 @@ class CPaceConfig:
     shield_depth: int = 20
     shield_nodes: int = 500
     shield_inflation: float = 1.0
+    reach_depth: int = 3
+    reach_nodes: int = 1000
     safety_radius: float = 0.0
     model_cap: bool = True
     collision_cone: float = 0.0

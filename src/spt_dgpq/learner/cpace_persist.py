@@ -236,6 +236,8 @@ def _restore(
         spec = meta["config"]
         if isinstance(spec, dict) and "merge_radius" not in spec:
             spec = {**spec, "merge_radius": 0.0}  # saved before merging: stored everything
+        if isinstance(spec, dict) and "reach_depth" not in spec:
+            spec = {**spec, "reach_depth": 0}  # saved before the reach look-ahead: deploy as then
         config = CPaceConfig.from_dict(spec)
     except ConfigError as exc:
         raise SaveFileError(f"{path}: metadata.json has an invalid config ({exc})") from None

@@ -519,9 +519,9 @@ def _run_locked(
             "learner_stats": trained.stats,
         },
     }
-    metrics = json.loads(json.dumps(metrics))  # what the file holds (tuples become lists)
-    atomic_write_json(d / METRICS_FILE, metrics)
-    return metrics
+    written: dict[str, Any] = json.loads(json.dumps(metrics))  # as the file holds it (lists)
+    atomic_write_json(d / METRICS_FILE, written)
+    return written
 
 
 def resume_experiment(

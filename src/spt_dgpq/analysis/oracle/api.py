@@ -150,8 +150,8 @@ def min_reach_times(
     with process_pool(min(jobs, os.cpu_count() or jobs)) as ex:
         futs = [ex.submit(_solve_many, problem, arr[p], horizon, options) for p in parts]
         for p, fut in zip(parts, futs, strict=True):
-            for i, res in zip(p, fut.result(), strict=True):
-                out[int(i)] = res
+            for j, res in zip(p, fut.result(), strict=True):
+                out[int(j)] = res
     return [r for r in out if r is not None]
 
 

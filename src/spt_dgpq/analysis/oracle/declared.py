@@ -148,7 +148,7 @@ class DeclaredBound:
         for gi, (idx, _) in enumerate(self._groups):
             self._g_idx[gi, : len(idx)] = idx
         self._g_bound = np.array([b for _, b in self._groups], dtype=np.float64)
-        self._gates: list[tuple[FloatArray, float, FloatArray, FloatArray]] = []  # packed
+        self._gates: list[tuple[IntArray, float, FloatArray, FloatArray]] = []  # packed
         self._hulls: dict[tuple[bytes, int], tuple[FloatArray, FloatArray]] = {}
 
     # ------------------------------------------------------------------ closed forms
@@ -243,7 +243,7 @@ class DeclaredBound:
         return r_lo[0], r_hi[0]
 
     def _plane_gates(
-        self, idx: FloatArray, bound: float, r_lo: FloatArray, r_hi: FloatArray
+        self, idx: IntArray, bound: float, r_lo: FloatArray, r_hi: FloatArray
     ) -> list[Gate]:
         """Gates of the unsafe members that are cylinders over the plane ``idx``."""
         unsafe = target_members(self._task.unsafe) or []
