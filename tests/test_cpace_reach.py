@@ -68,7 +68,7 @@ def brute_force(agent: SPTCPace, x: np.ndarray, depth: int, kappa: float) -> np.
                 dist = np.abs(X - p).sum(axis=1)
                 dist[(act != b) | (dist > st.R)] = np.inf
                 j = int(np.argmin(dist))
-                if not np.isfinite(dist[j]):
+                if not np.isfinite(dist[j]) or s["done"][j] >= 2:
                     ok = False
                     break
                 p = p + Y[j] - X[j]
@@ -225,3 +225,29 @@ def test_no_look_ahead_without_ball_box_sets() -> None:
     )
     a = SPTCPace(ReachAvoidEnv(env.dynamics, odd, env.actions), seed=0)
     assert a._reach_sets is None
+
+
+def test_a_step_the_data_says_collides_is_never_taken(agent: SPTCPace) -> None:
+    """At a stored collision's own state, its action is not raised, whatever the model says."""
+    s = compact_state(agent.buffers, agent.n)
+    hits = np.flatnonzero(s["done"] == 2)
+    assert hits.size > 0
+    assert agent.settings is not None
+    for j in hits[:40]:
+        steps = np.zeros(agent.n_actions, np.int64)
+        inside = np.empty(agent.n_actions)
+        _cpace_reach.reach_depths(
+            *agent._fb,
+            agent.par,
+            s["X"][j].copy(),
+            3,
+            *agent._reach_sets,  # type: ignore[misc]
+            agent.inner.task.safety_margin,
+            0.0,
+            agent.settings.offset,
+            agent.settings.unit,
+            1000,
+            steps,
+            inside,
+        )
+        assert steps[s["act"][j]] == 0

@@ -8,7 +8,9 @@ action nearest to the current point, as in :mod:`~spt_dgpq.learner._cpace_shield
 knows better there: :func:`reach_depths` searches the action sequences of at most ``depth``
 steps and reports, per first action, the fewest steps after which a predicted state lies in
 the target (signed distance ``<= 0``) with every predicted state before it outside the unsafe
-set inflated as by the shield (``margin + kappa * sqrt(sum dist^2)``). The agent raises that
+set inflated as by the shield (``margin + kappa * sqrt(sum dist^2)``) and no step modelled by
+a sample that ended in a collision (or abnormally): where the nearest sample of an action hit
+the unsafe set, the data, not the model's extrapolation of it, decides. The agent raises that
 action's pessimistic value to ``gamma^(k - 1)``, the value of reaching on the ``k``-th step.
 
 The search is breadth first, one level per step, and merges states per (unit feature cell,
@@ -74,6 +76,7 @@ def reach_depths(
             predicted state in it at that depth (``BIG`` where ``out`` is 0).
     """
     G, H = views(fb, ib, bb, meta)
+    done = G[4]
     A = meta[2]
     d = G[0].shape[1]
     R = par[7]
@@ -104,8 +107,8 @@ def reach_depths(
                 if 0 < out[fa] < level:
                     continue  # this first action already reaches in fewer steps
                 k, dist = _ck.nearest(G[0], H, front[i], b, R, -1)
-                if k < 0:
-                    continue
+                if k < 0 or done[k] >= 2:
+                    continue  # unknown here, or the data says b collides (or ends abnormally)
                 x1 = _cs._model_step(G, front[i], k, offset, unit, xr)
                 e = kappa * dist
                 s1 = slack[i] + e * e  # independent one-step errors add in quadrature
