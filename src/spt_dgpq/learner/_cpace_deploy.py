@@ -72,8 +72,10 @@ def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
 
     Where the learned model reaches the target in ``k <= reach_depth`` steps starting with
     action ``b`` (:func:`~spt_dgpq.learner._cpace_reach.reach_depths`, with the path's
-    predicted states outside the unsafe set inflated by the shield's measured ``kappa``),
-    ``b``'s value is at least ``gamma^(k - 1)``. ``ol`` itself where the look-ahead is off.
+    predicted states outside the unsafe set inflated by the shield's measured ``kappa`` and
+    no step modelled by a stored collision), ``b``'s value is at least ``gamma^(k - 1)``.
+    ``ol`` itself where the look-ahead is off (``reach_depth=0``, ``deploy="optimistic"``,
+    sets it cannot represent, before the warm-up has ended).
     """
     cfg = agent.config
     sets = agent._reach_sets

@@ -275,8 +275,9 @@ class SPTCPace:
         """The values :meth:`predict` is greedy on at one observation ``(A,)``.
 
         Shielded-out and (with ``safety_radius``) collision-adjacent actions get ``NEG``; the
-        pessimistic values decide where their best exceeds ``lower_floor`` (deploy
-        ``"lower"``/``"sample"``), else the optimistic ones.
+        pessimistic values (raised by the reach look-ahead,
+        :func:`~spt_dgpq.learner._cpace_deploy.reach_lower`) decide where their best exceeds
+        ``lower_floor`` (deploy ``"lower"``/``"sample"``), else the optimistic ones.
         """
         obs = np.asarray(observation, dtype=np.float64)
         oq, ol = self.values(obs)
