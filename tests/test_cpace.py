@@ -424,7 +424,13 @@ def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     modules = (_cpace_grid, _cpace_values, K, _cpace_shield, _cpace_reach)
     for mod in modules:
         for name, fn in mod.PYTHON.items():
-            quiet = name in K._ENTRY or name in ("shield", "error_rates", "reach_depths")
+            quiet = name in K._ENTRY or name in (
+                "shield",
+                "error_rates",
+                "reach_depths",
+                "hold_values",
+                "next_lower",
+            )
             for target in modules:  # also where it was imported by name
                 if hasattr(target, name):
                     monkeypatch.setattr(target, name, K._quiet(fn) if quiet else fn)

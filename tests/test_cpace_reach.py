@@ -1,9 +1,10 @@
-"""SPT-CPACE's deploy-time reach look-ahead (:mod:`spt_dgpq.learner._cpace_reach`).
+"""SPT-CPACE's deploy-time look-aheads (:mod:`spt_dgpq.learner._cpace_reach`).
 
-Pins the search against a brute-force enumeration of every action sequence under the same
-learned model, how the deployed values use it (raised to ``gamma^(k - 1)``, ties to the
+Pins the reach search against a brute-force enumeration of every action sequence under the
+same learned model, how the deployed values use it (raised to ``gamma^(k - 1)``, ties to the
 deepest predicted state in the target, off with ``reach_depth=0`` and for the optimistic
-deploy), and that files saved before it existed deploy as they did.
+deploy); the claim check and the hold look-ahead against plain numpy versions of their
+rules on the same samples; and that files saved before each existed deploy as they did.
 """
 
 from __future__ import annotations
@@ -117,12 +118,17 @@ def test_reach_depths_equal_brute_force(agent: SPTCPace) -> None:
 def test_deployed_values_are_raised_to_the_value_of_reaching(agent: SPTCPace) -> None:
     rng = np.random.default_rng(2)
     obs = obs_of(agent, np.column_stack([rng.uniform(0.4, 1.0, 80), rng.uniform(-0.5, 0.7, 80)]))
-    off = dataclasses.replace(agent.config, reach_depth=0)
+    reach_only = dataclasses.replace(agent.config, hold_steps=0, check_claims=False)
+    off = dataclasses.replace(reach_only, reach_depth=0)
     raised = 0
     for o in obs:
         x = agent.features(o)
         _, ol = agent.values(o)
-        up = _cpace_deploy.reach_lower(agent, x, ol)
+        old, agent.config = agent.config, reach_only
+        try:
+            up = _cpace_deploy.reach_lower(agent, x, ol)
+        finally:
+            agent.config = old
         steps = brute_force(agent, x, 3, agent.model_error_rate())
         assert np.all(up >= ol)
         reach = steps > 0
@@ -162,7 +168,11 @@ def test_ties_go_to_the_deepest_predicted_state(agent: SPTCPace) -> None:
             steps,
             inside,
         )
-        up = _cpace_deploy.reach_lower(agent, x, ol)
+        old, agent.config = agent.config, dataclasses.replace(agent.config, hold_steps=0)
+        try:
+            up = _cpace_deploy.reach_lower(agent, x, ol)
+        finally:
+            agent.config = old
         k = steps[steps > 0].min() if steps.any() else 0
         tied = np.flatnonzero((steps == k) & (ol < agent.gamma ** (k - 1.0))) if k else []
         if len(tied) > 1:
@@ -190,22 +200,40 @@ def test_optimistic_deploy_ignores_the_look_ahead(agent: SPTCPace) -> None:
         agent.config = old
 
 
-def test_a_save_without_reach_depth_deploys_as_before(agent: SPTCPace, tmp_path: Path) -> None:
+def resave_without(agent: SPTCPace, tmp_path: Path, fields: tuple[str, ...]) -> SPTCPace:
+    """The agent saved, its config's ``fields`` removed (a file of an earlier version), loaded."""
     path = agent.save(tmp_path / "m.zip")
-    assert SPTCPace.load(path, env=agent.env).config.reach_depth == agent.config.reach_depth == 3
     with zipfile.ZipFile(path) as zf:
         meta = json.loads(zf.read("metadata.json"))
         arrays = zf.read("arrays.npz")
-    meta["config"].pop("reach_depth")
+    for name in fields:
+        meta["config"].pop(name)
     old = tmp_path / "old.zip"
     with zipfile.ZipFile(old, "w") as zf:
         zf.writestr("metadata.json", json.dumps(meta))
         zf.writestr("arrays.npz", arrays)
-    loaded = SPTCPace.load(old, env=agent.env)
-    assert loaded.config.reach_depth == 0
+    return SPTCPace.load(old, env=agent.env)
+
+
+def test_a_save_without_reach_depth_deploys_as_before(agent: SPTCPace, tmp_path: Path) -> None:
+    path = agent.save(tmp_path / "m.zip")
+    cfg = SPTCPace.load(path, env=agent.env).config
+    assert (cfg.reach_depth, cfg.hold_steps, cfg.check_claims) == (3, 20, True)
+    assert cfg == agent.config
+    loaded = resave_without(agent, tmp_path, ("reach_depth", "hold_steps", "check_claims"))
+    assert (loaded.config.reach_depth, loaded.config.hold_steps) == (0, 0)
+    assert loaded.config.check_claims is False
     o = obs_of(agent, np.array([[0.7, 0.1]]))[0]
     _, ol = loaded.values(o)
     np.testing.assert_array_equal(_cpace_deploy.reach_lower(loaded, loaded.features(o), ol), ol)
+
+
+def test_a_save_without_the_hold_deploys_with_the_reach_only(
+    agent: SPTCPace, tmp_path: Path
+) -> None:
+    loaded = resave_without(agent, tmp_path, ("hold_steps", "check_claims"))
+    assert (loaded.config.reach_depth, loaded.config.hold_steps) == (3, 0)
+    assert loaded.config.check_claims is False
 
 
 def test_no_look_ahead_without_ball_box_sets() -> None:
@@ -251,3 +279,171 @@ def test_a_step_the_data_says_collides_is_never_taken(agent: SPTCPace) -> None:
             inside,
         )
         assert steps[s["act"][j]] == 0
+
+
+# ---------------------------------------------------------------- claim check, hold look-ahead
+
+
+class Plain:
+    """The claim check and the hold look-ahead in plain numpy on the agent's samples."""
+
+    def __init__(self, agent: SPTCPace) -> None:
+        self.s = compact_state(agent.buffers, agent.n)
+        self.agent = agent
+        assert agent.settings is not None
+        self.st = agent.settings
+        self.task = agent.inner.task
+        self.g = agent.gamma
+        self.L_lo = float(agent.par[2])
+
+    def nearest(self, p: np.ndarray, b: int) -> tuple[int, float]:
+        dist = np.abs(self.s["X"] - p).sum(axis=1)
+        dist[(self.s["act"] != b) | (dist > self.st.R)] = np.inf
+        j = int(np.argmin(dist))
+        return (j, float(dist[j])) if np.isfinite(dist[j]) else (-1, np.inf)
+
+    def raw(self, p: np.ndarray) -> np.ndarray:
+        out: np.ndarray = p * self.st.unit + self.st.offset
+        return out
+
+    def lower(self, p: np.ndarray) -> float:
+        vals = [
+            self.s["ql"][j] - self.L_lo * d
+            for j, d in map(lambda b: self.nearest(p, b), range(self.agent.n_actions))
+            if j >= 0
+        ]
+        return max(vals) if vals else -np.inf
+
+    def cap(self, p: np.ndarray, j: int) -> float:
+        p1 = p + self.s["Y"][j] - self.s["X"][j]
+        if signed(self.task.target, self.raw(p1)) <= 0:
+            return np.inf
+        lv = self.lower(p1)
+        return self.g * lv if np.isfinite(lv) else np.inf
+
+    def checked(self, p: np.ndarray) -> float:
+        best = -np.inf
+        for b in range(self.agent.n_actions):
+            j, d = self.nearest(p, b)
+            if j < 0:
+                continue
+            v = self.s["ql"][j] - self.L_lo * d
+            if v > self.g:
+                v = min(v, self.cap(p, j))
+            best = max(best, v)
+        return best
+
+    def hold(self, x: np.ndarray, steps: int, skip: int, kappa: float) -> np.ndarray:
+        out = np.full(self.agent.n_actions, -np.inf)
+        margin = self.task.safety_margin
+        for b in range(self.agent.n_actions):
+            p, slack, disc = x.copy(), 0.0, 1.0
+            for m in range(1, steps + 1):
+                j, d = self.nearest(p, b)
+                if j < 0 or self.s["done"][j] >= 2:
+                    break
+                p = p + self.s["Y"][j] - self.s["X"][j]
+                slack += (kappa * d) ** 2
+                xr = self.raw(p)
+                if signed(self.task.unsafe, xr) <= margin + np.sqrt(slack):
+                    break
+                if signed(self.task.target, xr) <= 0:
+                    if m > skip:
+                        out[b] = max(out[b], disc)
+                    break
+                disc *= self.g
+                lv = self.checked(p)
+                if lv > self.agent.config.lower_floor:
+                    out[b] = max(out[b], disc * lv)
+        return out
+
+
+def probe_states(n: int, seed: int, lo: float = -0.9) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(lo, 1.0, n), rng.uniform(-0.6, 0.8, n)])
+
+
+def test_claim_caps_equal_plain_numpy(agent: SPTCPace) -> None:
+    plain = Plain(agent)
+    assert agent.settings is not None
+    capped = 0
+    for x in agent.features(obs_of(agent, probe_states(150, 5))):
+        cap = np.empty(agent.n_actions)
+        _cpace_reach.next_lower(
+            *agent._fb,
+            agent.par,
+            x,
+            agent._reach_sets[0],  # type: ignore[index]
+            agent.settings.offset,
+            agent.settings.unit,
+            cap,
+        )
+        want = np.array(
+            [
+                plain.cap(x, j) if j >= 0 else np.inf
+                for j, _ in (plain.nearest(x, b) for b in range(agent.n_actions))
+            ]
+        )
+        fin = np.isfinite(want)
+        np.testing.assert_array_equal(cap >= 1e17, ~fin)
+        np.testing.assert_allclose(cap[fin], want[fin], rtol=0, atol=1e-12)
+        capped += int(fin.sum())
+    assert capped > 100
+
+
+def test_hold_values_equal_plain_numpy(agent: SPTCPace) -> None:
+    plain = Plain(agent)
+    assert agent.settings is not None
+    scored = 0
+    for kappa in (0.0, agent.model_error_rate()):
+        for x in agent.features(obs_of(agent, probe_states(40, 6))):
+            held = np.empty(agent.n_actions)
+            _cpace_reach.hold_values(
+                *agent._fb,
+                agent.par,
+                x,
+                12,
+                2,
+                *agent._reach_sets,  # type: ignore[misc]
+                agent.inner.task.safety_margin,
+                kappa,
+                agent.config.lower_floor,
+                agent.settings.offset,
+                agent.settings.unit,
+                held,
+            )
+            want = plain.hold(x, 12, 2, kappa)
+            fin = np.isfinite(want)
+            np.testing.assert_array_equal(held <= -1e17, ~fin)
+            np.testing.assert_allclose(held[fin], want[fin], rtol=0, atol=1e-12)
+            scored += int(fin.sum())
+    assert scored > 100
+
+
+def test_deployed_values_keep_the_claim_and_hold_rules(agent: SPTCPace) -> None:
+    """A value above gamma only where the model's step reaches; holds only gain >= 1 step."""
+    plain = Plain(agent)
+    no_hold = dataclasses.replace(agent.config, hold_steps=0)
+    raised = capped = 0
+    for o in obs_of(agent, np.vstack([probe_states(60, 7), probe_states(200, 8, lo=0.55)])):
+        x = agent.features(o)
+        _, ol = agent.values(o)
+        up = _cpace_deploy.reach_lower(agent, x, ol)
+        old, agent.config = agent.config, no_hold
+        try:
+            base = _cpace_deploy.reach_lower(agent, x, ol)
+        finally:
+            agent.config = old
+        for b in np.flatnonzero(base > agent.gamma):
+            j, _ = plain.nearest(x, b)
+            reaches = (
+                signed(plain.task.target, plain.raw(x + plain.s["Y"][j] - plain.s["X"][j])) <= 0
+            )
+            assert reaches or (base[b] <= ol[b] and not np.isfinite(plain.cap(x, j)))
+        capped += int(((base < ol) & (ol > agent.gamma)).sum())
+        moved = up != base
+        if moved.any():
+            assert np.all(up[moved] > base[moved])
+            assert np.all(up[moved] * agent.gamma > base.max())
+            raised += int(moved.sum())
+    assert raised > 0 and capped > 0

@@ -68,53 +68,86 @@ def _kappas(agent: SPTCPace) -> tuple[float, ...]:
 
 
 def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
-    """The pessimistic values ``ol`` ``(A,)`` raised by the reach look-ahead.
+    """The pessimistic values ``ol`` ``(A,)`` checked by the model and raised by its look-aheads.
 
-    Where the learned model reaches the target in ``k <= reach_depth`` steps starting with
-    action ``b`` (:func:`~spt_dgpq.learner._cpace_reach.reach_depths`, with the path's
-    predicted states outside the unsafe set inflated by the shield's measured ``kappa`` and
-    no step modelled by a stored collision), ``b``'s value is at least ``gamma^(k - 1)``.
-    ``ol`` itself where the look-ahead is off (``reach_depth=0``, ``deploy="optimistic"``,
-    sets it cannot represent, before the warm-up has ended).
+    Claims (``check_claims``): a value above ``gamma`` claims reaching the target on this
+    step; where the model's step of that action misses the target it is capped at
+    ``gamma max_b' ql(x_1, b')`` (:func:`~spt_dgpq.learner._cpace_reach.next_lower`).
+    Reach: where the learned model reaches the target in ``k <= reach_depth`` steps
+    starting with action ``b`` (:func:`~spt_dgpq.learner._cpace_reach.reach_depths`, with
+    the path's predicted states outside the unsafe set inflated by the shield's measured
+    ``kappa`` and no step modelled by a stored collision), ``b``'s value is at least
+    ``gamma^(k - 1)``. Hold: ``b``'s value is raised to that of holding it for
+    ``m <= hold_steps`` model steps and handing over to the (claim-checked) pessimistic
+    values there (:func:`~spt_dgpq.learner._cpace_reach.hold_values`, same path rules),
+    where that is worth at least one step of reach time more than the best value so far
+    (``held * gamma > max(out)``). ``ol`` itself where all three are off, for
+    ``deploy="optimistic"``, sets they cannot represent and before the warm-up has ended.
     """
     cfg = agent.config
     sets = agent._reach_sets
     st = agent.settings
-    off = cfg.reach_depth == 0 or cfg.deploy == "optimistic"
-    if off or sets is None or st is None or agent.n == 0:
+    off = cfg.reach_depth == 0 and cfg.hold_steps == 0 and not cfg.check_claims
+    if off or cfg.deploy == "optimistic" or sets is None or st is None or agent.n == 0:
         return ol
-    steps = np.zeros(agent.n_actions, np.int64)
-    inside = np.empty(agent.n_actions)
-    _cpace_reach.reach_depths(
-        *agent._fb,
-        agent.par,
-        x,
-        int(cfg.reach_depth),
-        sets[0],
-        sets[1],
-        float(agent.inner.task.safety_margin),
-        _kappas(agent)[0],
-        st.offset,
-        st.unit,
-        int(cfg.reach_nodes),
-        steps,
-        inside,
-    )
-    if not steps.any():
-        return ol
+    kappa = _kappas(agent)[0]
+    margin = float(agent.inner.task.safety_margin)
     out: FloatArray = ol.copy()
-    # Ties between raised actions go to the one whose predicted state lies deepest in the
-    # target (the most robust to model error): each later one in that order is one REACH_TIE
-    # lower.
-    order = np.lexsort((inside, steps))
-    rank = 0
-    for b in order:
-        if steps[b] == 0:
-            continue
-        v = agent.gamma ** (steps[b] - 1.0) - REACH_TIE * rank
-        if v > out[b]:
-            out[b] = v
-            rank += 1
+    if cfg.check_claims and (out > agent.gamma).any():
+        cap = np.empty(agent.n_actions)
+        _cpace_reach.next_lower(*agent._fb, agent.par, x, sets[0], st.offset, st.unit, cap)
+        out = np.where(out > agent.gamma, np.minimum(out, cap), out)
+    if cfg.reach_depth > 0:
+        steps = np.zeros(agent.n_actions, np.int64)
+        inside = np.empty(agent.n_actions)
+        _cpace_reach.reach_depths(
+            *agent._fb,
+            agent.par,
+            x,
+            int(cfg.reach_depth),
+            sets[0],
+            sets[1],
+            margin,
+            kappa,
+            st.offset,
+            st.unit,
+            int(cfg.reach_nodes),
+            steps,
+            inside,
+        )
+        # Ties between raised actions go to the one whose predicted state lies deepest in the
+        # target (the most robust to model error): each later one in that order is one
+        # REACH_TIE lower.
+        order = np.lexsort((inside, steps))
+        rank = 0
+        for b in order:
+            if steps[b] == 0:
+                continue
+            v = agent.gamma ** (steps[b] - 1.0) - REACH_TIE * rank
+            if v > out[b]:
+                out[b] = v
+                rank += 1
+    if cfg.hold_steps > 0:
+        held = np.empty(agent.n_actions)
+        _cpace_reach.hold_values(
+            *agent._fb,
+            agent.par,
+            x,
+            int(cfg.hold_steps),
+            int(cfg.reach_depth),
+            sets[0],
+            sets[1],
+            margin,
+            kappa,
+            float(cfg.lower_floor),
+            st.offset,
+            st.unit,
+            held,
+        )
+        # A hold overrides the demonstrated values only where it promises to reach at least
+        # one step sooner than the best of them: smaller gains are within the model's noise
+        # (on the DEV pendulum, taking every gain cost 1 % success in near misses).
+        out = np.where(held * agent.gamma > out.max(), np.maximum(out, held), out)
     return out
 
 

@@ -14,8 +14,21 @@ the unsafe set, the data, not the model's extrapolation of it, decides. The agen
 action's pessimistic value to ``gamma^(k - 1)``, the value of reaching on the ``k``-th step.
 
 The search is breadth first, one level per step, and merges states per (unit feature cell,
-level, first action); at most ``max_nodes`` states are kept per level. Compiled with numba
-like :mod:`~spt_dgpq.learner._cpace_kernels` (same fallback rule).
+level, first action); at most ``max_nodes`` states are kept per level.
+
+Far from the target the pessimistic values have the opposite fault: greedy on them, the
+policy replays the actions of the demonstrated paths it is near, and those mix weak actions
+into what is a bang-bang optimum (a DC motor trajectory of 36 optimal steps at full voltage
+took 48, switching among all six voltages). :func:`hold_values` scores holding one action:
+per action ``b``, the learned model holds ``b`` for ``m = 1 .. steps`` steps (the same model,
+inflation and collision rule as the reach search) and the value of handing over to the
+pessimistic values there is ``gamma^m max_b' ql(x_m, b')`` (or ``gamma^(m - 1)`` where
+``x_m`` lies in the target); the agent raises ``b``'s value to the best of these where it
+gains at least a step. Near the target, a pessimistic value above ``gamma`` claims reaching
+on this step (lent by a stored success nearby); :func:`next_lower` gives the bound the agent
+caps such a claim by where the model's step misses the target, and the hold's hand-over
+values are checked the same way. Compiled with numba like
+:mod:`~spt_dgpq.learner._cpace_kernels` (same fallback rule).
 """
 
 from __future__ import annotations
@@ -29,10 +42,10 @@ from spt_dgpq._checks import FloatArray, IntArray
 from spt_dgpq.learner import _cpace_kernels as _ck
 from spt_dgpq.learner import _cpace_shield as _cs
 from spt_dgpq.learner._cpace_grid import views
-from spt_dgpq.learner._cpace_kernels import BIG, NUMBA_ENABLED
+from spt_dgpq.learner._cpace_kernels import BIG, NEG, NUMBA_ENABLED
 from spt_dgpq.learner._kernels import njit_kernel
 
-__all__ = ["PYTHON", "reach_depths"]
+__all__ = ["PYTHON", "hold_values", "next_lower", "reach_depths"]
 
 
 def reach_depths(
@@ -138,10 +151,192 @@ def reach_depths(
             break
 
 
+def _lower_at(
+    G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, x: FloatArray, A: int
+) -> float:
+    """``max_b ql(x, b)``, the pessimistic value at features ``x`` (``NEG``: none known)."""
+    q, ql = G[6], G[7]
+    best = NEG
+    for b in range(A):
+        k, dist = _ck.nearest(G[0], H, x, b, par[7], -1)
+        if k < 0:
+            continue
+        v = (q[k] if par[8] > 0.0 else ql[k]) - par[2] * dist
+        if v > best:
+            best = v
+    return best
+
+
+def _claim_cap(
+    G: tuple[Any, ...],
+    H: tuple[Any, ...],
+    par: FloatArray,
+    x: FloatArray,
+    k: int,
+    target: tuple[FloatArray, FloatArray],
+    offset: FloatArray,
+    unit: FloatArray,
+    A: int,
+    xr: FloatArray,
+) -> float:
+    """The bound on a value above ``gamma`` lent at ``x`` by way of sample ``k``'s action.
+
+    A value above ``gamma`` claims reaching the target on this step. ``BIG`` (no bound)
+    where the model's step ``x + y_k - x_k`` lies in the target, else ``gamma max_b'
+    ql(x_1, b')`` at that step (``BIG`` where nothing is known there).
+    """
+    x1 = _cs._model_step(G, x, k, offset, unit, xr)
+    if _cs._sdist(xr, target[0], target[1]) <= 0.0:
+        return BIG
+    lv = _lower_at(G, H, par, x1, A)
+    return par[0] * lv if lv > NEG else BIG
+
+
+def _lower_checked(
+    G: tuple[Any, ...],
+    H: tuple[Any, ...],
+    par: FloatArray,
+    x: FloatArray,
+    A: int,
+    target: tuple[FloatArray, FloatArray],
+    offset: FloatArray,
+    unit: FloatArray,
+    xr: FloatArray,
+) -> float:
+    """:func:`_lower_at` with every claim of reaching now checked by :func:`_claim_cap`."""
+    q, ql = G[6], G[7]
+    best = NEG
+    for b in range(A):
+        k, dist = _ck.nearest(G[0], H, x, b, par[7], -1)
+        if k < 0:
+            continue
+        v = (q[k] if par[8] > 0.0 else ql[k]) - par[2] * dist
+        if v > par[0]:
+            c = _claim_cap(G, H, par, x, k, target, offset, unit, A, xr)
+            if c < v:
+                v = c
+        if v > best:
+            best = v
+    return best
+
+
+def hold_values(
+    fb: FloatArray,
+    ib: IntArray,
+    bb: np.ndarray,
+    meta: IntArray,
+    par: FloatArray,
+    x: FloatArray,
+    steps: int,
+    skip_reach: int,
+    target: tuple[FloatArray, FloatArray],
+    unsafe: tuple[FloatArray, FloatArray],
+    margin: float,
+    kappa: float,
+    floor: float,
+    offset: FloatArray,
+    unit: FloatArray,
+    out: FloatArray,
+) -> None:
+    """``out[b]``: the best value of holding ``b`` for ``1 .. steps`` model steps.
+
+    Args:
+        fb: The learner's float64 buffer (see :mod:`~spt_dgpq.learner._cpace_kernels`).
+        ib: Its int64 buffer.
+        bb: Its int8 buffer.
+        meta: Its dimensions.
+        par: The learner's parameters (``par[0]`` gamma, ``par[2]`` ``L_lo``, ``par[7]`` the
+            neighbour radius, ``par[8]`` deploy on the sample values).
+        x: Features ``(d,)`` of the current state.
+        steps: Steps held at most (``>= 1``).
+        skip_reach: Reaching the target within this many steps scores nothing here (the
+            reach search, which covers those sequences, decides them).
+        target: The target as balls ``(nb, d + 1)`` and boxes ``(nx, 2 d)`` (raw units).
+        unsafe: The unsafe set, the same way.
+        margin: The task's safety margin (raw units).
+        kappa: The model's error rate (as in :func:`reach_depths`).
+        floor: A hand-over value ``max_b' ql`` must exceed this (the agent's
+            ``lower_floor``: below it nothing known continues from there).
+        offset: Features to raw states: ``raw = x * unit + offset``.
+        unit: See ``offset``.
+        out: Output ``(A,)``: ``max_m gamma^m max_b' ql(x_m, b')`` over the held states
+            ``x_m`` before the target, or ``gamma^(m - 1)`` where ``x_m`` lies in it
+            (``m > skip_reach``); ``NEG`` where no held step scores. The hold stops at a
+            state with no sample of ``b`` within the neighbour radius, a step modelled by a
+            stored collision (or abnormal end) and a predicted state in the inflated unsafe
+            set (``margin + kappa * sqrt(sum dist^2)``).
+    """
+    G, H = views(fb, ib, bb, meta)
+    done = G[4]
+    A = meta[2]
+    d = G[0].shape[1]
+    R = par[7]
+    g = par[0]
+    xr = np.empty(d)
+    xr2 = np.empty(d)
+    for b in range(A):
+        out[b] = NEG
+        xc = x.copy()
+        slack = 0.0
+        disc = 1.0  # gamma^(m - 1)
+        for m in range(1, steps + 1):
+            k, dist = _ck.nearest(G[0], H, xc, b, R, -1)
+            if k < 0 or done[k] >= 2:
+                break
+            xc = _cs._model_step(G, xc, k, offset, unit, xr)
+            e = kappa * dist
+            slack += e * e
+            if _cs._unsafe_raw(xr, unsafe[0], unsafe[1], margin + np.sqrt(slack)):
+                break
+            sd = _cs._sdist(xr, target[0], target[1])
+            if sd <= 0.0:
+                if m > skip_reach and disc > out[b]:
+                    out[b] = disc
+                break
+            disc *= g
+            lv = _lower_checked(G, H, par, xc, A, target, offset, unit, xr2)
+            if lv > floor and disc * lv > out[b]:
+                out[b] = disc * lv
+
+
+def next_lower(
+    fb: FloatArray,
+    ib: IntArray,
+    bb: np.ndarray,
+    meta: IntArray,
+    par: FloatArray,
+    x: FloatArray,
+    target: tuple[FloatArray, FloatArray],
+    offset: FloatArray,
+    unit: FloatArray,
+    out: FloatArray,
+) -> None:
+    """``out[b]``: :func:`_claim_cap` of ``b``'s nearest sample at ``x`` (``BIG``: none)."""
+    G, H = views(fb, ib, bb, meta)
+    A = meta[2]
+    d = G[0].shape[1]
+    xr = np.empty(d)
+    for b in range(A):
+        out[b] = BIG
+        k, _ = _ck.nearest(G[0], H, x, b, par[7], -1)
+        if k >= 0:
+            out[b] = _claim_cap(G, H, par, x, k, target, offset, unit, A, xr)
+
+
 #: The uncompiled functions, by name.
-PYTHON: dict[str, Callable[..., Any]] = {"reach_depths": reach_depths}
+PYTHON: dict[str, Callable[..., Any]] = {
+    "_lower_at": _lower_at,
+    "_claim_cap": _claim_cap,
+    "_lower_checked": _lower_checked,
+    "hold_values": hold_values,
+    "next_lower": next_lower,
+    "reach_depths": reach_depths,
+}
 
 if NUMBA_ENABLED:
-    reach_depths = njit_kernel(reach_depths)
+    for _name, _fn in PYTHON.items():
+        globals()[_name] = njit_kernel(_fn)
 else:  # pragma: no cover - the numba-free install
     reach_depths = _ck._quiet(PYTHON["reach_depths"])
+    hold_values = _ck._quiet(PYTHON["hold_values"])
+    next_lower = _ck._quiet(PYTHON["next_lower"])

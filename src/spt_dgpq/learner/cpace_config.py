@@ -49,6 +49,7 @@ _INT_FIELDS: tuple[tuple[str, int], ...] = (
     ("shield_nodes", 1),
     ("reach_depth", 0),
     ("reach_nodes", 1),
+    ("hold_steps", 0),
 )
 #: String fields and their allowed values.
 _CHOICES: dict[str, tuple[str, ...]] = {
@@ -106,6 +107,16 @@ class CPaceConfig:
             reaching on step ``k`` (0: off). Needs a target and an unsafe set of balls and
             boxes (or unions of them); off otherwise.
         reach_nodes: States the reach look-ahead keeps per step of its search at most.
+        hold_steps: Deploy: the learned model holds each action ``b`` for up to
+            ``hold_steps`` steps, and ``b``'s pessimistic value is raised to the best value
+            of handing over to the pessimistic values after ``m`` of them,
+            ``gamma^m max_b' ql(x_m, b')`` (``gamma^(m - 1)`` where ``x_m`` is in the
+            target), the path outside the unsafe set inflated as by the shield (0: off).
+            Applied only where it is worth at least one step of reach time more than the
+            best pessimistic value. Needs the sets the reach look-ahead needs.
+        check_claims: Deploy: a pessimistic value above ``gamma`` (reaching on this step)
+            is capped at ``gamma max_b' ql(x_1, b')`` where the learned model's step ``x_1``
+            of that action misses the target (here and at the hold's hand-over states).
         safety_radius: With ``> 0``, deploy avoids actions with a stored collision of that
             action near the state (see ``safety_rule``), unless every action has one.
         model_cap: Cap the optimistic ``Q(s, b)`` by ``gamma^h(s + delta_b)``, ``delta_b``
@@ -141,6 +152,8 @@ class CPaceConfig:
     shield_inflation: float = 1.0
     reach_depth: int = 3
     reach_nodes: int = 1000
+    hold_steps: int = 20
+    check_claims: bool = True
     safety_radius: float = 0.0
     model_cap: bool = True
     collision_cone: float = 0.0
@@ -159,9 +172,11 @@ class CPaceConfig:
             if not isinstance(value, str) or value not in choices:
                 allowed = ", ".join(repr(c) for c in choices[:-1]) + f" or {choices[-1]!r}"
                 raise ConfigError(f"{name}: must be {allowed} (got {value!r})")
-        if not isinstance(self.model_cap, (bool, np.bool_)):
-            raise ConfigError(f"model_cap: must be true or false (got {self.model_cap!r})")
-        object.__setattr__(self, "model_cap", bool(self.model_cap))
+        for flag in ("model_cap", "check_claims"):
+            value = getattr(self, flag)
+            if not isinstance(value, (bool, np.bool_)):
+                raise ConfigError(f"{flag}: must be true or false (got {value!r})")
+            object.__setattr__(self, flag, bool(value))
 
     def _check_real(self, name: str, lo: float | None, strict: bool, hi: float | None) -> None:
         """A finite real field within its bounds, stored as ``float``."""

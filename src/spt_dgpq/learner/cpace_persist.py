@@ -238,6 +238,10 @@ def _restore(
             spec = {**spec, "merge_radius": 0.0}  # saved before merging: stored everything
         if isinstance(spec, dict) and "reach_depth" not in spec:
             spec = {**spec, "reach_depth": 0}  # saved before the reach look-ahead: deploy as then
+        if isinstance(spec, dict) and "hold_steps" not in spec:
+            spec = {**spec, "hold_steps": 0}  # saved before the hold look-ahead: deploy as then
+        if isinstance(spec, dict) and "check_claims" not in spec:
+            spec = {**spec, "check_claims": False}
         config = CPaceConfig.from_dict(spec)
     except ConfigError as exc:
         raise SaveFileError(f"{path}: metadata.json has an invalid config ({exc})") from None
