@@ -380,8 +380,20 @@ def test_spt_cpace_is_the_first_row(tmp_path: Path) -> None:
     assert "SPT-CPACE (default): the library's default learner" in table
     assert {r["method"] for r in result["runs"]} == {"spt-dgpq", "spt-cpace"}
     assert result["methods"] == ["spt-cpace", "spt-dgpq"]
-    cpace = next(line for line in table.splitlines() if line.startswith("| SPT-CPACE"))
-    assert "**" in cpace  # the bold best-of-our-rows marks include the default learner
+
+    # The bold best-of-our-rows marks include the default learner's row: in every column
+    # where the two rows differ, the better value is bold, whichever row it is in.
+    def cells(label: str) -> list[str]:
+        line = next(ln for ln in table.splitlines() if ln.startswith(f"| {label} |"))
+        return [c.strip() for c in line.strip("|").split("|")[1:]]
+
+    cpace, dgpq = cells("SPT-CPACE (default)"), cells("SPT-DGPQ")
+    higher = (True, False, False, False)  # success, collision, time, train s
+    for a, b, up in zip(cpace, dgpq, higher, strict=True):
+        va, vb = (float(c.strip("*").split(" ")[0]) for c in (a, b))
+        if va != vb:
+            assert a.startswith("**") == ((va > vb) == up)
+            assert b.startswith("**") == ((vb > va) == up)
 
 
 def test_rollout_trajectories_run_past_the_first_reach() -> None:
