@@ -86,6 +86,7 @@ __all__ = [
     "argmax_tie",
     "cap_value",
     "layout",
+    "lent_lower",
     "nearest",
     "step_add",
     "step_add_raw",
@@ -304,6 +305,15 @@ def _add_sample(
     return _propagate_g(G, par, A, max_work)
 
 
+def lent_lower(G: tuple[Any, ...], par: FloatArray, k: int, dist: float) -> float:
+    """The pessimistic value stored sample ``k`` lends a point ``dist`` away (L1 features).
+
+    ``ql_k - L_lo dist``, or ``q_k - L_lo dist`` with ``deploy="sample"`` (no optimism bonus).
+    """
+    v = G[6][k] if par[8] > 0.0 else G[7][k]
+    return float(v - par[2] * dist)
+
+
 def _query(
     G: tuple[Any, ...],
     H: tuple[Any, ...],
@@ -320,7 +330,7 @@ def _query(
     Also the distance to the nearest sample of ``b`` (``out_d``) and to the nearest stored
     collision of ``b`` (``out_dc``).
     """
-    X, act, q, ql, coll, ncoll = G[0], G[2], G[6], G[7], G[21], G[22]
+    X, act, q, coll, ncoll = G[0], G[2], G[6], G[21], G[22]
     d = X.shape[1]
     capx = cap_value(x, d, G[16], G[17], G[18], par[0])
     for b in range(A):
@@ -348,10 +358,7 @@ def _query(
                 c = cm
         v = q[best] + par[1] * bd
         out_q[b] = v if v < c else c
-        if par[8] > 0.0:  # deploy on the sample values (no optimism bonus)
-            out_ql[b] = q[best] - par[2] * bd
-        else:
-            out_ql[b] = ql[best] - par[2] * bd
+        out_ql[b] = lent_lower(G, par, best, bd)
 
 
 # ---------------------------------------------------------------------------- entry points

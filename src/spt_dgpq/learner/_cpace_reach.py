@@ -155,13 +155,12 @@ def _lower_at(
     G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, x: FloatArray, A: int
 ) -> float:
     """``max_b ql(x, b)``, the pessimistic value at features ``x`` (``NEG``: none known)."""
-    q, ql = G[6], G[7]
     best = NEG
     for b in range(A):
         k, dist = _ck.nearest(G[0], H, x, b, par[7], -1)
         if k < 0:
             continue
-        v = (q[k] if par[8] > 0.0 else ql[k]) - par[2] * dist
+        v = _ck.lent_lower(G, par, k, dist)
         if v > best:
             best = v
     return best
@@ -204,13 +203,12 @@ def _lower_checked(
     xr: FloatArray,
 ) -> float:
     """:func:`_lower_at` with every claim of reaching now checked by :func:`_claim_cap`."""
-    q, ql = G[6], G[7]
     best = NEG
     for b in range(A):
         k, dist = _ck.nearest(G[0], H, x, b, par[7], -1)
         if k < 0:
             continue
-        v = (q[k] if par[8] > 0.0 else ql[k]) - par[2] * dist
+        v = _ck.lent_lower(G, par, k, dist)
         if v > par[0]:
             c = _claim_cap(G, H, par, x, k, target, offset, unit, A, xr)
             if c < v:
