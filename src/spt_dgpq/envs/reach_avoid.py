@@ -261,8 +261,9 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         self._state = state
         self._t = 0
         self._done = False
-        dt = float(self.task.target_distance(state))
-        du = float(self.task.unsafe_distance(state))
+        vals = state.tolist()
+        dt = self._d_target(state, vals)
+        du = self._d_unsafe(state, vals)
         self.reward_fn.reset(dt, du)
         self._monitor_reach = -dt
         self._monitor_avoid = du - self._margin

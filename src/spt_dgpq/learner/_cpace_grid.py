@@ -39,9 +39,12 @@ level ``k`` (level 0: tag ``b``, cells of side ``R``); ``BAND + k * LEVEL_TAG + 
 band list of action ``b`` at level ``k``: bootstrapping successors ``y_j`` (items are edges
 ``e = j A + b``) whose distance ``dd[j, b]`` to their nearest action-``b`` sample was in band
 ``k`` (at most ``r_k``, more than ``r_{k+1}``; band 0: more than ``r_1`` or none) when they
-were listed. Every edge is in exactly one band list; as ``dd`` only shrinks, its band only
-grows, and an edge found in a coarser list than its band is moved (at most
-``MOVES_PER_STEP`` per reverse search; one left behind stays valid, only slower to find).
+were listed. Every edge with ``dd > 0`` is in exactly one band list; as ``dd`` only
+shrinks, its band only grows, and an edge found in a coarser list than its band is moved (at
+most ``MOVES_PER_STEP`` per reverse search; one left behind stays valid, only slower to
+find). An edge at ``dd = 0`` can never switch (a switch needs a closer sample): it is not
+listed, and one that reached 0 leaves its list when a reverse search meets it (a third of
+the edges: ``y_j`` is the next step's sample ``x_{j+1}``).
 Arrays: 0 hkeys ``(S, d + 1)``, 1 hused ``(S,)``, 2 hfirst ``(S,)``, 3 nextX ``(levels, C)``,
 4 nextB ``(C A,)``, 5 offs ``(3^d, d)`` (the cell offsets), 6 key ``(d + 1,)`` scratch,
 7 hcount ``(1,)`` used slots, 8 hits ``(C,)`` scratch, 9 moves ``(1,)`` scratch.
@@ -324,7 +327,8 @@ def _grid_rebuild(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, n: in
         _grid_add_x(H, i, X[i], act[i], d, R)
         if done[i] == 0:
             for b in range(A):
-                _band_add(H, i * A + b, Y[i], b, band(dd[i, b], R, H[3].shape[0]), d, R)
+                if dd[i, b] > 0.0:  # never switches (see _cpace_kernels._forward)
+                    _band_add(H, i * A + b, Y[i], b, band(dd[i, b], R, H[3].shape[0]), d, R)
 
 
 # ---------------------------------------------------------------------------- flat buffers

@@ -171,7 +171,8 @@ def _forward(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
         if dist < ncd[i, act[c]]:
             ncd[i, act[c]] = dist
     for b in range(A):
-        _band_add(H, i * A + b, y, b, band(dd[i, b], R, H[3].shape[0]), d, R)
+        if dd[i, b] > 0.0:  # at distance 0 no later sample is closer: the edge never switches
+            _band_add(H, i * A + b, y, b, band(dd[i, b], R, H[3].shape[0]), d, R)
 
 
 def _collision(G: tuple[Any, ...], par: FloatArray, i: int, a: int) -> None:
@@ -203,13 +204,12 @@ def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
     switches are applied in the order of a single-level scan (coarse cells in ``offs``
     order, higher index first), which fixes the order of the reverse edges and the queue.
     """
-    X, Y, act, nn, dd = G[0], G[1], G[2], G[8], G[9]
+    X, Y, act, dd = G[0], G[1], G[2], G[9]
     hkeys, hused, hfirst, nextB, offs, key = H[0], H[1], H[2], H[4], H[5], H[6]
     hits, moves = H[8], H[9]
     x = X[i]
     a = act[i]
     R = par[7]
-    inv = 1.0 / R
     d = X.shape[1]
     nh = 0
     moves[0] = 0
@@ -237,7 +237,15 @@ def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
             while e >= 0:
                 j = e // A
                 nxt = nextB[e]
-                bj = band_of(dd[j, a], sides)
+                dj = dd[j, a]
+                if dj == 0.0:  # can never switch again: leave the lists (no key added)
+                    if prev < 0:
+                        hfirst[s] = nxt
+                    else:
+                        nextB[prev] = nxt
+                    e = nxt
+                    continue
+                bj = band_of(dj, sides)
                 if bj > lev and moves[0] < MOVES_PER_STEP:
                     moves[0] += 1
                     if prev < 0:
@@ -251,12 +259,21 @@ def _reverse(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, i: int, A:
                         dist = 0.0
                         for k in range(d):
                             dist += abs(Y[j, k] - x[k])
-                        if dist <= R and dist < dd[j, a]:
+                        if dist <= R and dist < dj:
                             hits[nh] = j
                             nh += 1
                 e = nxt
-    if nh == 0:
-        return
+    if nh > 0:
+        _switch(G, par, i, hits, nh, A)
+
+
+def _switch(G: tuple[Any, ...], par: FloatArray, i: int, hits: IntArray, nh: int, A: int) -> None:
+    """Point the successors ``hits[:nh]`` at sample ``i``, in single-level scan order."""
+    X, Y, act, nn, dd = G[0], G[1], G[2], G[8], G[9]
+    x = X[i]
+    a = act[i]
+    d = X.shape[1]
+    inv = 1.0 / par[7]
     C = X.shape[0]
     keys = np.empty(nh, np.int64)
     for t in range(nh):

@@ -169,6 +169,8 @@ class SPTCPace:
         self.buffers: dict[str, np.ndarray] = {}
         self.par = np.zeros(10)
         self._stored = np.zeros(1, np.int64)
+        #: ``_store``'s scratch: the next step's optimistic values, the features of s and s'.
+        self._scratch = (np.empty(self.n_actions), np.empty(self.dim), np.empty(self.dim))
         #: The run this agent belongs to (set by the pipeline; saved with it).
         self.run_id: str | None = None
         #: The pipeline's experiment record of the run (``None`` outside the pipeline).
@@ -445,11 +447,14 @@ class SPTCPace:
             self._alloc(2 * self.capacity, self.hash_slots)
         if self._slots_short():
             self._alloc(self.capacity, 4 * self.hash_slots)
-        cq = np.empty(self.n_actions)
-        d = self.dim
+        cq, xb, yb = self._scratch
+        b = self.buffers
         self.stats.backups += int(
             K.step_add_raw(
-                *self._fb,
+                b["fb"],
+                b["ib"],
+                b["bb"],
+                b["meta"],
                 self.par,
                 self.n,
                 obs,
@@ -462,12 +467,13 @@ class SPTCPace:
                 st.offset,
                 st.inv_unit,
                 self.umax_seen,
-                np.empty(d),
-                np.empty(d),
+                xb,
+                yb,
                 self._stored,
             )
         )
         self.n += int(self._stored[0])
+        # cq is rewritten by the next call, after the next step's _act has read it
         self._cur_q = cq if dn == 0 else None
 
     def _run(
