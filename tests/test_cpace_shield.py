@@ -119,7 +119,8 @@ def test_inflation_only_removes_actions_and_falls_back_to_the_margin_rule(
             )
             old, agent.config = agent.config, strict
             try:
-                np.testing.assert_array_equal(agent._shield(o), plain)
+                got = agent._shield(o)  # one of the margin rule's (the clearest), or none
+                assert np.all(got <= plain) and got.sum() == min(1, int(plain.sum()))
             finally:
                 agent.config = old
     assert removed > 0
@@ -149,3 +150,41 @@ def test_one_action_at_a_time_is_the_greedy_choice_on_policy_values(
 def test_the_inflated_shield_is_what_deploys_by_default(agent: SPTCPace) -> None:
     assert agent.config.shield_inflation == 1.0
     assert agent.model_error_rate() > 0
+
+
+def test_where_the_inflated_rule_allows_nothing_the_clearest_step_is_taken(
+    agent: SPTCPace,
+) -> None:
+    """The fallback: of the actions the margin-only rule allows, the one whose predicted next
+    state clears the unsafe set by the most error bounds (plain numpy), and predict agrees."""
+    assert agent.settings is not None and agent._unsafe is not None
+    st, (balls, _) = agent.settings, agent._unsafe
+    assert balls.shape[0] == 1  # the corridor's ball
+    s = compact_state(agent.buffers, agent.n)
+    kappa = agent.model_error_rate()
+    rng = np.random.default_rng(3)
+    obs = obs_of(agent, np.column_stack([rng.uniform(-0.6, 0.6, 400), rng.uniform(-0.5, 0.5, 400)]))
+    A = agent.n_actions
+    seen = 0
+    for o in obs:
+        x = agent.features(o)
+        inflated = np.zeros(A, np.int64)
+        _cpace_deploy._run(agent, x, kappa, -1, inflated)
+        margin_only = np.zeros(A, np.int64)
+        _cpace_deploy._run(agent, x, 0.0, -1, margin_only)
+        if inflated.any() or not margin_only.any():
+            continue
+        seen += 1
+        z = np.full(A, -np.inf)
+        for b in np.flatnonzero(margin_only):
+            dist = np.abs(s["X"] - x).sum(axis=1)
+            dist[s["act"] != b] = np.inf
+            k = int(np.argmin(dist))  # (no exact ties among these random points)
+            xr = (x + s["Y"][k] - s["X"][k]) * st.unit + st.offset
+            clear = np.linalg.norm(xr - balls[0, :2]) - balls[0, 2] - agent.inner.task.safety_margin
+            z[b] = clear / (kappa * dist[k])
+        want = np.zeros(A, np.int64)
+        want[int(np.argmax(z))] = 1
+        np.testing.assert_array_equal(agent._shield(o), want)
+        assert int(agent.predict(o)[0]) == int(np.argmax(z))
+    assert seen > 0

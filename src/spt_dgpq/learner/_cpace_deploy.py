@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from spt_dgpq._checks import FloatArray, IntArray
+from spt_dgpq.learner import _cpace_kernels as _ck
 from spt_dgpq.learner import _cpace_reach, _cpace_shield
 
 if TYPE_CHECKING:  # the agent imports this module
@@ -65,6 +66,38 @@ def _kappas(agent: SPTCPace) -> tuple[float, ...]:
     """The inflations tried in turn: the measured one (if any), then the margin only."""
     kappa = agent.config.shield_inflation * model_error_rate(agent)
     return (kappa, 0.0) if kappa > 0 else (0.0,)
+
+
+def _clearest(agent: SPTCPace, x: FloatArray, ok: IntArray, kappa: float) -> IntArray:
+    """The one-hot choice, of the actions ``ok`` allows, that clears the unsafe set most.
+
+    Cleared by the most error bounds: ``(sdist(x_1) - margin) / (kappa dist)``, ``x_1`` the
+    model's next state (the nearest sample's displacement, ``dist`` away); an action never
+    tried near ``x`` counts as clearest (nothing known against it). The fallback where the
+    inflated rule allows no action: the value-greedy choice there took the step that
+    grazed the unsafe set closest (a DEV collision).
+    """
+    st = agent.settings
+    unsafe = agent._unsafe
+    assert st is not None and unsafe is not None
+    G, H = _ck.views(*agent._fb)
+    X, Y = G[0], G[1]
+    margin = float(agent.inner.task.safety_margin)
+    best, score = -1, -np.inf
+    for b in np.flatnonzero(ok):
+        k, dist = _ck.nearest(X, H, x, int(b), float(agent.par[7]), -1)
+        if k < 0:
+            z = np.inf  # never tried near here: nothing known against it
+        else:
+            xr = (x + Y[k] - X[k]) * st.unit + st.offset
+            clear = float(_cpace_shield._sdist(xr, unsafe[0], unsafe[1])) - margin
+            z = clear / (kappa * dist) if kappa * dist > 0 else np.inf
+        if z > score:
+            best, score = int(b), z
+    out = np.zeros_like(ok)
+    if best >= 0:
+        out[best] = 1
+    return out
 
 
 def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
@@ -158,9 +191,12 @@ def shield_mask(agent: SPTCPace, x: FloatArray) -> IntArray:
     zeros: neither allows any).
     """
     ok = np.zeros(agent.n_actions, np.int64)
-    for kappa in _kappas(agent):
+    kappas = _kappas(agent)
+    for kappa in kappas:
         _run(agent, x, kappa, -1, ok)
         if ok.any():
+            if kappa == 0.0 and kappas[0] > 0.0:
+                return _clearest(agent, x, ok, kappas[0])
             break
     return ok
 
@@ -183,7 +219,13 @@ def greedy_shielded(agent: SPTCPace, observation: FloatArray) -> int:
         known = [int(b) for b in np.argsort(-ol, kind="stable") if ol[b] > cfg.lower_floor]
     rest = [int(b) for b in np.argsort(-oq, kind="stable") if int(b) not in known]
     ok = np.zeros(agent.n_actions, np.int64)
-    for kappa in _kappas(agent):
+    kappas = _kappas(agent)
+    for kappa in kappas:
+        if kappa == 0.0 and kappas[0] > 0.0:  # the inflated rule allows none
+            _run(agent, x, 0.0, -1, ok)
+            if ok.any():
+                return int(np.flatnonzero(_clearest(agent, x, ok, kappas[0]))[0])
+            break
         for b in known + rest:
             _run(agent, x, kappa, b, ok)
             if ok[b]:
