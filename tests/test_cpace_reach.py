@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
+from spt_dgpq.envs.benchmarks import AircraftPitchEnv
 from spt_dgpq.learner import _cpace_deploy, _cpace_reach
 from spt_dgpq.learner.cpace import SPTCPace
 from spt_dgpq.learner.cpace_state import compact_state
@@ -52,6 +53,21 @@ def signed(task_set: object, xr: np.ndarray) -> float:
     return float(task_set.distance(xr[None])[0])  # type: ignore[attr-defined]
 
 
+#: Steps modelled by a stored collision the brute force took and refused, over a test.
+COLLISION_STEPS = {"taken": 0, "refused": 0}
+
+
+def collision_step_ok(agent: SPTCPace, j: int, xr: np.ndarray, inflated: float) -> bool:
+    """The rule for a step modelled by stored collision ``j`` that lands at raw ``xr``."""
+    st = agent.settings
+    assert st is not None
+    s = compact_state(agent.buffers, agent.n)
+    step = float(np.linalg.norm((s["Y"][j] - s["X"][j]) * st.unit))
+    ok = signed(agent.inner.task.unsafe, xr) > inflated + step
+    COLLISION_STEPS["taken" if ok else "refused"] += 1
+    return ok
+
+
 def brute_force(agent: SPTCPace, x: np.ndarray, depth: int, kappa: float) -> np.ndarray:
     """Fewest steps into the target per first action, every sequence enumerated (no merging)."""
     s = compact_state(agent.buffers, agent.n)
@@ -69,13 +85,17 @@ def brute_force(agent: SPTCPace, x: np.ndarray, depth: int, kappa: float) -> np.
                 dist = np.abs(X - p).sum(axis=1)
                 dist[(act != b) | (dist > st.R)] = np.inf
                 j = int(np.argmin(dist))
-                if not np.isfinite(dist[j]) or s["done"][j] >= 2:
+                if not np.isfinite(dist[j]) or s["done"][j] == 3:
                     ok = False
                     break
                 p = p + Y[j] - X[j]
                 slack += (kappa * dist[j]) ** 2
                 xr = p * st.unit + st.offset
-                if signed(task.unsafe, xr) <= task.safety_margin + np.sqrt(slack):
+                inflated = task.safety_margin + np.sqrt(slack)
+                if signed(task.unsafe, xr) <= inflated:
+                    ok = False
+                    break
+                if s["done"][j] == 2 and not collision_step_ok(agent, j, xr, inflated):
                     ok = False
                     break
                 if signed(task.target, xr) <= 0 and i < k - 1:
@@ -113,6 +133,59 @@ def test_reach_depths_equal_brute_force(agent: SPTCPace) -> None:
             assert np.all((inside <= 0) == (steps > 0))
             found += int((steps > 0).sum())
     assert found > 50
+
+
+def test_a_step_modelled_by_a_collision_is_taken_only_well_clear() -> None:
+    """The aircraft's starts next to its small unsafe ball, where an action's nearest sample
+    is often a stored collision far away: the search takes such a step only where its
+    prediction clears the inflated set by the step's own length (both cases occur here), as
+    the brute force does; the hold look-ahead equals its plain-numpy version there."""
+    agent = SPTCPace(AircraftPitchEnv(), seed=0).learn(2000)
+    st = agent.settings
+    assert st is not None
+    alpha = np.concatenate([np.linspace(0.5, 0.6, 20), np.linspace(0.8, 1.0, 20)])
+    states = np.column_stack([alpha, np.zeros_like(alpha), np.zeros_like(alpha)])
+    plain = Plain(agent)
+    COLLISION_STEPS.update(taken=0, refused=0)
+    for kappa in (0.0, agent.model_error_rate()):
+        for x in agent.features(states):
+            steps = np.zeros(agent.n_actions, np.int64)
+            inside = np.empty(agent.n_actions)
+            _cpace_reach.reach_depths(
+                *agent._fb,
+                agent.par,
+                x,
+                3,
+                *agent._reach_sets,  # type: ignore[misc]
+                agent.inner.task.safety_margin,
+                kappa,
+                st.offset,
+                st.unit,
+                10_000,
+                steps,
+                inside,
+            )
+            np.testing.assert_array_equal(steps, brute_force(agent, x, 3, kappa))
+            held = np.empty(agent.n_actions)
+            _cpace_reach.hold_values(
+                *agent._fb,
+                agent.par,
+                x,
+                12,
+                2,
+                *agent._reach_sets,  # type: ignore[misc]
+                agent.inner.task.safety_margin,
+                kappa,
+                agent.config.lower_floor,
+                st.offset,
+                st.unit,
+                held,
+            )
+            want = plain.hold(x, 12, 2, kappa)
+            fin = np.isfinite(want)
+            np.testing.assert_array_equal(held <= -1e17, ~fin)
+            np.testing.assert_allclose(held[fin], want[fin], rtol=0, atol=1e-12)
+    assert COLLISION_STEPS["taken"] > 0 and COLLISION_STEPS["refused"] > 0
 
 
 def test_deployed_values_are_raised_to_the_value_of_reaching(agent: SPTCPace) -> None:
@@ -340,12 +413,16 @@ class Plain:
             p, slack, disc = x.copy(), 0.0, 1.0
             for m in range(1, steps + 1):
                 j, d = self.nearest(p, b)
-                if j < 0 or self.s["done"][j] >= 2:
+                if j < 0 or self.s["done"][j] == 3:
                     break
                 p = p + self.s["Y"][j] - self.s["X"][j]
                 slack += (kappa * d) ** 2
                 xr = self.raw(p)
                 if signed(self.task.unsafe, xr) <= margin + np.sqrt(slack):
+                    break
+                if self.s["done"][j] == 2 and not collision_step_ok(
+                    self.agent, j, xr, margin + np.sqrt(slack)
+                ):
                     break
                 if signed(self.task.target, xr) <= 0:
                     if m > skip:

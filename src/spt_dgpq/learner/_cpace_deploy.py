@@ -109,7 +109,8 @@ def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
     Reach: where the learned model reaches the target in ``k <= reach_depth`` steps
     starting with action ``b`` (:func:`~spt_dgpq.learner._cpace_reach.reach_depths`, with
     the path's predicted states outside the unsafe set inflated by the shield's measured
-    ``kappa`` and no step modelled by a stored collision), ``b``'s value is at least
+    ``kappa``; a step modelled by a stored collision only where its prediction clears that
+    set by the step's own length), ``b``'s value is at least
     ``gamma^(k - 1)``. Hold: ``b``'s value is raised to that of holding it for
     ``m <= hold_steps`` model steps and handing over to the (claim-checked) pessimistic
     values there (:func:`~spt_dgpq.learner._cpace_reach.hold_values`, same path rules),

@@ -8,10 +8,15 @@ action nearest to the current point, as in :mod:`~spt_dgpq.learner._cpace_shield
 knows better there: :func:`reach_depths` searches the action sequences of at most ``depth``
 steps and reports, per first action, the fewest steps after which a predicted state lies in
 the target (signed distance ``<= 0``) with every predicted state before it outside the unsafe
-set inflated as by the shield (``margin + kappa * sqrt(sum dist^2)``) and no step modelled by
-a sample that ended in a collision (or abnormally): where the nearest sample of an action hit
-the unsafe set, the data, not the model's extrapolation of it, decides. The agent raises that
-action's pessimistic value to ``gamma^(k - 1)``, the value of reaching on the ``k``-th step.
+set inflated as by the shield (``margin + kappa * sqrt(sum dist^2)``). A step modelled by a
+sample that ended abnormally is never taken; one modelled by a stored collision (the nearest
+sample of that action hit the unsafe set) only where its predicted state clears the inflated
+set by the step's own length as well (:func:`_step_clear`): it would stay outside even
+were the step wrong by all of it, so the prediction cannot jump past the unsafe set where the
+data says the action collides, while a collision stored far away (the aircraft's samples of
+one action next to its small unsafe ball) no longer forbids a step that is well clear. The
+agent raises that action's pessimistic value to ``gamma^(k - 1)``, the value of reaching on
+the ``k``-th step.
 
 The search is breadth first, one level per step, and merges states per (unit feature cell,
 level, first action); at most ``max_nodes`` states are kept per level.
@@ -120,12 +125,12 @@ def reach_depths(
                 if 0 < out[fa] < level:
                     continue  # this first action already reaches in fewer steps
                 k, dist = _ck.nearest(G[0], H, front[i], b, R, -1)
-                if k < 0 or done[k] >= 2:
-                    continue  # unknown here, or the data says b collides (or ends abnormally)
+                if k < 0 or done[k] == 3:
+                    continue  # unknown here, or the data ends abnormally
                 x1 = _cs._model_step(G, front[i], k, offset, unit, xr)
                 e = kappa * dist
                 s1 = slack[i] + e * e  # independent one-step errors add in quadrature
-                if _cs._unsafe_raw(xr, unsafe[0], unsafe[1], margin + np.sqrt(s1)):
+                if not _step_clear(G, k, xr, unsafe, margin + np.sqrt(s1), unit):
                     continue
                 dt = _cs._sdist(xr, target[0], target[1])
                 if dt <= 0.0:
@@ -149,6 +154,35 @@ def reach_depths(
         nf = nn
         if nf == 0:
             break
+
+
+def _step_clear(
+    G: tuple[Any, ...],
+    k: int,
+    xr: FloatArray,
+    unsafe: tuple[FloatArray, FloatArray],
+    margin: float,
+    unit: FloatArray,
+) -> bool:
+    """Whether a look-ahead may take a model step (sample ``k``'s) that predicted ``xr``.
+
+    The predicted state ``xr`` (raw) must lie farther than ``margin`` (the inflated margin)
+    from the unsafe set. Where sample ``k`` ended in a collision it must clear that by the
+    raw length of the step ``|y_k - x_k|`` as well: it would stay outside even were the
+    model's step wrong by all of it, so the prediction cannot jump past the unsafe set where
+    the data says the action collides.
+    """
+    sd = _cs._sdist(xr, unsafe[0], unsafe[1])
+    if sd <= margin:
+        return False
+    if G[4][k] != 2:
+        return True
+    X, Y = G[0], G[1]
+    s = 0.0
+    for t in range(X.shape[1]):
+        e = (Y[k, t] - X[k, t]) * unit[t]
+        s += e * e
+    return bool(sd > margin + np.sqrt(s))
 
 
 def _lower_at(
@@ -260,9 +294,10 @@ def hold_values(
         out: Output ``(A,)``: ``max_m gamma^m max_b' ql(x_m, b')`` over the held states
             ``x_m`` before the target, or ``gamma^(m - 1)`` where ``x_m`` lies in it
             (``m > skip_reach``); ``NEG`` where no held step scores. The hold stops at a
-            state with no sample of ``b`` within the neighbour radius, a step modelled by a
-            stored collision (or abnormal end) and a predicted state in the inflated unsafe
-            set (``margin + kappa * sqrt(sum dist^2)``).
+            state with no sample of ``b`` within the neighbour radius, a step modelled by an
+            abnormal end, a predicted state in the inflated unsafe set (``margin + kappa *
+            sqrt(sum dist^2)``) and a step modelled by a stored collision whose prediction
+            does not clear that set by the step's length as well (as :func:`reach_depths`).
     """
     G, H = views(fb, ib, bb, meta)
     done = G[4]
@@ -279,12 +314,12 @@ def hold_values(
         disc = 1.0  # gamma^(m - 1)
         for m in range(1, steps + 1):
             k, dist = _ck.nearest(G[0], H, xc, b, R, -1)
-            if k < 0 or done[k] >= 2:
+            if k < 0 or done[k] == 3:
                 break
             xc = _cs._model_step(G, xc, k, offset, unit, xr)
             e = kappa * dist
             slack += e * e
-            if _cs._unsafe_raw(xr, unsafe[0], unsafe[1], margin + np.sqrt(slack)):
+            if not _step_clear(G, k, xr, unsafe, margin + np.sqrt(slack), unit):
                 break
             sd = _cs._sdist(xr, target[0], target[1])
             if sd <= 0.0:
@@ -323,6 +358,7 @@ def next_lower(
 
 #: The uncompiled functions, by name.
 PYTHON: dict[str, Callable[..., Any]] = {
+    "_step_clear": _step_clear,
     "_lower_at": _lower_at,
     "_claim_cap": _claim_cap,
     "_lower_checked": _lower_checked,
