@@ -418,13 +418,19 @@ def test_fully_swept_training_equals_brute_force() -> None:
 # --------------------------------------------------------------------------- kernels
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The uncompiled Python functions give the same run bit for bit (numba-free installs)."""
+    """The uncompiled Python functions give the same run bit for bit (numba-free installs).
+
+    With the entry points wrapped as the numba-free install wraps them, no uint64 overflow
+    warning escapes.
+    """
     compiled = SPTCPace(point_env(horizon=15), seed=5, shield_depth=6, shield_nodes=40).learn(90)
     modules = (_cpace_grid, _cpace_values, K, _cpace_shield, _cpace_reach)
     for mod in modules:
         for name, fn in mod.PYTHON.items():
             quiet = name in K._ENTRY or name in (
+                "nearest",
                 "shield",
                 "error_rates",
                 "reach_depths",

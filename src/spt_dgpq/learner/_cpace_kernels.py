@@ -595,3 +595,4 @@ if NUMBA_ENABLED:  # compile: globals are looked up when a kernel is first compi
 else:  # pragma: no cover - the numba-free install
     for _name in _ENTRY:
         globals()[_name] = _quiet(PYTHON[_name])
+    nearest = _quiet(nearest)  # called from Python by the deploy rules
