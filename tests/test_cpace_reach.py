@@ -68,6 +68,53 @@ def collision_step_ok(agent: SPTCPace, j: int, xr: np.ndarray, inflated: float) 
     return ok
 
 
+def reach(
+    agent: SPTCPace, x: np.ndarray, kappa: float, nodes: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_cpace_reach.reach_depths` at depth 3: ``(steps, inside)``, each ``(A,)``."""
+    st = agent.settings
+    assert st is not None
+    steps = np.zeros(agent.n_actions, np.int64)
+    inside = np.empty(agent.n_actions)
+    _cpace_reach.reach_depths(
+        *agent._fb,
+        agent.par,
+        x,
+        3,
+        *agent._reach_sets,  # type: ignore[misc]
+        agent.inner.task.safety_margin,
+        kappa,
+        st.offset,
+        st.unit,
+        nodes,
+        steps,
+        inside,
+    )
+    return steps, inside
+
+
+def hold(agent: SPTCPace, x: np.ndarray, kappa: float) -> np.ndarray:
+    """:func:`_cpace_reach.hold_values` for 12 steps, skipping 2: the held values ``(A,)``."""
+    st = agent.settings
+    assert st is not None
+    held = np.empty(agent.n_actions)
+    _cpace_reach.hold_values(
+        *agent._fb,
+        agent.par,
+        x,
+        12,
+        2,
+        *agent._reach_sets,  # type: ignore[misc]
+        agent.inner.task.safety_margin,
+        kappa,
+        agent.config.lower_floor,
+        st.offset,
+        st.unit,
+        held,
+    )
+    return held
+
+
 def brute_force(agent: SPTCPace, x: np.ndarray, depth: int, kappa: float) -> np.ndarray:
     """Fewest steps into the target per first action, every sequence enumerated (no merging)."""
     s = compact_state(agent.buffers, agent.n)
@@ -113,22 +160,7 @@ def test_reach_depths_equal_brute_force(agent: SPTCPace) -> None:
     found = 0
     for kappa in (0.0, agent.model_error_rate()):
         for x in agent.features(obs_of(agent, states)):
-            steps = np.zeros(agent.n_actions, np.int64)
-            inside = np.empty(agent.n_actions)
-            _cpace_reach.reach_depths(
-                *agent._fb,
-                agent.par,
-                x,
-                3,
-                *agent._reach_sets,  # type: ignore[misc]
-                agent.inner.task.safety_margin,
-                kappa,
-                agent.settings.offset,
-                agent.settings.unit,
-                10_000,
-                steps,
-                inside,
-            )
+            steps, inside = reach(agent, x, kappa, 10_000)
             np.testing.assert_array_equal(steps, brute_force(agent, x, 3, kappa))
             assert np.all((inside <= 0) == (steps > 0))
             found += int((steps > 0).sum())
@@ -141,46 +173,16 @@ def test_a_step_modelled_by_a_collision_is_taken_only_well_clear() -> None:
     prediction clears the inflated set by the step's own length (both cases occur here), as
     the brute force does; the hold look-ahead equals its plain-numpy version there."""
     agent = SPTCPace(AircraftPitchEnv(), seed=0).learn(2000)
-    st = agent.settings
-    assert st is not None
+    assert agent.settings is not None
     alpha = np.concatenate([np.linspace(0.5, 0.6, 20), np.linspace(0.8, 1.0, 20)])
     states = np.column_stack([alpha, np.zeros_like(alpha), np.zeros_like(alpha)])
     plain = Plain(agent)
     COLLISION_STEPS.update(taken=0, refused=0)
     for kappa in (0.0, agent.model_error_rate()):
         for x in agent.features(states):
-            steps = np.zeros(agent.n_actions, np.int64)
-            inside = np.empty(agent.n_actions)
-            _cpace_reach.reach_depths(
-                *agent._fb,
-                agent.par,
-                x,
-                3,
-                *agent._reach_sets,  # type: ignore[misc]
-                agent.inner.task.safety_margin,
-                kappa,
-                st.offset,
-                st.unit,
-                10_000,
-                steps,
-                inside,
-            )
+            steps, _ = reach(agent, x, kappa, 10_000)
             np.testing.assert_array_equal(steps, brute_force(agent, x, 3, kappa))
-            held = np.empty(agent.n_actions)
-            _cpace_reach.hold_values(
-                *agent._fb,
-                agent.par,
-                x,
-                12,
-                2,
-                *agent._reach_sets,  # type: ignore[misc]
-                agent.inner.task.safety_margin,
-                kappa,
-                agent.config.lower_floor,
-                st.offset,
-                st.unit,
-                held,
-            )
+            held = hold(agent, x, kappa)
             want = plain.hold(x, 12, 2, kappa)
             fin = np.isfinite(want)
             np.testing.assert_array_equal(held <= -1e17, ~fin)
@@ -225,22 +227,7 @@ def test_ties_go_to_the_deepest_predicted_state(agent: SPTCPace) -> None:
     for o in obs:
         x = agent.features(o)
         _, ol = agent.values(o)
-        steps = np.zeros(agent.n_actions, np.int64)
-        inside = np.empty(agent.n_actions)
-        _cpace_reach.reach_depths(
-            *agent._fb,
-            agent.par,
-            x,
-            3,
-            *agent._reach_sets,  # type: ignore[misc]
-            agent.inner.task.safety_margin,
-            _cpace_deploy._kappas(agent)[0],
-            agent.settings.offset,
-            agent.settings.unit,
-            agent.config.reach_nodes,
-            steps,
-            inside,
-        )
+        steps, inside = reach(agent, x, _cpace_deploy._kappas(agent)[0], agent.config.reach_nodes)
         old, agent.config = agent.config, dataclasses.replace(agent.config, hold_steps=0)
         try:
             up = _cpace_deploy.reach_lower(agent, x, ol)
@@ -335,22 +322,7 @@ def test_a_step_the_data_says_collides_is_never_taken(agent: SPTCPace) -> None:
     assert hits.size > 0
     assert agent.settings is not None
     for j in hits[:40]:
-        steps = np.zeros(agent.n_actions, np.int64)
-        inside = np.empty(agent.n_actions)
-        _cpace_reach.reach_depths(
-            *agent._fb,
-            agent.par,
-            s["X"][j].copy(),
-            3,
-            *agent._reach_sets,  # type: ignore[misc]
-            agent.inner.task.safety_margin,
-            0.0,
-            agent.settings.offset,
-            agent.settings.unit,
-            1000,
-            steps,
-            inside,
-        )
+        steps, _ = reach(agent, s["X"][j].copy(), 0.0, 1000)
         assert steps[s["act"][j]] == 0
 
 
@@ -474,21 +446,7 @@ def test_hold_values_equal_plain_numpy(agent: SPTCPace) -> None:
     scored = 0
     for kappa in (0.0, agent.model_error_rate()):
         for x in agent.features(obs_of(agent, probe_states(40, 6))):
-            held = np.empty(agent.n_actions)
-            _cpace_reach.hold_values(
-                *agent._fb,
-                agent.par,
-                x,
-                12,
-                2,
-                *agent._reach_sets,  # type: ignore[misc]
-                agent.inner.task.safety_margin,
-                kappa,
-                agent.config.lower_floor,
-                agent.settings.offset,
-                agent.settings.unit,
-                held,
-            )
+            held = hold(agent, x, kappa)
             want = plain.hold(x, 12, 2, kappa)
             fin = np.isfinite(want)
             np.testing.assert_array_equal(held <= -1e17, ~fin)
