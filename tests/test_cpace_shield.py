@@ -98,19 +98,23 @@ def test_model_error_rate_is_cached_until_a_sample_is_added() -> None:
     assert a.model_error_rate() >= 0 and a._kappa[0] == a.n
 
 
+def allowed(agent: SPTCPace, x: np.ndarray, kappa: float) -> np.ndarray:
+    """The shield's mask ``(A,)`` at features ``x`` with inflation ``kappa`` (every action)."""
+    ok = np.zeros(agent.n_actions, np.int64)
+    _cpace_deploy._run(agent, x, kappa, -1, ok)
+    return ok
+
+
 def test_inflation_only_removes_actions_and_falls_back_to_the_margin_rule(
     agent: SPTCPace,
 ) -> None:
     rng = np.random.default_rng(0)
     obs = obs_of(agent, np.column_stack([rng.uniform(-1, 1, 200), rng.uniform(-0.4, 0.4, 200)]))
-    A = agent.n_actions
     removed = 0
     for o in obs:
         x = agent.features(o)
-        plain = np.zeros(A, np.int64)
-        _cpace_deploy._run(agent, x, 0.0, -1, plain)
-        huge = np.zeros(A, np.int64)
-        _cpace_deploy._run(agent, x, 1e9, -1, huge)  # every modelled step now counts as unsafe
+        plain = allowed(agent, x, 0.0)
+        huge = allowed(agent, x, 1e9)  # every modelled step now counts as unsafe
         assert huge.sum() <= plain.sum()
         removed += int(plain.sum() - huge.sum())
         if not huge.any():  # the rule predict uses falls back to the margin-only result
@@ -168,10 +172,8 @@ def test_where_the_inflated_rule_allows_nothing_the_clearest_step_is_taken(
     seen = 0
     for o in obs:
         x = agent.features(o)
-        inflated = np.zeros(A, np.int64)
-        _cpace_deploy._run(agent, x, kappa, -1, inflated)
-        margin_only = np.zeros(A, np.int64)
-        _cpace_deploy._run(agent, x, 0.0, -1, margin_only)
+        inflated = allowed(agent, x, kappa)
+        margin_only = allowed(agent, x, 0.0)
         if inflated.any() or not margin_only.any():
             continue
         seen += 1
