@@ -57,11 +57,13 @@ def signed(task_set: object, xr: np.ndarray) -> float:
 COLLISION_STEPS = {"taken": 0, "refused": 0}
 
 
-def collision_step_ok(agent: SPTCPace, j: int, xr: np.ndarray, inflated: float) -> bool:
-    """The rule for a step modelled by stored collision ``j`` that lands at raw ``xr``."""
+def collision_step_ok(
+    agent: SPTCPace, s: dict[str, np.ndarray], j: int, xr: np.ndarray, inflated: float
+) -> bool:
+    """The rule for a step modelled by stored collision ``j`` (of compact state ``s``) that
+    lands at raw ``xr``."""
     st = agent.settings
     assert st is not None
-    s = compact_state(agent.buffers, agent.n)
     step = float(np.linalg.norm((s["Y"][j] - s["X"][j]) * st.unit))
     ok = signed(agent.inner.task.unsafe, xr) > inflated + step
     COLLISION_STEPS["taken" if ok else "refused"] += 1
@@ -142,7 +144,7 @@ def brute_force(agent: SPTCPace, x: np.ndarray, depth: int, kappa: float) -> np.
                 if signed(task.unsafe, xr) <= inflated:
                     ok = False
                     break
-                if s["done"][j] == 2 and not collision_step_ok(agent, j, xr, inflated):
+                if s["done"][j] == 2 and not collision_step_ok(agent, s, j, xr, inflated):
                     ok = False
                     break
                 if signed(task.target, xr) <= 0 and i < k - 1:
@@ -393,7 +395,7 @@ class Plain:
                 if signed(self.task.unsafe, xr) <= margin + np.sqrt(slack):
                     break
                 if self.s["done"][j] == 2 and not collision_step_ok(
-                    self.agent, j, xr, margin + np.sqrt(slack)
+                    self.agent, self.s, j, xr, margin + np.sqrt(slack)
                 ):
                     break
                 if signed(self.task.target, xr) <= 0:
