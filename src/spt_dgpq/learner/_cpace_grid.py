@@ -412,6 +412,22 @@ def views(
     return G, H
 
 
+#: Compiled into their callers (numba ``inline="always"``, see
+#: :data:`~spt_dgpq.learner._cpace_values.INLINE`).
+INLINE = (
+    "_cell",
+    "_block_prep",
+    "_block_cell",
+    "band_of",
+    "_margin",
+    "_slot",
+    "_order",
+    "_side",
+    "_grid_add",
+    "_band_add",
+    "_grid_add_x",
+)
+
 #: The uncompiled functions, by name (the tests run them against the compiled ones).
 PYTHON: dict[str, Callable[..., Any]] = {
     name: fn
@@ -423,4 +439,4 @@ views_py = views
 
 if NUMBA_ENABLED:  # compile: globals are looked up when a kernel is first compiled
     for _name, _fn in PYTHON.items():
-        globals()[_name] = njit_kernel(_fn)
+        globals()[_name] = njit_kernel(_fn, _name in INLINE)

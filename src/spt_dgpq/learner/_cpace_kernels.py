@@ -567,6 +567,20 @@ def argmax_tie(q: FloatArray, u: float) -> int:
 
 
 # ---------------------------------------------------------------------------- compilation
+#: Compiled into their callers (numba ``inline="always"``, see
+#: :data:`~spt_dgpq.learner._cpace_values.INLINE`): the per-step functions take the tuples
+#: ``G`` and ``H``.
+INLINE = (
+    "_store",
+    "_forward",
+    "_collision",
+    "_reverse",
+    "_switch",
+    "_add_sample",
+    "lent_lower",
+    "nearest",
+)
+
 #: The uncompiled functions, by name (the tests run them against the compiled ones).
 PYTHON: dict[str, Callable[..., Any]] = {
     name: fn
@@ -591,7 +605,7 @@ def _quiet(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 if NUMBA_ENABLED:  # compile: globals are looked up when a kernel is first compiled
     for _name, _fn in PYTHON.items():
-        globals()[_name] = njit_kernel(_fn)
+        globals()[_name] = njit_kernel(_fn, _name in INLINE)
 else:  # pragma: no cover - the numba-free install
     for _name in _ENTRY:
         globals()[_name] = _quiet(PYTHON[_name])

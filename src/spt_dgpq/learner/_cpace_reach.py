@@ -356,6 +356,10 @@ def next_lower(
             out[b] = _claim_cap(G, H, par, x, k, target, offset, unit, A, xr)
 
 
+#: Compiled into their callers (numba ``inline="always"``, see
+#: :data:`~spt_dgpq.learner._cpace_values.INLINE`).
+INLINE = ("_step_clear", "_lower_at", "_claim_cap", "_lower_checked")
+
 #: The uncompiled functions, by name.
 PYTHON: dict[str, Callable[..., Any]] = {
     "_step_clear": _step_clear,
@@ -369,7 +373,7 @@ PYTHON: dict[str, Callable[..., Any]] = {
 
 if NUMBA_ENABLED:
     for _name, _fn in PYTHON.items():
-        globals()[_name] = njit_kernel(_fn)
+        globals()[_name] = njit_kernel(_fn, _name in INLINE)
 else:  # pragma: no cover - the numba-free install
     reach_depths = _ck._quiet(PYTHON["reach_depths"])
     hold_values = _ck._quiet(PYTHON["hold_values"])

@@ -278,6 +278,10 @@ def error_rates(
         out[m] = np.sqrt(s) / dist
 
 
+#: Compiled into their callers (numba ``inline="always"``, see
+#: :data:`~spt_dgpq.learner._cpace_values.INLINE`).
+INLINE = ("_sdist", "_unsafe_raw", "_visit", "_model_step")
+
 #: The uncompiled functions, by name.
 PYTHON: dict[str, Callable[..., Any]] = {
     "_sdist": _sdist,
@@ -291,7 +295,7 @@ PYTHON: dict[str, Callable[..., Any]] = {
 
 if NUMBA_ENABLED:
     for _name, _fn in PYTHON.items():
-        globals()[_name] = njit_kernel(_fn)
+        globals()[_name] = njit_kernel(_fn, _name in INLINE)
 else:  # pragma: no cover - the numba-free install
     shield = _ck._quiet(PYTHON["shield"])
     error_rates = _ck._quiet(PYTHON["error_rates"])

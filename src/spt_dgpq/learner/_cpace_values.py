@@ -133,7 +133,12 @@ def _backup(
     j: int,
     A: int,
 ) -> tuple[float, float]:
-    """New ``(q_j, ql_j)`` from the current values of ``y_j``'s neighbours."""
+    """New ``(q_j, ql_j)`` from the current values of ``y_j``'s neighbours.
+
+    :func:`_qopt` is written out here: called per action with its nine arrays, it cost
+    more than the backup's arithmetic and memory reads together (a third of the training
+    time on the DC motor).
+    """
     dj = done[j]
     if dj != 0:
         if dj == 2:
@@ -141,11 +146,26 @@ def _backup(
         return rew[j], rew[j]
     V = NEG
     VL = 0.0  # nothing known: no better than a timeout (value ~ 0)
+    cj = cap[j]
     for b in range(A):
-        v = _qopt(q, cap, nn, dd, ncd, mcq, par, j, b)
+        c = cj  # the rest of the loop body is _qopt(q, cap, nn, dd, ncd, mcq, par, j, b)
+        if par[6] > 0.0:
+            cc = par[6] * ncd[j, b]
+            if cc < c:
+                c = cc
+        k = nn[j, b]
+        if k < 0:
+            v = c
+        else:
+            v = q[k] + par[1] * dd[j, b]
+            if par[5] > 0.0:
+                cm = mcq[j, b]
+                if cm < c:
+                    c = cm
+            if not v < c:
+                v = c
         if v > V:
             V = v
-        k = nn[j, b]
         if k >= 0:
             vl = ql[k] - par[2] * dd[j, b]
             if vl > VL:
@@ -259,6 +279,11 @@ def _propagate_g(G: tuple[Any, ...], par: FloatArray, A: int, max_work: int) -> 
                       G[13], G[14], G[15], par, A, max_work)  # fmt: skip
 
 
+#: Compiled into their callers (numba ``inline="always"``): a call that is not inlined passes
+#: every array as a struct and updates reference counts (of every array of ``G`` where the
+#: tuple is passed), which cost these small helpers more than their work.
+INLINE = ("_model_cap", "_backup_g", "_qopt_g", "_unlink", "_link", "_push", "_propagate_g")
+
 #: The uncompiled functions, by name (the tests run them against the compiled ones).
 PYTHON: dict[str, Callable[..., Any]] = {
     name: fn
@@ -268,4 +293,4 @@ PYTHON: dict[str, Callable[..., Any]] = {
 
 if NUMBA_ENABLED:  # compile: globals are looked up when a kernel is first compiled
     for _name, _fn in PYTHON.items():
-        globals()[_name] = njit_kernel(_fn)
+        globals()[_name] = njit_kernel(_fn, _name in INLINE)

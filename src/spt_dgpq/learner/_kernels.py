@@ -221,8 +221,12 @@ _F = TypeVar("_F", bound=Callable[..., Any])
 _CACHE = [True]  # on-disk cache until a decoration finds no usable cache location
 
 
-def njit_kernel(fn: _F) -> _F:
+def njit_kernel(fn: _F, inline: bool = False) -> _F:
     """``numba.njit(cache=True, nogil=True)(fn)``; uncached (one warning) without a cache dir.
+
+    ``inline=True`` adds ``inline="always"``: numba compiles ``fn`` into every compiled
+    caller instead of calling it (for small helpers whose array arguments cost more to pass
+    than their work; calls from Python are unchanged).
 
     numba raises ``RuntimeError`` at decoration when no cache location is writable (read-only
     install, unwritable ``HOME`` and ``NUMBA_CACHE_DIR``); every kernel of the package is then
@@ -231,9 +235,10 @@ def njit_kernel(fn: _F) -> _F:
     """
     import numba  # cached in sys.modules; callers have imported it already
 
+    opts: dict[str, Any] = {"inline": "always"} if inline else {}
     if _CACHE[0]:
         try:
-            return cast(_F, numba.njit(cache=True, nogil=True)(fn))
+            return cast(_F, numba.njit(cache=True, nogil=True, **opts)(fn))
         except RuntimeError as exc:  # no writable cache (HOME, __pycache__, ...)
             _CACHE[0] = False
             warnings.warn(
@@ -243,7 +248,7 @@ def njit_kernel(fn: _F) -> _F:
                 RuntimeWarning,
                 stacklevel=2,
             )
-    return cast(_F, numba.njit(cache=False, nogil=True)(fn))
+    return cast(_F, numba.njit(cache=False, nogil=True, **opts)(fn))
 
 
 if _numba_requested():  # pragma: no branch
