@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import zipfile
+from collections.abc import Callable
 from itertools import product
 from pathlib import Path
 
@@ -117,10 +118,12 @@ def hold(agent: SPTCPace, x: np.ndarray, kappa: float) -> np.ndarray:
     return held
 
 
-def brute_force(agent: SPTCPace, x: np.ndarray, depth: int, kappa: float) -> np.ndarray:
+def brute_force(
+    agent: SPTCPace, x: np.ndarray, depth: int, kappa: float, model_step: Callable[..., np.ndarray]
+) -> np.ndarray:
     """Fewest steps into the target per first action, every sequence enumerated (no merging)."""
     s = compact_state(agent.buffers, agent.n)
-    X, Y, act = s["X"], s["Y"], s["act"]
+    X, act = s["X"], s["act"]
     st = agent.settings
     assert st is not None
     task = agent.inner.task
@@ -137,7 +140,7 @@ def brute_force(agent: SPTCPace, x: np.ndarray, depth: int, kappa: float) -> np.
                 if not np.isfinite(dist[j]) or s["done"][j] == 3:
                     ok = False
                     break
-                p = p + Y[j] - X[j]
+                p = model_step(agent, s, p, j)
                 slack += (kappa * dist[j]) ** 2
                 xr = p * st.unit + st.offset
                 inflated = task.safety_margin + np.sqrt(slack)
@@ -155,7 +158,9 @@ def brute_force(agent: SPTCPace, x: np.ndarray, depth: int, kappa: float) -> np.
     return best
 
 
-def test_reach_depths_equal_brute_force(agent: SPTCPace) -> None:
+def test_reach_depths_equal_brute_force(
+    agent: SPTCPace, model_step: Callable[..., np.ndarray]
+) -> None:
     rng = np.random.default_rng(1)
     states = np.column_stack([rng.uniform(0.2, 1.0, 60), rng.uniform(-0.6, 0.8, 60)])
     assert agent.settings is not None
@@ -163,13 +168,15 @@ def test_reach_depths_equal_brute_force(agent: SPTCPace) -> None:
     for kappa in (0.0, agent.model_error_rate()):
         for x in agent.features(obs_of(agent, states)):
             steps, inside = reach(agent, x, kappa, 10_000)
-            np.testing.assert_array_equal(steps, brute_force(agent, x, 3, kappa))
+            np.testing.assert_array_equal(steps, brute_force(agent, x, 3, kappa, model_step))
             assert np.all((inside <= 0) == (steps > 0))
             found += int((steps > 0).sum())
     assert found > 50
 
 
-def test_a_step_modelled_by_a_collision_is_taken_only_well_clear() -> None:
+def test_a_step_modelled_by_a_collision_is_taken_only_well_clear(
+    model_step: Callable[..., np.ndarray],
+) -> None:
     """The aircraft's starts next to its small unsafe ball, where an action's nearest sample
     is often a stored collision far away: the search takes such a step only where its
     prediction clears the inflated set by the step's own length (both cases occur here), as
@@ -178,12 +185,12 @@ def test_a_step_modelled_by_a_collision_is_taken_only_well_clear() -> None:
     assert agent.settings is not None
     alpha = np.concatenate([np.linspace(0.5, 0.6, 20), np.linspace(0.8, 1.0, 20)])
     states = np.column_stack([alpha, np.zeros_like(alpha), np.zeros_like(alpha)])
-    plain = Plain(agent)
+    plain = Plain(agent, model_step)
     COLLISION_STEPS.update(taken=0, refused=0)
     for kappa in (0.0, agent.model_error_rate()):
         for x in agent.features(states):
             steps, _ = reach(agent, x, kappa, 10_000)
-            np.testing.assert_array_equal(steps, brute_force(agent, x, 3, kappa))
+            np.testing.assert_array_equal(steps, brute_force(agent, x, 3, kappa, model_step))
             held = hold(agent, x, kappa)
             want = plain.hold(x, 12, 2, kappa)
             fin = np.isfinite(want)
@@ -192,7 +199,9 @@ def test_a_step_modelled_by_a_collision_is_taken_only_well_clear() -> None:
     assert COLLISION_STEPS["taken"] > 0 and COLLISION_STEPS["refused"] > 0
 
 
-def test_deployed_values_are_raised_to_the_value_of_reaching(agent: SPTCPace) -> None:
+def test_deployed_values_are_raised_to_the_value_of_reaching(
+    agent: SPTCPace, model_step: Callable[..., np.ndarray]
+) -> None:
     rng = np.random.default_rng(2)
     obs = obs_of(agent, np.column_stack([rng.uniform(0.4, 1.0, 80), rng.uniform(-0.5, 0.7, 80)]))
     reach_only = dataclasses.replace(agent.config, hold_steps=0, check_claims=False)
@@ -206,7 +215,7 @@ def test_deployed_values_are_raised_to_the_value_of_reaching(agent: SPTCPace) ->
             up = _cpace_deploy.reach_lower(agent, x, ol)
         finally:
             agent.config = old
-        steps = brute_force(agent, x, 3, agent.model_error_rate())
+        steps = brute_force(agent, x, 3, agent.model_error_rate(), model_step)
         assert np.all(up >= ol)
         reach = steps > 0
         np.testing.assert_array_equal(up[~reach], ol[~reach])
@@ -334,9 +343,10 @@ def test_a_step_the_data_says_collides_is_never_taken(agent: SPTCPace) -> None:
 class Plain:
     """The claim check and the hold look-ahead in plain numpy on the agent's samples."""
 
-    def __init__(self, agent: SPTCPace) -> None:
+    def __init__(self, agent: SPTCPace, model_step: Callable[..., np.ndarray]) -> None:
         self.s = compact_state(agent.buffers, agent.n)
         self.agent = agent
+        self.model_step = model_step
         assert agent.settings is not None
         self.st = agent.settings
         self.task = agent.inner.task
@@ -362,7 +372,7 @@ class Plain:
         return max(vals) if vals else -np.inf
 
     def cap(self, p: np.ndarray, j: int) -> float:
-        p1 = p + self.s["Y"][j] - self.s["X"][j]
+        p1 = self.model_step(self.agent, self.s, p, j)
         if signed(self.task.target, self.raw(p1)) <= 0:
             return np.inf
         lv = self.lower(p1)
@@ -389,7 +399,7 @@ class Plain:
                 j, d = self.nearest(p, b)
                 if j < 0 or self.s["done"][j] == 3:
                     break
-                p = p + self.s["Y"][j] - self.s["X"][j]
+                p = self.model_step(self.agent, self.s, p, j)
                 slack += (kappa * d) ** 2
                 xr = self.raw(p)
                 if signed(self.task.unsafe, xr) <= margin + np.sqrt(slack):
@@ -414,8 +424,10 @@ def probe_states(n: int, seed: int, lo: float = -0.9) -> np.ndarray:
     return np.column_stack([rng.uniform(lo, 1.0, n), rng.uniform(-0.6, 0.8, n)])
 
 
-def test_claim_caps_equal_plain_numpy(agent: SPTCPace) -> None:
-    plain = Plain(agent)
+def test_claim_caps_equal_plain_numpy(
+    agent: SPTCPace, model_step: Callable[..., np.ndarray]
+) -> None:
+    plain = Plain(agent, model_step)
     assert agent.settings is not None
     capped = 0
     for x in agent.features(obs_of(agent, probe_states(150, 5))):
@@ -442,8 +454,10 @@ def test_claim_caps_equal_plain_numpy(agent: SPTCPace) -> None:
     assert capped > 100
 
 
-def test_hold_values_equal_plain_numpy(agent: SPTCPace) -> None:
-    plain = Plain(agent)
+def test_hold_values_equal_plain_numpy(
+    agent: SPTCPace, model_step: Callable[..., np.ndarray]
+) -> None:
+    plain = Plain(agent, model_step)
     assert agent.settings is not None
     scored = 0
     for kappa in (0.0, agent.model_error_rate()):
@@ -457,9 +471,11 @@ def test_hold_values_equal_plain_numpy(agent: SPTCPace) -> None:
     assert scored > 100
 
 
-def test_deployed_values_keep_the_claim_and_hold_rules(agent: SPTCPace) -> None:
+def test_deployed_values_keep_the_claim_and_hold_rules(
+    agent: SPTCPace, model_step: Callable[..., np.ndarray]
+) -> None:
     """A value above gamma only where the model's step reaches; holds only gain >= 1 step."""
-    plain = Plain(agent)
+    plain = Plain(agent, model_step)
     no_hold = dataclasses.replace(agent.config, hold_steps=0)
     raised = capped = 0
     for o in obs_of(agent, np.vstack([probe_states(60, 7), probe_states(200, 8, lo=0.55)])):
@@ -474,7 +490,7 @@ def test_deployed_values_keep_the_claim_and_hold_rules(agent: SPTCPace) -> None:
         for b in np.flatnonzero(base > agent.gamma):
             j, _ = plain.nearest(x, b)
             reaches = (
-                signed(plain.task.target, plain.raw(x + plain.s["Y"][j] - plain.s["X"][j])) <= 0
+                signed(plain.task.target, plain.raw(plain.model_step(agent, plain.s, x, j))) <= 0
             )
             assert reaches or (base[b] <= ol[b] and not np.isfinite(plain.cap(x, j)))
         capped += int(((base < ol) & (ol > agent.gamma)).sum())

@@ -25,6 +25,7 @@ __all__ = [
     "ERROR_QUANTILE",
     "ERROR_SAMPLES",
     "REACH_TIE",
+    "SLOPE_GAIN",
     "greedy_shielded",
     "model_error_rate",
     "reach_lower",
@@ -37,6 +38,14 @@ ERROR_QUANTILE = 0.9
 REACH_TIE = 1e-12
 #: About this many evenly spaced stored samples are measured.
 ERROR_SAMPLES = 4000
+#: The model's slope term is kept where it cuts both the median and the :data:`ERROR_QUANTILE`
+#: quantile of the leave-one-out error rates to at most this fraction of the displacement's
+#: alone: an order of magnitude over most of the samples, dynamics close to affine per
+#: action. (DEV training seeds, 40,000 steps, median / quantile ratio: the DC motor, the double
+#: integrator and the two masses <= 0.0007 / 0.0022; the aircraft 0.04-0.05 / 0.23-0.33; the
+#: pendulum 0.45-0.54 / 0.41-0.46; the Dubins car 0.47-0.63 / 0.58-0.75; the union point 1,
+#: its displacement being constant.)
+SLOPE_GAIN = 0.1
 
 
 def _run(agent: SPTCPace, x: FloatArray, kappa: float, only: int, ok: IntArray) -> None:
@@ -89,7 +98,10 @@ def _clearest(agent: SPTCPace, x: FloatArray, ok: IntArray, kappa: float) -> Int
         if k < 0:
             z = np.inf  # never tried near here: nothing known against it
         else:
-            xr = (x + Y[k] - X[k]) * st.unit + st.offset
+            x1 = x + Y[k] - X[k]
+            if G[25][0] > 0.0:
+                x1 = x1 + G[24][G[2][k]] @ (x - X[k])
+            xr = x1 * st.unit + st.offset
             clear = float(_cpace_shield._sdist(xr, unsafe[0], unsafe[1])) - margin
             z = clear / (kappa * dist) if kappa * dist > 0 else np.inf
         if z > score:
@@ -235,26 +247,73 @@ def greedy_shielded(agent: SPTCPace, observation: FloatArray) -> int:
     return int(np.flatnonzero(v >= v.max())[0])
 
 
+def _fit_slopes(agent: SPTCPace) -> FloatArray:
+    """``J`` ``(A, d, d)``: per action, the least-squares slope of ``y - x`` in the features.
+
+    Over the stored samples of the action that did not end abnormally (an action with fewer
+    than ``2 (d + 1)`` of them gets 0); ``J[b, t, u]`` is the change of the ``t``-th
+    displacement per unit of feature ``u``.
+    """
+    d, A = agent.dim, agent.n_actions
+    sums = np.empty((A, d + 1, 2 * d + 1))
+    _cpace_shield.gram_sums(*agent._fb, agent.n, sums)
+    J = np.zeros((A, d, d))
+    for b in range(A):
+        o = sums[b]
+        cnt = o[d, 2 * d]
+        if cnt < 2 * (d + 1):
+            continue
+        W, *_ = np.linalg.lstsq(o[:d, :d], o[:d, d : 2 * d], rcond=None)
+        J[b] = W.T
+    return J
+
+
+def _rates(agent: SPTCPace, n: int) -> FloatArray:
+    st = agent.settings
+    assert st is not None
+    stride = max(1, -(-n // ERROR_SAMPLES))
+    rates = np.empty(-(-n // stride))
+    _cpace_shield.error_rates(*agent._fb, agent.par, n, stride, st.unit, rates)
+    out: FloatArray = rates[np.isfinite(rates)]
+    return out
+
+
 def model_error_rate(agent: SPTCPace) -> float:
     """``kappa``: the 90th percentile of the one-step model's leave-one-out error rates.
 
     Measured on (about :data:`ERROR_SAMPLES` evenly spaced) stored samples: the raw L2 error
     of predicting a sample's successor by the displacement of the nearest other sample of
-    its action, per L1 feature unit of their distance (raw state units per feature unit);
-    cached on the agent until a sample is added. 0 before the warm-up has ended or without
-    any measurable pair.
+    its action, per L1 feature unit of their distance (raw state units per feature unit).
+    First the model itself is chosen: the per-action slopes (:func:`_fit_slopes`) are
+    written into the buffers and switched on where they cut the median and the
+    :data:`ERROR_QUANTILE` quantile of those rates to at most :data:`SLOPE_GAIN` of the
+    displacement's alone, else left off (the model is then the displacement alone, bit for
+    bit as without them). Cached on the agent until a sample is added or the
+    buffers are reallocated. 0 before the warm-up has ended or without any measurable pair.
     """
     st = agent.settings
     n = agent.n
     if st is None or n < 2:
         return 0.0
+    fb = agent.buffers["fb"]
     cached = agent._kappa
-    if cached is not None and cached[0] == n:
+    if cached is not None and cached[0] == n and cached[2] is fb:
         return cached[1]
-    stride = max(1, -(-n // ERROR_SAMPLES))
-    rates = np.empty(-(-n // stride))
-    _cpace_shield.error_rates(*agent._fb, agent.par, n, stride, st.unit, rates)
-    finite = rates[np.isfinite(rates)]
-    kappa = float(np.quantile(finite, ERROR_QUANTILE)) if finite.size else 0.0
-    agent._kappa = (n, kappa)
+    G, _ = _ck.views_py(*agent._fb)
+    slope, on = G[24], G[25]
+    on[0] = 0.0
+    slope[:] = 0.0
+    plain = _rates(agent, n)
+    slope[:] = _fit_slopes(agent)
+    on[0] = 1.0
+    sloped = _rates(agent, n)
+    gain = bool(plain.size and sloped.size)
+    for q in (0.5, ERROR_QUANTILE):
+        gain = gain and float(np.quantile(sloped, q)) <= SLOPE_GAIN * float(np.quantile(plain, q))
+    if not gain:
+        on[0] = 0.0
+        slope[:] = 0.0
+        sloped = plain
+    kappa = float(np.quantile(sloped, ERROR_QUANTILE)) if sloped.size else 0.0
+    agent._kappa = (n, kappa, fb)
     return kappa

@@ -30,6 +30,8 @@ would cost ~30 us per call; three buffers cost nothing). ``G`` (index, name, sha
 21 coll    ``(C,)`` indices of the collision samples
 22 ncoll   ``(1,)`` their count
 23 mcq     ``(C, A)`` model cap of ``Q(y_j, b)`` through ``nn[j, b]`` (cached ``_cap_q``)
+24 slope   ``(A, d, d)`` deploy only: per-action slope ``J_b`` of the one-step model
+25 slopeon ``(1,)`` deploy only: > 0 where the model uses ``slope`` (see ``_cpace_shield``)
 == ======= ==========================================================================
 
 ``H``: the hash grid, ``levels`` grids in one open-addressing table. Key = cell
@@ -334,7 +336,7 @@ def _grid_rebuild(G: tuple[Any, ...], H: tuple[Any, ...], par: FloatArray, n: in
 # ---------------------------------------------------------------------------- flat buffers
 def layout(C: int, d: int, A: int, M: int, S: int, NO: int, levels: int) -> tuple[int, int, int]:
     """Sizes of the float64, int64 and int8 buffers for the given dimensions."""
-    nf = 2 * C * d + 4 * C + 3 * C * A + 2 * M * d + 2 * d
+    nf = 2 * C * d + 4 * C + 3 * C * A + 2 * M * d + 2 * d + A * d * d + 1
     ni = (5 + levels) * C + 4 * C * A + 4 + S + S * (d + 1) + NO * d + (d + 1) + 2
     nb = 2 * C + S
     return nf, ni, nb
@@ -367,6 +369,9 @@ def views(
     buf = fb[o + d : o + 2 * d]
     o += 2 * d
     mcq = fb[o : o + C * A].reshape((C, A))
+    o += C * A
+    slope = fb[o : o + A * d * d].reshape((A, d, d))
+    slope_on = fb[o + A * d * d : o + A * d * d + 1]
     o = 0
     act = ib[o : o + C]
     o += C
@@ -407,7 +412,7 @@ def views(
     inq = bb[C : 2 * C]
     hused = bb[2 * C : 2 * C + S]
     G = (X, Y, act, rew, done, cap, q, ql, nn, dd, head, enext, eprev, queue, inq, qstate,
-         tlo, thi, umax, buf, ncd, coll, ncoll, mcq)  # fmt: skip
+         tlo, thi, umax, buf, ncd, coll, ncoll, mcq, slope, slope_on)  # fmt: skip
     H = (hkeys, hused, hfirst, nextX, nextB, offs, key, hcount, hits, moves)
     return G, H
 

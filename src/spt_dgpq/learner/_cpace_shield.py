@@ -18,6 +18,15 @@ of the path taken as independent, so they add in quadrature) and ``kappa`` the m
 rate (raw L2 error per feature unit of distance) measured leave-one-out on the stored samples
 by :func:`error_rates`.
 
+Where the task's dynamics are close to affine per action, the nearest displacement errs in
+proportion to the distance to its sample even though one slope fits every sample: the
+deploy rules then add the slope term, ``x + (y_k - x_k) + J_b (x - x_k)``, with ``J_b``
+the least-squares slope of the displacement in the features over the stored samples of
+action ``b`` (:func:`gram_sums`; the agent fits it and keeps it only where it cuts the
+leave-one-out error, see :func:`~spt_dgpq.learner._cpace_deploy.model_error_rate`). Exact
+on a linear plant whatever the distance; ``J = 0`` (off) on the others, whose predictions
+are then those of the displacement alone, bit for bit.
+
 Compiled with numba like :mod:`~spt_dgpq.learner._cpace_kernels` (same fallback rule).
 """
 
@@ -33,7 +42,7 @@ from spt_dgpq.learner import _cpace_kernels as _ck
 from spt_dgpq.learner._cpace_kernels import BIG, NUMBA_ENABLED, Int8Array, views
 from spt_dgpq.learner._kernels import njit_kernel
 
-__all__ = ["PYTHON", "error_rates", "shield"]
+__all__ = ["PYTHON", "error_rates", "gram_sums", "shield"]
 
 
 def _sdist(xr: FloatArray, balls: FloatArray, boxes: FloatArray) -> float:
@@ -104,12 +113,23 @@ def _model_step(
     unit: FloatArray,
     xr: FloatArray,
 ) -> FloatArray:
-    """``x + y_k - x_k`` (features); its raw state goes into ``xr``."""
+    """``x + y_k - x_k`` (features), plus ``J_b (x - x_k)`` where the slopes are on.
+
+    ``b = a_k``; the raw state goes into ``xr``.
+    """
     X, Y = G[0], G[1]
     d = X.shape[1]
     x1 = np.empty(d)
     for t in range(d):
         x1[t] = x[t] + Y[k, t] - X[k, t]
+    if G[25][0] > 0.0:
+        J = G[24][G[2][k]]
+        for t in range(d):
+            s = 0.0
+            for u in range(d):
+                s += J[t, u] * (x[u] - X[k, u])
+            x1[t] += s
+    for t in range(d):
         xr[t] = x1[t] * unit[t] + offset[t]
     return x1
 
@@ -243,7 +263,8 @@ def error_rates(
     """Leave-one-out error rates of the one-step model on samples ``0, stride, 2 stride, ..``.
 
     For sample ``j`` (action ``a_j``) the model predicts the displacement of the nearest
-    *other* stored sample ``k`` of ``a_j`` within the neighbour radius; ``out[m]`` (for
+    *other* stored sample ``k`` of ``a_j`` within the neighbour radius (plus the slope term
+    where the slopes are on, as :func:`_model_step`); ``out[m]`` (for
     ``j = m * stride``) is the raw L2 norm of the prediction error over the L1 feature
     distance ``d(x_j, x_k)``, NaN where there is no such ``k``, where ``x_k = x_j`` or where
     either sample ended abnormally (no dynamics step).
@@ -263,6 +284,7 @@ def error_rates(
     X, Y, act, done = G[0], G[1], G[2], G[4]
     d = X.shape[1]
     R = par[7]
+    on = G[25][0] > 0.0
     for m in range(out.shape[0]):
         out[m] = np.nan
         j = m * stride
@@ -273,9 +295,52 @@ def error_rates(
             continue
         s = 0.0
         for t in range(d):
-            e = ((Y[j, t] - X[j, t]) - (Y[k, t] - X[k, t])) * unit[t]
+            step = Y[k, t] - X[k, t]
+            if on:
+                for u in range(d):
+                    step += G[24][act[k], t, u] * (X[j, u] - X[k, u])
+            e = ((Y[j, t] - X[j, t]) - step) * unit[t]
             s += e * e
         out[m] = np.sqrt(s) / dist
+
+
+def gram_sums(
+    fb: FloatArray, ib: IntArray, bb: Int8Array, meta: IntArray, n: int, out: FloatArray
+) -> None:
+    """Per-action moments of the slope fit over samples ``0..n-1`` (not those ended abnormally).
+
+    ``out[b]`` ``(d + 1, 2 d + 1)``: row ``t < d`` holds the centred sums ``sum (x_t - m_t)
+    (x - m)`` and ``sum (x_t - m_t) (D - M)`` (columns ``0..d-1``, ``d..2d-1``; ``D = y - x``,
+    ``m`` and ``M`` the action's means of ``x`` and ``D``); row ``d`` holds ``m``, ``M`` and
+    the count (column ``2 d``). Two passes in the sample order: the same bits on every run,
+    and no cancellation of large uncentred sums.
+    """
+    G, _ = views(fb, ib, bb, meta)
+    X, Y, act, done = G[0], G[1], G[2], G[4]
+    d = X.shape[1]
+    out[:] = 0.0
+    for j in range(n):
+        if done[j] == 3:
+            continue
+        o = out[act[j]]
+        for u in range(d):
+            o[d, u] += X[j, u]
+            o[d, d + u] += Y[j, u] - X[j, u]
+        o[d, 2 * d] += 1.0
+    for b in range(out.shape[0]):
+        c = out[b, d, 2 * d]
+        if c > 0.0:
+            for u in range(2 * d):
+                out[b, d, u] /= c
+    for j in range(n):
+        if done[j] == 3:
+            continue
+        o = out[act[j]]
+        for t in range(d):
+            xt = X[j, t] - o[d, t]
+            for u in range(d):
+                o[t, u] += xt * (X[j, u] - o[d, u])
+                o[t, d + u] += xt * ((Y[j, u] - X[j, u]) - o[d, d + u])
 
 
 #: Compiled into their callers (numba ``inline="always"``, see
@@ -291,6 +356,7 @@ PYTHON: dict[str, Callable[..., Any]] = {
     "_safe_rec": _safe_rec,
     "shield": shield,
     "error_rates": error_rates,
+    "gram_sums": gram_sums,
 }
 
 if NUMBA_ENABLED:
@@ -299,3 +365,4 @@ if NUMBA_ENABLED:
 else:  # pragma: no cover - the numba-free install
     shield = _ck._quiet(PYTHON["shield"])
     error_rates = _ck._quiet(PYTHON["error_rates"])
+    gram_sums = _ck._quiet(PYTHON["gram_sums"])

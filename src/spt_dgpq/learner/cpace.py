@@ -183,7 +183,8 @@ class SPTCPace:
         self._step_env: gym.Env[Any, Any] = inner if only_passive_wrappers(env) else env
         self._last_d = np.full(self.n_actions, K.BIG)
         self._last_dc = np.full(self.n_actions, K.BIG)
-        self._kappa: tuple[int, float] | None = None  # (samples, model error rate)
+        # (samples, model error rate, the float buffer the model slopes were written into)
+        self._kappa: tuple[int, float, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ storage
     def _make_par(self) -> None:

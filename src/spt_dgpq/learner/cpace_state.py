@@ -50,7 +50,7 @@ LEVEL_OCCUPANCY = 256.0
 
 _NAMES_G = ("X", "Y", "act", "rew", "done", "cap", "q", "ql", "nn", "dd", "head", "enext",
             "eprev", "queue", "inq", "qstate", "tlo", "thi", "umax", "buf", "ncd", "coll",
-            "ncoll", "mcq")  # fmt: skip
+            "ncoll", "mcq", "slope", "slope_on")  # fmt: skip
 _NAMES_H = (
     "hkeys",
     "hused",
