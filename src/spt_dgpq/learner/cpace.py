@@ -570,7 +570,9 @@ class SPTCPace:
                 np.maximum(self.umax_seen, step, out=self.umax_seen)
         self._make_par()
         need = max(int(self.target_timesteps or 0) - self.num_timesteps + w.size + 1, w.size + 1)
-        self._alloc(need, 1024)
+        # hash slots for ~2 keys per sample at most half full: no regrowth (a rebuild each) on
+        # the tasks measured (1-2.4 keys per sample); the searches' results never depend on it
+        self._alloc(need, 4 * need)
         self.buffers["umax"][:] = self.config.cap_slack * self.umax_seen
         cq = np.empty(self.n_actions)
         for k in range(S.shape[0]):
