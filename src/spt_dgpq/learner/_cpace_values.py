@@ -80,6 +80,27 @@ def _cap_q(
 # ---------------------------------------------------------------------------- values
 # The hot functions take explicit arrays: passing the tuple G through a non-inlined call
 # costs a reference-count update per array per call.
+def _bound(c: float, k: int, qk: float, djb: float, cm: float, cc: float, par: FloatArray) -> float:
+    """The optimistic bound of one action: the smallest of the caps and the Lipschitz bound.
+
+    ``c`` is the cap, ``cc`` the distance to the nearest stored collision (the cone ``L_c
+    cc``); for a neighbour ``k >= 0`` at distance ``djb`` with value ``qk``, also its Lipschitz
+    bound and its model cap ``cm``. Scalars, not the arrays: the backup calls it per action,
+    and passing :func:`_qopt`'s nine arrays there cost more than the backup's arithmetic and
+    memory reads together.
+    """
+    if par[6] > 0.0:
+        cc = par[6] * cc
+        if cc < c:
+            c = cc
+    if k < 0:
+        return c
+    v = qk + par[1] * djb
+    if par[5] > 0.0 and cm < c:
+        c = cm
+    return v if v < c else c
+
+
 def _qopt(
     q: FloatArray,
     cap: FloatArray,
@@ -92,21 +113,9 @@ def _qopt(
     b: int,
 ) -> float:
     """Optimistic ``Q(y_j, b)``: the smallest of the caps and the Lipschitz bound."""
-    c = cap[j]
-    if par[6] > 0.0:
-        cc = par[6] * ncd[j, b]
-        if cc < c:
-            c = cc
     k = nn[j, b]
-    if k < 0:
-        out: float = c
-        return out
-    v = q[k] + par[1] * dd[j, b]
-    if par[5] > 0.0:
-        cm = mcq[j, b]
-        if cm < c:
-            c = cm
-    return v if v < c else c  # type: ignore[no-any-return]
+    qk = q[k] if k >= 0 else 0.0
+    return _bound(cap[j], k, qk, dd[j, b], mcq[j, b], ncd[j, b], par)
 
 
 def _model_cap(G: tuple[Any, ...], par: FloatArray, j: int, b: int) -> None:
@@ -133,12 +142,7 @@ def _backup(
     j: int,
     A: int,
 ) -> tuple[float, float]:
-    """New ``(q_j, ql_j)`` from the current values of ``y_j``'s neighbours.
-
-    :func:`_qopt` is written out here: called per action with its nine arrays, it cost
-    more than the backup's arithmetic and memory reads together (a third of the training
-    time on the DC motor).
-    """
+    """New ``(q_j, ql_j)`` from the current values of ``y_j``'s neighbours."""
     dj = done[j]
     if dj != 0:
         if dj == 2:
@@ -148,22 +152,9 @@ def _backup(
     VL = 0.0  # nothing known: no better than a timeout (value ~ 0)
     cj = cap[j]
     for b in range(A):
-        c = cj  # the rest of the loop body is _qopt(q, cap, nn, dd, ncd, mcq, par, j, b)
-        if par[6] > 0.0:
-            cc = par[6] * ncd[j, b]
-            if cc < c:
-                c = cc
         k = nn[j, b]
-        if k < 0:
-            v = c
-        else:
-            v = q[k] + par[1] * dd[j, b]
-            if par[5] > 0.0:
-                cm = mcq[j, b]
-                if cm < c:
-                    c = cm
-            if not v < c:
-                v = c
+        qk = q[k] if k >= 0 else 0.0
+        v = _bound(cj, k, qk, dd[j, b], mcq[j, b], ncd[j, b], par)
         if v > V:
             V = v
         if k >= 0:
