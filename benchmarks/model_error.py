@@ -6,8 +6,11 @@ displacement of the nearest stored sample ``k`` of that action, ``x + (y_k - x_k
 ``--holdout`` of the non-terminal samples of every action, and measures the raw-unit L2 error
 of predicting each held-out successor
 
-* by that rule (its nearest L1 neighbour among the other samples of the action), and
-* by a per-action least-squares fit of the displacement, affine in the features,
+* by that rule (its nearest L1 neighbour among the other samples of the action),
+* by a per-action least-squares fit of the displacement, affine in the features, and
+* by the nearest displacement plus the fit's slope times the distance vector, ``(y_k - x_k) +
+  J_b (x - x_k)``: the deploy model where the library keeps its slope term (it does so only
+  where that cuts the leave-one-out error tenfold, ``docs/learner.md``),
 
 with the median neighbour distance in feature units. Linear plants are predicted exactly by the
 fit, where the nearest sample errs in proportion to its distance; on nonlinear ones the global
@@ -50,7 +53,7 @@ def measure(
     X, Y, act, done = s["X"], s["Y"], s["act"], s["done"]
     rng = np.random.default_rng(seed)
     test = rng.random(X.shape[0]) < holdout
-    near, lin, dist = [], [], []
+    near, lin, sloped, dist = [], [], [], []
     for b in range(agent.n_actions):
         train = (done == 0) & ~test & (act == b)
         idx = np.flatnonzero((done == 0) & test & (act == b))[:per_action]
@@ -64,14 +67,17 @@ def measure(
             k = int(np.argmin(d1))
             near.append(float(np.linalg.norm(Db[k] * st.unit - true)))
             lin.append(float(np.linalg.norm((np.append(X[j], 1.0) @ W) * st.unit - true)))
+            sloped.append(float(np.linalg.norm((Db[k] + (X[j] - Xb[k]) @ W[:-1]) * st.unit - true)))
             dist.append(float(d1[k]))
-    e0, e1 = np.array(near), np.array(lin)
+    e0, e1, e2 = np.array(near), np.array(lin), np.array(sloped)
     return {
         "n": float(e0.size),
         "near_med": float(np.median(e0)),
         "near_p90": float(np.quantile(e0, 0.9)),
         "lin_med": float(np.median(e1)),
         "lin_p90": float(np.quantile(e1, 0.9)),
+        "slope_med": float(np.median(e2)),
+        "slope_p90": float(np.quantile(e2, 0.9)),
         "dist_med": float(np.median(dist)),
     }
 
@@ -87,14 +93,15 @@ def main() -> None:
     args = p.parse_args()
     print(
         "| env | held out | nearest sample: median / p90 error | linear fit: median / p90 "
-        "error | median neighbour distance (features) |"
+        "error | nearest + slope: median / p90 error | median neighbour distance (features) |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|")
     for env_id in [*BENCHMARK_IDS, *args.task]:
         r = measure(env_id, args.steps, args.seed, args.holdout, args.per_action)
         print(
             f"| {env_id} | {int(r['n'])} | {r['near_med']:.4f} / {r['near_p90']:.4f} | "
-            f"{r['lin_med']:.4f} / {r['lin_p90']:.4f} | {r['dist_med']:.2f} |"
+            f"{r['lin_med']:.4f} / {r['lin_p90']:.4f} | "
+            f"{r['slope_med']:.4f} / {r['slope_p90']:.4f} | {r['dist_med']:.2f} |"
         )
 
 
