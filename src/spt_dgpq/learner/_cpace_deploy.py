@@ -90,7 +90,7 @@ def _clearest(agent: SPTCPace, x: FloatArray, ok: IntArray, kappa: float) -> Int
     unsafe = agent._unsafe
     assert st is not None and unsafe is not None
     G, H = _ck.views(*agent._fb)
-    X, Y = G[0], G[1]
+    X = G[0]
     margin = float(agent.inner.task.safety_margin)
     best, score = -1, -np.inf
     for b in np.flatnonzero(ok):
@@ -98,10 +98,8 @@ def _clearest(agent: SPTCPace, x: FloatArray, ok: IntArray, kappa: float) -> Int
         if k < 0:
             z = np.inf  # never tried near here: nothing known against it
         else:
-            x1 = x + Y[k] - X[k]
-            if G[25][0] > 0.0:
-                x1 = x1 + G[24][G[2][k]] @ (x - X[k])
-            xr = x1 * st.unit + st.offset
+            xr = np.empty(x.shape[0])
+            _cpace_shield._model_step(G, x, k, st.offset, st.unit, xr)  # the rules' model step
             clear = float(_cpace_shield._sdist(xr, unsafe[0], unsafe[1])) - margin
             z = clear / (kappa * dist) if kappa * dist > 0 else np.inf
         if z > score:
