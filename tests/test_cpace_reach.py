@@ -72,7 +72,7 @@ def collision_step_ok(
 
 
 def reach(
-    agent: SPTCPace, x: np.ndarray, kappa: float, nodes: int
+    agent: SPTCPace, x: np.ndarray, kappa: float, nodes: int, kappa_t: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_cpace_reach.reach_depths` at depth 3: ``(steps, inside)``, each ``(A,)``."""
     st = agent.settings
@@ -87,6 +87,7 @@ def reach(
         *agent._reach_sets,  # type: ignore[misc]
         agent.inner.task.safety_margin,
         kappa,
+        kappa_t,
         st.offset,
         st.unit,
         nodes,
@@ -96,7 +97,7 @@ def reach(
     return steps, inside
 
 
-def hold(agent: SPTCPace, x: np.ndarray, kappa: float) -> np.ndarray:
+def hold(agent: SPTCPace, x: np.ndarray, kappa: float, kappa_t: float = 0.0) -> np.ndarray:
     """:func:`_cpace_reach.hold_values` for 12 steps, skipping 2: the held values ``(A,)``."""
     st = agent.settings
     assert st is not None
@@ -110,6 +111,7 @@ def hold(agent: SPTCPace, x: np.ndarray, kappa: float) -> np.ndarray:
         *agent._reach_sets,  # type: ignore[misc]
         agent.inner.task.safety_margin,
         kappa,
+        kappa_t,
         agent.config.lower_floor,
         st.offset,
         st.unit,
@@ -119,9 +121,17 @@ def hold(agent: SPTCPace, x: np.ndarray, kappa: float) -> np.ndarray:
 
 
 def brute_force(
-    agent: SPTCPace, x: np.ndarray, depth: int, kappa: float, model_step: Callable[..., np.ndarray]
+    agent: SPTCPace,
+    x: np.ndarray,
+    depth: int,
+    kappa: float,
+    model_step: Callable[..., np.ndarray],
+    kappa_t: float = 0.0,
 ) -> np.ndarray:
-    """Fewest steps into the target per first action, every sequence enumerated (no merging)."""
+    """Fewest steps into the target per first action, every sequence enumerated (no merging).
+
+    A predicted state counts as in the target only ``kappa_t * sqrt(sum dist^2)`` inside it.
+    """
     s = compact_state(agent.buffers, agent.n)
     X, act = s["X"], s["act"]
     st = agent.settings
@@ -132,7 +142,7 @@ def brute_force(
         for seq in product(range(agent.n_actions), repeat=k):
             if 0 < best[seq[0]] <= k:
                 continue
-            p, slack, ok = x.copy(), 0.0, True
+            p, slack, tslack, ok = x.copy(), 0.0, 0.0, True
             for i, b in enumerate(seq):
                 dist = np.abs(X - p).sum(axis=1)
                 dist[(act != b) | (dist > st.R)] = np.inf
@@ -142,6 +152,7 @@ def brute_force(
                     break
                 p = model_step(agent, s, p, j)
                 slack += (kappa * dist[j]) ** 2
+                tslack += (kappa_t * dist[j]) ** 2
                 xr = p * st.unit + st.offset
                 inflated = task.safety_margin + np.sqrt(slack)
                 if signed(task.unsafe, xr) <= inflated:
@@ -150,10 +161,10 @@ def brute_force(
                 if s["done"][j] == 2 and not collision_step_ok(agent, s, j, xr, inflated):
                     ok = False
                     break
-                if signed(task.target, xr) <= 0 and i < k - 1:
+                if signed(task.target, xr) <= -np.sqrt(tslack) and i < k - 1:
                     ok = False  # reached earlier: counted at that depth
                     break
-            if ok and signed(task.target, p * st.unit + st.offset) <= 0:
+            if ok and signed(task.target, p * st.unit + st.offset) <= -np.sqrt(tslack):
                 best[seq[0]] = k
     return best
 
@@ -165,13 +176,20 @@ def test_reach_depths_equal_brute_force(
     states = np.column_stack([rng.uniform(0.2, 1.0, 60), rng.uniform(-0.6, 0.8, 60)])
     assert agent.settings is not None
     found = 0
-    for kappa in (0.0, agent.model_error_rate()):
+    rate = agent.model_error_rate()
+    later = 0  # a reach the target's inflation puts off by a step or more
+    for kappa, kappa_t in ((0.0, 0.0), (rate, 0.0), (rate, rate), (0.0, 0.05), (rate, 0.2)):
         for x in agent.features(obs_of(agent, states)):
-            steps, inside = reach(agent, x, kappa, 10_000)
-            np.testing.assert_array_equal(steps, brute_force(agent, x, 3, kappa, model_step))
+            steps, inside = reach(agent, x, kappa, 10_000, kappa_t)
+            want = brute_force(agent, x, 3, kappa, model_step, kappa_t)
+            np.testing.assert_array_equal(steps, want)
             assert np.all((inside <= 0) == (steps > 0))
             found += int((steps > 0).sum())
-    assert found > 50
+            if kappa_t > 0:
+                base, _ = reach(agent, x, kappa, 10_000)
+                assert np.all((steps == 0) | (steps >= base))  # never sooner
+                later += int(((steps == 0) & (base > 0) | (steps > base)).sum())
+    assert found > 50 and later > 0
 
 
 def test_a_step_modelled_by_a_collision_is_taken_only_well_clear(
@@ -204,7 +222,10 @@ def test_deployed_values_are_raised_to_the_value_of_reaching(
 ) -> None:
     rng = np.random.default_rng(2)
     obs = obs_of(agent, np.column_stack([rng.uniform(0.4, 1.0, 80), rng.uniform(-0.5, 0.7, 80)]))
-    reach_only = dataclasses.replace(agent.config, hold_steps=0, check_claims=False)
+    reach_only = dataclasses.replace(
+        agent.config, hold_steps=0, check_claims=False, check_values=False
+    )
+    rate = agent.model_error_rate()
     off = dataclasses.replace(reach_only, reach_depth=0)
     raised = 0
     for o in obs:
@@ -215,7 +236,7 @@ def test_deployed_values_are_raised_to_the_value_of_reaching(
             up = _cpace_deploy.reach_lower(agent, x, ol)
         finally:
             agent.config = old
-        steps = brute_force(agent, x, 3, agent.model_error_rate(), model_step)
+        steps = brute_force(agent, x, 3, rate, model_step, agent.config.target_inflation * rate)
         assert np.all(up >= ol)
         reach = steps > 0
         np.testing.assert_array_equal(up[~reach], ol[~reach])
@@ -238,8 +259,14 @@ def test_ties_go_to_the_deepest_predicted_state(agent: SPTCPace) -> None:
     for o in obs:
         x = agent.features(o)
         _, ol = agent.values(o)
-        steps, inside = reach(agent, x, _cpace_deploy._kappas(agent)[0], agent.config.reach_nodes)
-        old, agent.config = agent.config, dataclasses.replace(agent.config, hold_steps=0)
+        kappa_t = agent.config.target_inflation * agent.model_error_rate()
+        steps, inside = reach(
+            agent, x, _cpace_deploy._kappas(agent)[0], agent.config.reach_nodes, kappa_t
+        )
+        old, agent.config = (
+            agent.config,
+            dataclasses.replace(agent.config, hold_steps=0, check_values=False),
+        )
         try:
             up = _cpace_deploy.reach_lower(agent, x, ol)
         finally:
@@ -297,6 +324,12 @@ def test_a_save_without_reach_depth_deploys_as_before(agent: SPTCPace, tmp_path:
     o = obs_of(agent, np.array([[0.7, 0.1]]))[0]
     _, ol = loaded.values(o)
     np.testing.assert_array_equal(_cpace_deploy.reach_lower(loaded, loaded.features(o), ol), ol)
+
+
+def test_a_save_without_target_inflation_deploys_as_before(agent: SPTCPace, tmp_path: Path) -> None:
+    assert agent.config.target_inflation == 1.0
+    loaded = resave_without(agent, tmp_path, ("target_inflation",))
+    assert loaded.config.target_inflation == 0.0
 
 
 def test_a_save_without_the_hold_deploys_with_the_reach_only(
@@ -371,14 +404,14 @@ class Plain:
         ]
         return max(vals) if vals else -np.inf
 
-    def cap(self, p: np.ndarray, j: int) -> float:
+    def cap(self, p: np.ndarray, j: int, need: float = 0.0) -> float:
         p1 = self.model_step(self.agent, self.s, p, j)
-        if signed(self.task.target, self.raw(p1)) <= 0:
+        if signed(self.task.target, self.raw(p1)) <= -need:
             return np.inf
         lv = self.lower(p1)
         return self.g * lv if np.isfinite(lv) else np.inf
 
-    def checked(self, p: np.ndarray) -> float:
+    def checked(self, p: np.ndarray, kappa_t: float = 0.0) -> float:
         best = -np.inf
         for b in range(self.agent.n_actions):
             j, d = self.nearest(p, b)
@@ -386,21 +419,24 @@ class Plain:
                 continue
             v = self.s["ql"][j] - self.L_lo * d
             if v > self.g:
-                v = min(v, self.cap(p, j))
+                v = min(v, self.cap(p, j, kappa_t * d))
             best = max(best, v)
         return best
 
-    def hold(self, x: np.ndarray, steps: int, skip: int, kappa: float) -> np.ndarray:
+    def hold(
+        self, x: np.ndarray, steps: int, skip: int, kappa: float, kappa_t: float = 0.0
+    ) -> np.ndarray:
         out = np.full(self.agent.n_actions, -np.inf)
         margin = self.task.safety_margin
         for b in range(self.agent.n_actions):
-            p, slack, disc = x.copy(), 0.0, 1.0
+            p, slack, tslack, disc = x.copy(), 0.0, 0.0, 1.0
             for m in range(1, steps + 1):
                 j, d = self.nearest(p, b)
                 if j < 0 or self.s["done"][j] == 3:
                     break
                 p = self.model_step(self.agent, self.s, p, j)
                 slack += (kappa * d) ** 2
+                tslack += (kappa_t * d) ** 2
                 xr = self.raw(p)
                 if signed(self.task.unsafe, xr) <= margin + np.sqrt(slack):
                     break
@@ -408,12 +444,12 @@ class Plain:
                     self.agent, self.s, j, xr, margin + np.sqrt(slack)
                 ):
                     break
-                if signed(self.task.target, xr) <= 0:
+                if signed(self.task.target, xr) <= -np.sqrt(tslack):
                     if m > skip:
                         out[b] = max(out[b], disc)
                     break
                 disc *= self.g
-                lv = self.checked(p)
+                lv = self.checked(p, kappa_t)
                 if lv > self.agent.config.lower_floor:
                     out[b] = max(out[b], disc * lv)
         return out
@@ -430,28 +466,66 @@ def test_claim_caps_equal_plain_numpy(
     plain = Plain(agent, model_step)
     assert agent.settings is not None
     capped = 0
-    for x in agent.features(obs_of(agent, probe_states(150, 5))):
-        cap = np.empty(agent.n_actions)
-        _cpace_reach.next_lower(
-            *agent._fb,
-            agent.par,
-            x,
-            agent._reach_sets[0],  # type: ignore[index]
-            agent.settings.offset,
-            agent.settings.unit,
-            cap,
-        )
-        want = np.array(
+    rate = agent.model_error_rate()
+    for kappa_t in (0.0, rate, 0.05, 0.2):
+        for x in agent.features(obs_of(agent, probe_states(150, 5))):
+            cap = np.empty(agent.n_actions)
+            _cpace_reach.next_lower(
+                *agent._fb,
+                agent.par,
+                x,
+                kappa_t,
+                agent._reach_sets[0],  # type: ignore[index]
+                agent.settings.offset,
+                agent.settings.unit,
+                cap,
+            )
+            want = np.array(
+                [
+                    plain.cap(x, j, kappa_t * d) if j >= 0 else np.inf
+                    for j, d in (plain.nearest(x, b) for b in range(agent.n_actions))
+                ]
+            )
+            fin = np.isfinite(want)
+            np.testing.assert_array_equal(cap >= 1e17, ~fin)
+            np.testing.assert_allclose(cap[fin], want[fin], rtol=0, atol=1e-12)
+            capped += int(fin.sum())
+    assert capped > 300
+
+
+def test_every_value_is_capped_by_the_model_s_next_state(
+    agent: SPTCPace, model_step: Callable[..., np.ndarray]
+) -> None:
+    """``check_values``: each action's pessimistic value is at most ``gamma`` times the
+    pessimistic value at the model's next state (unless that lies robustly in the target),
+    claims or not; ``check_claims`` alone caps the claims only."""
+    plain = Plain(agent, model_step)
+    kappa_t = agent.config.target_inflation * agent.model_error_rate()
+    values = dataclasses.replace(agent.config, reach_depth=0, hold_steps=0, check_claims=False)
+    claims = dataclasses.replace(values, check_values=False, check_claims=True)
+    assert values.check_values
+    below = 0
+    for o in obs_of(agent, probe_states(150, 7)):
+        x = agent.features(o)
+        _, ol = agent.values(o)
+        cap = np.array(
             [
-                plain.cap(x, j) if j >= 0 else np.inf
-                for j, _ in (plain.nearest(x, b) for b in range(agent.n_actions))
+                plain.cap(x, j, kappa_t * d) if j >= 0 else np.inf
+                for j, d in (plain.nearest(x, b) for b in range(agent.n_actions))
             ]
         )
-        fin = np.isfinite(want)
-        np.testing.assert_array_equal(cap >= 1e17, ~fin)
-        np.testing.assert_allclose(cap[fin], want[fin], rtol=0, atol=1e-12)
-        capped += int(fin.sum())
-    assert capped > 100
+        got = {}
+        for name, cfg in (("values", values), ("claims", claims)):
+            old, agent.config = agent.config, cfg
+            try:
+                got[name] = _cpace_deploy.reach_lower(agent, x, ol)
+            finally:
+                agent.config = old
+        np.testing.assert_allclose(got["values"], np.minimum(ol, cap), rtol=0, atol=1e-12)
+        want = np.where(ol > agent.gamma, np.minimum(ol, cap), ol)
+        np.testing.assert_allclose(got["claims"], want, rtol=0, atol=1e-12)
+        below += int(((cap < ol) & (ol <= agent.gamma)).sum())
+    assert below > 0  # values that are no claims were capped too
 
 
 def test_hold_values_equal_plain_numpy(
@@ -460,10 +534,11 @@ def test_hold_values_equal_plain_numpy(
     plain = Plain(agent, model_step)
     assert agent.settings is not None
     scored = 0
-    for kappa in (0.0, agent.model_error_rate()):
+    rate = agent.model_error_rate()
+    for kappa, kappa_t in ((0.0, 0.0), (rate, 0.0), (rate, rate), (0.0, 0.05), (rate, 0.2)):
         for x in agent.features(obs_of(agent, probe_states(40, 6))):
-            held = hold(agent, x, kappa)
-            want = plain.hold(x, 12, 2, kappa)
+            held = hold(agent, x, kappa, kappa_t)
+            want = plain.hold(x, 12, 2, kappa, kappa_t)
             fin = np.isfinite(want)
             np.testing.assert_array_equal(held <= -1e17, ~fin)
             np.testing.assert_allclose(held[fin], want[fin], rtol=0, atol=1e-12)

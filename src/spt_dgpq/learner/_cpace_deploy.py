@@ -115,9 +115,14 @@ def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
 
     Claims (``check_claims``): a value above ``gamma`` claims reaching the target on this
     step; where the model's step of that action misses the target it is capped at
-    ``gamma max_b' ql(x_1, b')`` (:func:`~spt_dgpq.learner._cpace_reach.next_lower`).
-    Reach: where the learned model reaches the target in ``k <= reach_depth`` steps
-    starting with action ``b`` (:func:`~spt_dgpq.learner._cpace_reach.reach_depths`, with
+    ``gamma max_b' ql(x_1, b')`` (:func:`~spt_dgpq.learner._cpace_reach.next_lower`);
+    with ``check_values`` every value is capped so. "In the target" means, in all three
+    rules, inside it by the predicted path's error bound times ``target_inflation``
+    (``kappa_t sqrt(sum dist^2)``), so that a promised reach survives the model's error
+    (a near miss at the target's edge costs the episode where the dynamics carry the state
+    away from it: the DEV pendulum's time-outs). Reach: where the learned model reaches the
+    target in ``k <= reach_depth`` steps starting with action ``b``
+    (:func:`~spt_dgpq.learner._cpace_reach.reach_depths`, with
     the path's predicted states outside the unsafe set inflated by the shield's measured
     ``kappa``; a step modelled by a stored collision only where its prediction clears that
     set by the step's own length), ``b``'s value is at least
@@ -125,22 +130,31 @@ def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
     ``m <= hold_steps`` model steps and handing over to the (claim-checked) pessimistic
     values there (:func:`~spt_dgpq.learner._cpace_reach.hold_values`, same path rules),
     where that is worth at least one step of reach time more than the best value so far
-    (``held * gamma > max(out)``). ``ol`` itself where all three are off, for
+    (``held * gamma > max(out)``). ``ol`` itself where all four are off, for
     ``deploy="optimistic"``, sets they cannot represent and before the warm-up has ended.
     """
     cfg = agent.config
     sets = agent._reach_sets
     st = agent.settings
-    off = cfg.reach_depth == 0 and cfg.hold_steps == 0 and not cfg.check_claims
+    off = (
+        cfg.reach_depth == 0
+        and cfg.hold_steps == 0
+        and not cfg.check_claims
+        and not cfg.check_values
+    )
     if off or cfg.deploy == "optimistic" or sets is None or st is None or agent.n == 0:
         return ol
     kappa = _kappas(agent)[0]
+    kappa_t = cfg.target_inflation * model_error_rate(agent)
     margin = float(agent.inner.task.safety_margin)
     out: FloatArray = ol.copy()
-    if cfg.check_claims and (out > agent.gamma).any():
+    if cfg.check_values or (cfg.check_claims and (out > agent.gamma).any()):
         cap = np.empty(agent.n_actions)
-        _cpace_reach.next_lower(*agent._fb, agent.par, x, sets[0], st.offset, st.unit, cap)
-        out = np.where(out > agent.gamma, np.minimum(out, cap), out)
+        _cpace_reach.next_lower(*agent._fb, agent.par, x, kappa_t, sets[0], st.offset, st.unit, cap)
+        if cfg.check_values:
+            out = np.minimum(out, cap)
+        else:
+            out = np.where(out > agent.gamma, np.minimum(out, cap), out)
     if cfg.reach_depth > 0:
         steps = np.zeros(agent.n_actions, np.int64)
         inside = np.empty(agent.n_actions)
@@ -153,6 +167,7 @@ def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
             sets[1],
             margin,
             kappa,
+            kappa_t,
             st.offset,
             st.unit,
             int(cfg.reach_nodes),
@@ -183,6 +198,7 @@ def reach_lower(agent: SPTCPace, x: FloatArray, ol: FloatArray) -> FloatArray:
             sets[1],
             margin,
             kappa,
+            kappa_t,
             float(cfg.lower_floor),
             st.offset,
             st.unit,

@@ -65,6 +65,7 @@ def reach_depths(
     unsafe: tuple[FloatArray, FloatArray],
     margin: float,
     kappa: float,
+    kappa_t: float,
     offset: FloatArray,
     unit: FloatArray,
     max_nodes: int,
@@ -86,6 +87,8 @@ def reach_depths(
         margin: The task's safety margin (raw units).
         kappa: The model's error rate (raw units per L1 feature unit of distance to the
             sample whose displacement is used; the shield's ``kappa``).
+        kappa_t: The same for the target: a predicted state is in it only where its signed
+            distance is ``<= -kappa_t * sqrt(sum dist^2)`` over the path so far.
         offset: Features to raw states: ``raw = x * unit + offset``.
         unit: See ``offset``.
         max_nodes: States kept per level at most.
@@ -102,9 +105,11 @@ def reach_depths(
     front = np.empty((max_nodes, d))
     first = np.empty(max_nodes, np.int64)
     slack = np.empty(max_nodes)
+    tslack = np.empty(max_nodes)
     nxt = np.empty((max_nodes, d))
     nfirst = np.empty(max_nodes, np.int64)
     nslack = np.empty(max_nodes)
+    ntslack = np.empty(max_nodes)
     size = 1
     while size < 4 * max_nodes:
         size *= 2
@@ -116,6 +121,7 @@ def reach_depths(
     front[0, :] = x
     first[0] = -1
     slack[0] = 0.0
+    tslack[0] = 0.0
     nf = 1
     for level in range(1, depth + 1):
         nn = 0
@@ -132,8 +138,10 @@ def reach_depths(
                 s1 = slack[i] + e * e  # independent one-step errors add in quadrature
                 if not _step_clear(G, k, xr, unsafe, margin + np.sqrt(s1), unit):
                     continue
+                et = kappa_t * dist
+                t1 = tslack[i] + et * et
                 dt = _cs._sdist(xr, target[0], target[1])
-                if dt <= 0.0:
+                if dt <= -np.sqrt(t1):
                     out[fa] = level
                     if dt < inside[fa]:
                         inside[fa] = dt
@@ -147,10 +155,12 @@ def reach_depths(
                 nxt[nn, :] = x1
                 nfirst[nn] = fa
                 nslack[nn] = s1
+                ntslack[nn] = t1
                 nn += 1
         front, nxt = nxt, front
         first, nfirst = nfirst, first
         slack, nslack = nslack, slack
+        tslack, ntslack = ntslack, tslack
         nf = nn
         if nf == 0:
             break
@@ -206,6 +216,7 @@ def _claim_cap(
     par: FloatArray,
     x: FloatArray,
     k: int,
+    need: float,
     target: tuple[FloatArray, FloatArray],
     offset: FloatArray,
     unit: FloatArray,
@@ -215,11 +226,12 @@ def _claim_cap(
     """The bound on a value above ``gamma`` lent at ``x`` by way of sample ``k``'s action.
 
     A value above ``gamma`` claims reaching the target on this step. ``BIG`` (no bound)
-    where the model's step ``x + y_k - x_k`` lies in the target, else ``gamma max_b'
-    ql(x_1, b')`` at that step (``BIG`` where nothing is known there).
+    where the model's step ``x + y_k - x_k`` lies in the target by at least ``need`` (raw
+    units: the step's error bound ``kappa_t dist``), else ``gamma max_b' ql(x_1, b')`` at
+    that step (``BIG`` where nothing is known there).
     """
     x1 = _cs._model_step(G, x, k, offset, unit, xr)
-    if _cs._sdist(xr, target[0], target[1]) <= 0.0:
+    if _cs._sdist(xr, target[0], target[1]) <= -need:
         return BIG
     lv = _lower_at(G, H, par, x1, A)
     return par[0] * lv if lv > NEG else BIG
@@ -231,6 +243,7 @@ def _lower_checked(
     par: FloatArray,
     x: FloatArray,
     A: int,
+    kappa_t: float,
     target: tuple[FloatArray, FloatArray],
     offset: FloatArray,
     unit: FloatArray,
@@ -244,7 +257,7 @@ def _lower_checked(
             continue
         v = _ck.lent_lower(G, par, k, dist)
         if v > par[0]:
-            c = _claim_cap(G, H, par, x, k, target, offset, unit, A, xr)
+            c = _claim_cap(G, H, par, x, k, kappa_t * dist, target, offset, unit, A, xr)
             if c < v:
                 v = c
         if v > best:
@@ -265,6 +278,7 @@ def hold_values(
     unsafe: tuple[FloatArray, FloatArray],
     margin: float,
     kappa: float,
+    kappa_t: float,
     floor: float,
     offset: FloatArray,
     unit: FloatArray,
@@ -287,6 +301,7 @@ def hold_values(
         unsafe: The unsafe set, the same way.
         margin: The task's safety margin (raw units).
         kappa: The model's error rate (as in :func:`reach_depths`).
+        kappa_t: The target's (as in :func:`reach_depths`).
         floor: A hand-over value ``max_b' ql`` must exceed this (the agent's
             ``lower_floor``: below it nothing known continues from there).
         offset: Features to raw states: ``raw = x * unit + offset``.
@@ -311,6 +326,7 @@ def hold_values(
         out[b] = NEG
         xc = x.copy()
         slack = 0.0
+        tslack = 0.0
         disc = 1.0  # gamma^(m - 1)
         for m in range(1, steps + 1):
             k, dist = _ck.nearest(G[0], H, xc, b, R, -1)
@@ -321,13 +337,15 @@ def hold_values(
             slack += e * e
             if not _step_clear(G, k, xr, unsafe, margin + np.sqrt(slack), unit):
                 break
+            et = kappa_t * dist
+            tslack += et * et
             sd = _cs._sdist(xr, target[0], target[1])
-            if sd <= 0.0:
+            if sd <= -np.sqrt(tslack):
                 if m > skip_reach and disc > out[b]:
                     out[b] = disc
                 break
             disc *= g
-            lv = _lower_checked(G, H, par, xc, A, target, offset, unit, xr2)
+            lv = _lower_checked(G, H, par, xc, A, kappa_t, target, offset, unit, xr2)
             if lv > floor and disc * lv > out[b]:
                 out[b] = disc * lv
 
@@ -339,21 +357,25 @@ def next_lower(
     meta: IntArray,
     par: FloatArray,
     x: FloatArray,
+    kappa_t: float,
     target: tuple[FloatArray, FloatArray],
     offset: FloatArray,
     unit: FloatArray,
     out: FloatArray,
 ) -> None:
-    """``out[b]``: :func:`_claim_cap` of ``b``'s nearest sample at ``x`` (``BIG``: none)."""
+    """``out[b]``: :func:`_claim_cap` of ``b``'s nearest sample at ``x`` (``BIG``: none).
+
+    ``kappa_t``: the target's error rate (as in :func:`reach_depths`).
+    """
     G, H = views(fb, ib, bb, meta)
     A = meta[2]
     d = G[0].shape[1]
     xr = np.empty(d)
     for b in range(A):
         out[b] = BIG
-        k, _ = _ck.nearest(G[0], H, x, b, par[7], -1)
+        k, dist = _ck.nearest(G[0], H, x, b, par[7], -1)
         if k >= 0:
-            out[b] = _claim_cap(G, H, par, x, k, target, offset, unit, A, xr)
+            out[b] = _claim_cap(G, H, par, x, k, kappa_t * dist, target, offset, unit, A, xr)
 
 
 #: Compiled into their callers (numba ``inline="always"``, see

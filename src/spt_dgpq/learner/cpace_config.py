@@ -39,6 +39,7 @@ _REAL_FIELDS: tuple[tuple[str, float | None, bool, float | None], ...] = (
     ("safety_radius", 0.0, False, None),
     ("collision_cone", 0.0, False, None),
     ("shield_inflation", 0.0, False, None),
+    ("target_inflation", 0.0, False, None),
     ("merge_radius", 0.0, False, None),
 )
 #: Integer fields and their minimum.
@@ -100,6 +101,11 @@ class CPaceConfig:
             (raw L2 error per L1 feature unit), ``dist`` the distances to the samples the
             predictions of the path came from (0: the margin only). Where no action passes,
             the margin-only rule decides.
+        target_inflation: The deploy look-aheads (reach, hold, claim check) count a
+            predicted state as in the target only where it lies inside it by at least
+            ``target_inflation * kappa * sqrt(sum dist^2)`` (the same ``kappa`` and
+            ``dist``; 0: anywhere inside), so that a reach they promise survives the model's
+            error instead of missing the target's edge.
         reach_depth: Deploy: where the learned one-step model says a sequence of at most
             ``reach_depth`` actions starting with ``b`` reaches the target in ``k`` steps
             (every predicted state before outside the unsafe set inflated as by the shield),
@@ -117,6 +123,10 @@ class CPaceConfig:
         check_claims: Deploy: a pessimistic value above ``gamma`` (reaching on this step)
             is capped at ``gamma max_b' ql(x_1, b')`` where the learned model's step ``x_1``
             of that action misses the target (here and at the hold's hand-over states).
+        check_values: Deploy: every pessimistic value, not only the claims, is capped at
+            ``gamma max_b' ql(x_1, b')`` (the value can be no better than that of the state
+            the learned model predicts it leads to) where ``x_1`` misses the target; at
+            the current state only (the hold's hand-over states keep the claim check).
         safety_radius: With ``> 0``, deploy avoids actions with a stored collision of that
             action near the state (see ``safety_rule``), unless every action has one.
         model_cap: Cap the optimistic ``Q(s, b)`` by ``gamma^h(s + delta_b)``, ``delta_b``
@@ -150,10 +160,12 @@ class CPaceConfig:
     shield_depth: int = 20
     shield_nodes: int = 500
     shield_inflation: float = 1.0
+    target_inflation: float = 1.0
     reach_depth: int = 3
     reach_nodes: int = 1000
     hold_steps: int = 20
     check_claims: bool = True
+    check_values: bool = True
     safety_radius: float = 0.0
     model_cap: bool = True
     collision_cone: float = 0.0
@@ -172,7 +184,7 @@ class CPaceConfig:
             if not isinstance(value, str) or value not in choices:
                 allowed = ", ".join(repr(c) for c in choices[:-1]) + f" or {choices[-1]!r}"
                 raise ConfigError(f"{name}: must be {allowed} (got {value!r})")
-        for flag in ("model_cap", "check_claims"):
+        for flag in ("model_cap", "check_claims", "check_values"):
             value = getattr(self, flag)
             if not isinstance(value, (bool, np.bool_)):
                 raise ConfigError(f"{flag}: must be true or false (got {value!r})")

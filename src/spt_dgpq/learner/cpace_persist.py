@@ -242,6 +242,10 @@ def _restore(
             spec = {**spec, "hold_steps": 0}  # saved before the hold look-ahead: deploy as then
         if isinstance(spec, dict) and "check_claims" not in spec:
             spec = {**spec, "check_claims": False}
+        if isinstance(spec, dict) and "target_inflation" not in spec:
+            spec = {**spec, "target_inflation": 0.0}  # saved before it: any inside counted
+        if isinstance(spec, dict) and "check_values" not in spec:
+            spec = {**spec, "check_values": False}  # saved before it: claims checked only
         config = CPaceConfig.from_dict(spec)
     except ConfigError as exc:
         raise SaveFileError(f"{path}: metadata.json has an invalid config ({exc})") from None
