@@ -7,8 +7,10 @@ The learned one-step model (the displacement ``y_k - x_k`` of the stored sample 
 action nearest to the current point, as in :mod:`~spt_dgpq.learner._cpace_shield`) usually
 knows better there: :func:`reach_depths` searches the action sequences of at most ``depth``
 steps and reports, per first action, the fewest steps after which a predicted state lies in
-the target (signed distance ``<= 0``) with every predicted state before it outside the unsafe
-set inflated as by the shield (``margin + kappa * sqrt(sum dist^2)``). A step modelled by a
+the target, inside it by the path's error bound (signed distance ``<= -kappa_t * sqrt(sum
+dist^2)``, the target shrunk as the unsafe set is inflated), with every predicted state before
+it outside the unsafe set inflated as by the shield (``margin + kappa * sqrt(sum dist^2)``).
+A step modelled by a
 sample that ended abnormally is never taken; one modelled by a stored collision (the nearest
 sample of that action hit the unsafe set) only where its predicted state clears the inflated
 set by the step's own length as well (:func:`_step_clear`): it would stay outside even
