@@ -411,6 +411,15 @@ class Plain:
         lv = self.lower(p1)
         return self.g * lv if np.isfinite(lv) else np.inf
 
+    def caps(self, x: np.ndarray, kappa_t: float) -> np.ndarray:
+        """``(A,)``: :meth:`cap` by each action's nearest sample at ``x`` (``inf``: none)."""
+        return np.array(
+            [
+                self.cap(x, j, kappa_t * d) if j >= 0 else np.inf
+                for j, d in (self.nearest(x, b) for b in range(self.agent.n_actions))
+            ]
+        )
+
     def checked(self, p: np.ndarray, kappa_t: float = 0.0) -> float:
         best = -np.inf
         for b in range(self.agent.n_actions):
@@ -480,12 +489,7 @@ def test_claim_caps_equal_plain_numpy(
                 agent.settings.unit,
                 cap,
             )
-            want = np.array(
-                [
-                    plain.cap(x, j, kappa_t * d) if j >= 0 else np.inf
-                    for j, d in (plain.nearest(x, b) for b in range(agent.n_actions))
-                ]
-            )
+            want = plain.caps(x, kappa_t)
             fin = np.isfinite(want)
             np.testing.assert_array_equal(cap >= 1e17, ~fin)
             np.testing.assert_allclose(cap[fin], want[fin], rtol=0, atol=1e-12)
@@ -508,12 +512,7 @@ def test_every_value_is_capped_by_the_model_s_next_state(
     for o in obs_of(agent, probe_states(150, 7)):
         x = agent.features(o)
         _, ol = agent.values(o)
-        cap = np.array(
-            [
-                plain.cap(x, j, kappa_t * d) if j >= 0 else np.inf
-                for j, d in (plain.nearest(x, b) for b in range(agent.n_actions))
-            ]
-        )
+        cap = plain.caps(x, kappa_t)
         got = {}
         for name, cfg in (("values", values), ("claims", claims)):
             old, agent.config = agent.config, cfg
