@@ -27,8 +27,8 @@ demo: $(CORE)
 	$(BIN)/spt-dgpq reproduce --quick --out runs/quick
 
 test: $(DEV)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks tools
+	$(BIN)/ruff format --check src tests benchmarks tools
 	$(BIN)/mypy src
 	$(BIN)/lint-imports
 	$(BIN)/pytest -q -n 2

@@ -11,7 +11,7 @@ tuning of the learner and never used for it):
 * ``two_masses``: 4-D linear, two coupled masses, the force on the first only;
 * ``union_point``: 2-D kinematic point, a ``Union`` target and a ``Union`` obstacle.
 
-Each task is one ``spt-dgpq compare`` (:mod:`spt_dgpq.pipeline.compare`: the same
+Each task is one ``spt-dgpq compare`` (:mod:`spt_dgpq.studies.compare.runner`: the same
 ``run_experiment`` runs, held-out starts and exact oracle) in ``OUT/<task>/``; the runs and
 oracle seeds of all tasks share one process pool of ``--jobs`` workers, task by task in the
 order above. Every method is trained with library defaults for ``--steps`` steps on training
@@ -61,17 +61,17 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_json, atomic_write_text
 from spt_dgpq._pool import PoolTask
 from spt_dgpq.envs import TASK_ENV_ID, load_task
-from spt_dgpq.learner.peers import peers_available
-from spt_dgpq.pipeline.compare import (
-    METHODS,
+from spt_dgpq.learner.dqn.peer import peers_available
+from spt_dgpq.pipeline.lock import writer_lock
+from spt_dgpq.pipeline.rundir import claim_dir
+from spt_dgpq.studies.compare.runner import (
     CompareConfig,
     ComparePlan,
+    compare_methods,
     compare_session,
     execute_tasks,
     finish_compare,
 )
-from spt_dgpq.pipeline.lock import writer_lock
-from spt_dgpq.pipeline.rundir import claim_dir
 
 __all__ = ["TASKS", "GenTask", "main", "run_generality", "summarize", "targets_table"]
 
@@ -531,7 +531,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--jobs", type=int, default=2, help="Worker processes.")
     p.add_argument("--out", default=None, help="Output directory (re-running resumes).")
     p.add_argument("--tasks", default=None, help=f"Subset of {','.join(_BY_NAME)}.")
-    keys = [m.key for m in METHODS]
+    keys = [m.key for m in compare_methods()]
     p.add_argument("--methods", default=None, help=f"Subset of {','.join(keys)} [all].")
     p.add_argument("--max-nodes", type=int, default=0, help="Cap on every task's node budget.")
     p.add_argument("--quick", action="store_true", help="CI-sized smoke run (all tasks).")
@@ -539,7 +539,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = p.parse_args(argv)
     args.argv = argv
     args.tasks = _split(args.tasks, list(_BY_NAME), "tasks") or list(_BY_NAME)
-    default_methods = [m.key for m in METHODS if not m.needs_peers or peers_available()]
+    default_methods = [m.key for m in compare_methods() if not m.needs_peers or peers_available()]
     args.methods = _split(args.methods, keys, "methods") or default_methods
     if args.quick:
         for key, value in QUICK.items():

@@ -38,10 +38,10 @@ import numpy as np
 
 import spt_dgpq.envs  # noqa: F401  (registers the environments)
 from spt_dgpq.analysis.evaluation import evaluate
-from spt_dgpq.analysis.oracle import min_reach_times
 from spt_dgpq.envs import BENCHMARK_IDS, ReachAvoidEnv
 from spt_dgpq.envs.dynamics import LinearSystem
-from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.dgpq.agent import SPTDGPQ
+from spt_dgpq.oracle import min_reach_times
 from spt_dgpq.sets import Ball, Box
 from spt_dgpq.tasks import ReachAvoidTask
 

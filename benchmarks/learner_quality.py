@@ -23,7 +23,7 @@ import numpy as np
 import spt_dgpq.envs  # noqa: F401
 from spt_dgpq.analysis.evaluation import evaluate
 from spt_dgpq.envs import BENCHMARK_IDS
-from spt_dgpq.learner.agent import SPTDGPQ
+from spt_dgpq.learner.dgpq.agent import SPTDGPQ
 
 PAPER = {
     "spt_dgpq/DCMotor-v0": (85.2, 0.9, 36.63, None),

@@ -32,8 +32,8 @@ import numpy as np
 
 import spt_dgpq.envs  # noqa: F401  (registers the environments)
 from spt_dgpq.envs import BENCHMARK_IDS
-from spt_dgpq.learner.cpace import SPTCPace
-from spt_dgpq.learner.cpace_state import compact_state
+from spt_dgpq.learner.cpace.agent import SPTCPace
+from spt_dgpq.learner.cpace.state import compact_state
 
 
 def _make(env_id: str) -> Any:

@@ -6,7 +6,7 @@ Usage::
     python benchmarks/oracle_speed.py --settings dubins two-mass --jobs 2 --baseline a82faab
 
 For each setting, ``--starts`` starts are drawn with ``task.sample_initial`` and
-:func:`spt_dgpq.analysis.oracle.min_reach_times` computes the minimum reach time of each.
+:func:`spt_dgpq.oracle.min_reach_times` computes the minimum reach time of each.
 Settings: the paper's case study (DC motor, actions ``{-2, -1, 1, 2}``, ``T = 30``), the full
 DC motor (6 actions, ``T = 100``), aircraft pitch and the inverted pendulum (defaults), and two
 user-style plants at ``T = 80`` with per-start node budgets (100,000 for the Dubins car, 2
@@ -30,7 +30,7 @@ oracle of git revision ``REV`` (extracted with ``git archive`` into a temporary 
 run in a subprocess) and with the current one, for a same-run comparison.
 
 On horizons brute force can still enumerate, the oracle and
-:func:`~spt_dgpq.analysis.oracle.brute_force_min_reach_time` run on the same
+:func:`~spt_dgpq.oracle.brute_force_min_reach_time` run on the same
 ``--brute-starts`` starts; their answers must agree, and the ratio of their times is the
 speed-up. Prints Markdown tables.
 """
@@ -72,7 +72,7 @@ from spt_dgpq.sets import Ball, Box  # noqa: E402
 from spt_dgpq.tasks import ReachAvoidTask  # noqa: E402
 
 try:  # the package path since 0.2.0; the module path for baselines before the move
-    _oracle = importlib.import_module("spt_dgpq.analysis.oracle")
+    _oracle = importlib.import_module("spt_dgpq.oracle")
 except ImportError:  # pragma: no cover - old revisions only
     _oracle = importlib.import_module("spt_dgpq.oracle")
 brute_force_min_reach_time = _oracle.brute_force_min_reach_time

@@ -23,7 +23,7 @@ from typing import Any
 import gymnasium as gym
 
 import spt_dgpq.envs  # noqa: F401  (registers the environments)
-from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.learner.cpace.agent import SPTCPace
 
 MARKS = (40_000, 100_000, 200_000, 400_000, 600_000, 800_000, 1_000_000)
 WINDOW = 10_000

@@ -22,8 +22,8 @@ import gymnasium as gym
 
 import spt_dgpq.envs  # noqa: F401  (registers the environments)
 from spt_dgpq.envs import BENCHMARK_IDS
-from spt_dgpq.learner.agent import SPTDGPQ
-from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.learner.cpace.agent import SPTCPace
+from spt_dgpq.learner.dgpq.agent import SPTDGPQ
 
 LEARNERS = {"spt-dgpq": SPTDGPQ, "spt-cpace": SPTCPace}
 

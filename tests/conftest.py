@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from spt_dgpq import ConfigError
-from spt_dgpq.learner._cpace_kernels import views_py
+from spt_dgpq.learner.cpace.kernels.sweep import views_py
 
 
 def _config_error(field: str) -> Any:
@@ -36,8 +36,8 @@ def _model_step(agent: Any, s: dict[str, np.ndarray], p: np.ndarray, j: int) -> 
     G, _ = views_py(*agent._fb)
     X, Y = s["X"][j], s["Y"][j]
     out = p + Y - X
-    if G[25][0] > 0.0:
-        J = G[24][int(s["act"][j])]
+    if G.slope_on[0] > 0.0:
+        J = G.slope[int(s["act"][j])]
         for t in range(p.shape[0]):
             acc = 0.0
             for u in range(p.shape[0]):

@@ -11,7 +11,7 @@
   at once instead of finishing its queue and lingering.
 
 :class:`Driver` holds the retry bookkeeping so that other backends (Ray, in
-:mod:`spt_dgpq.pipeline.sweep`) share it.
+:mod:`spt_dgpq.studies.sweep`) share it.
 """
 
 from __future__ import annotations

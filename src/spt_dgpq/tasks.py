@@ -67,6 +67,12 @@ class ReachAvoidTask:
     _start_check: Any = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
+        self._check_sets()
+        self._check_numbers()
+        self._check_geometry()
+
+    def _check_sets(self) -> None:
+        """The sets are :class:`StateSet` instances of one dimension."""
         for name in ("initial_set", "target", "unsafe"):
             if not isinstance(getattr(self, name), StateSet):
                 raise ConfigError(
@@ -86,6 +92,9 @@ class ReachAvoidTask:
                     f"{name}: dimension {s.dim} differs from the target's {d}; "
                     "all sets of a task must share one state space"
                 )
+
+    def _check_numbers(self) -> None:
+        """Check ``horizon``, ``safety_margin`` and ``max_sample_tries``; store them normalised."""
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)):
             raise ConfigError(f"horizon: must be an integer number of steps (got {self.horizon!r})")
         if self.horizon < 1:
@@ -101,6 +110,10 @@ class ReachAvoidTask:
             or self.max_sample_tries < 1
         ):
             raise ConfigError(f"max_sample_tries: must be >= 1 (got {self.max_sample_tries})")
+
+    def _check_geometry(self) -> None:
+        """The target is reachable safely and starts exist; derive (or check) ``d_max``."""
+        margin = self.safety_margin
         # fixed generator: validation must not consume the caller's randomness
         rng = np.random.default_rng(0)
         tgt = self.target.sample(rng, _VALIDATION_SAMPLES)

@@ -21,9 +21,9 @@ from spt_dgpq.analysis._figures import (
     unwrap_task,
 )
 from spt_dgpq.analysis.evaluation import evaluate
-from spt_dgpq.analysis.oracle import min_reach_times
 from spt_dgpq.analysis.plots import save_figure
 from spt_dgpq.drawing import AxesPair, draw_set
+from spt_dgpq.oracle import min_reach_times
 
 __all__ = [
     "GAP_STATUSES",
@@ -225,10 +225,6 @@ def figure_gap_map(
     title: str = "",
 ) -> Any:
     """The figure of :func:`plot_gap_map` (not saved)."""
-    # matplotlib (about a second to import) loads only when a figure is drawn, not with the library
-    from matplotlib.colors import ListedColormap
-    from matplotlib.patches import Patch
-
     task, env = unwrap_task(env_or_task)
     names = component_labels(task, env, labels)
     ex, ey = _edges(grid.xs, grid.ys), _edges(grid.ys, grid.xs)
@@ -242,24 +238,7 @@ def figure_gap_map(
     mesh = ax.pcolormesh(ex, ey, gap, cmap="viridis", vmin=vmin, vmax=vmax, zorder=1)
     mesh.set_gid("gap")
     fig.colorbar(mesh, ax=ax, label="learned − optimal reach time (steps)")
-    kinds = [s for s in ("failed", "infeasible", "unknown") if np.any(grid.status == s)]
-    handles: list[Any] = []
-    if kinds:
-        code = np.full(grid.status.shape, np.nan)
-        for k, s in enumerate(kinds):
-            code[grid.status == s] = k
-        cmap = ListedColormap([_STATUS_COLORS[s] for s in kinds])
-        marks = ax.pcolormesh(
-            ex,
-            ey,
-            np.ma.masked_invalid(code),
-            cmap=cmap,
-            vmin=-0.5,
-            vmax=len(kinds) - 0.5,
-            zorder=1,
-        )
-        marks.set_gid("status")
-        handles += [Patch(color=_STATUS_COLORS[s], label=_STATUS_LABELS[s]) for s in kinds]
+    handles = _status_marks(ax, grid, ex, ey)
     iy, ix = np.nonzero(grid.status == "unproved")
     if iy.size:
         ax.plot(grid.xs[ix], grid.ys[iy], "k.", ms=3, zorder=2, label=_STATUS_LABELS["unproved"])
@@ -283,6 +262,33 @@ def figure_gap_map(
         f"({mean}); {c['failed']} failed, {c['infeasible']} infeasible",
     )
     return fig
+
+
+def _status_marks(ax: Any, grid: GapGrid, ex: FloatArray, ey: FloatArray) -> list[Any]:
+    """Colour the failed, infeasible and unknown cells over the gap; their legend handles."""
+    # matplotlib (about a second to import) loads only when a figure is drawn, not with the library
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    kinds = [s for s in ("failed", "infeasible", "unknown") if np.any(grid.status == s)]
+    handles: list[Any] = []
+    if kinds:
+        code = np.full(grid.status.shape, np.nan)
+        for k, s in enumerate(kinds):
+            code[grid.status == s] = k
+        cmap = ListedColormap([_STATUS_COLORS[s] for s in kinds])
+        marks = ax.pcolormesh(
+            ex,
+            ey,
+            np.ma.masked_invalid(code),
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=len(kinds) - 0.5,
+            zorder=1,
+        )
+        marks.set_gid("status")
+        handles += [Patch(color=_STATUS_COLORS[s], label=_STATUS_LABELS[s]) for s in kinds]
+    return handles
 
 
 def plot_gap_map(

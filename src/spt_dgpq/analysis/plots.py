@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from spt_dgpq._checks import FloatArray
 from spt_dgpq._io import atomic_write_bytes
 from spt_dgpq.drawing import STATE_LABELS, state_labels
 
@@ -195,26 +196,8 @@ def plot_trajectories(
     highs = np.full(panels, -np.inf)
     reached = 0
     for i, traj in enumerate(trajectories):
-        states = np.asarray(traj["states"], dtype=np.float64).reshape(-1, d)
-        dist = np.asarray(traj["d_target"], dtype=np.float64)[: states.shape[0]]
-        series = [dist, *(states[:, c] for c in range(d))]
-        color = f"C{i % 10}"
-        reach = traj.get("reach_time")
-        if reach is not None and 0 <= int(reach) < states.shape[0]:
+        if _draw_trajectory(axes, traj, d, f"C{i % 10}", lows, highs):
             reached += 1
-            cut = int(reach) + 1
-            for k, (ax, y) in enumerate(zip(axes, series, strict=True)):
-                ts = np.arange(y.shape[0])
-                ax.plot(ts[:cut], y[:cut], "-", color=color, lw=1.2, alpha=0.9)
-                ax.plot(ts[cut - 1 :], y[cut - 1 :], "-", color=color, lw=0.7, alpha=0.25)
-                ax.plot([cut - 1], [y[cut - 1]], "o", color=color, ms=3)
-                lows[k] = min(lows[k], float(np.min(y[:cut])))
-                highs[k] = max(highs[k], float(np.max(y[:cut])))
-        else:
-            for k, (ax, y) in enumerate(zip(axes, series, strict=True)):
-                ax.plot(np.arange(y.shape[0]), y, "--", color=color, lw=1.0, alpha=0.8)
-                lows[k] = min(lows[k], float(np.min(y)))
-                highs[k] = max(highs[k], float(np.max(y)))
     for k, ax in enumerate(axes):
         if np.isfinite(lows[k]) and np.isfinite(highs[k]):
             pad = 0.08 * max(highs[k] - lows[k], 1e-6)
@@ -237,3 +220,37 @@ def plot_trajectories(
         fontsize=10,
     )
     return save_figure(fig, stem)
+
+
+def _draw_trajectory(
+    axes: Sequence[Any],
+    traj: Mapping[str, Any],
+    d: int,
+    color: str,
+    lows: FloatArray,
+    highs: FloatArray,
+) -> bool:
+    """Draw one trajectory of :func:`plot_trajectories`; ``True`` if it reaches the target.
+
+    ``lows`` and ``highs`` (one per panel) are widened in place to the drawn solid or dashed
+    part.
+    """
+    states = np.asarray(traj["states"], dtype=np.float64).reshape(-1, d)
+    dist = np.asarray(traj["d_target"], dtype=np.float64)[: states.shape[0]]
+    series = [dist, *(states[:, c] for c in range(d))]
+    reach = traj.get("reach_time")
+    if reach is not None and 0 <= int(reach) < states.shape[0]:
+        cut = int(reach) + 1
+        for k, (ax, y) in enumerate(zip(axes, series, strict=True)):
+            ts = np.arange(y.shape[0])
+            ax.plot(ts[:cut], y[:cut], "-", color=color, lw=1.2, alpha=0.9)
+            ax.plot(ts[cut - 1 :], y[cut - 1 :], "-", color=color, lw=0.7, alpha=0.25)
+            ax.plot([cut - 1], [y[cut - 1]], "o", color=color, ms=3)
+            lows[k] = min(lows[k], float(np.min(y[:cut])))
+            highs[k] = max(highs[k], float(np.max(y[:cut])))
+        return True
+    for k, (ax, y) in enumerate(zip(axes, series, strict=True)):
+        ax.plot(np.arange(y.shape[0]), y, "--", color=color, lw=1.0, alpha=0.8)
+        lows[k] = min(lows[k], float(np.min(y)))
+        highs[k] = max(highs[k], float(np.max(y)))
+    return False

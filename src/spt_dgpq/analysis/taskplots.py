@@ -7,7 +7,7 @@ scale, default the first two state coordinates) saved as PNG and SVG by
 * :func:`plot_state_space`: greedy trajectories from held-out starts, coloured by outcome
   (reached / collided / timed out / left the bounds), each start marked;
 * :func:`plot_optimal_vs_learned`: for a few starts, the exact optimal trajectory (the
-  oracle's witness, :class:`~spt_dgpq.analysis.oracle.OracleResult`) beside the learned ones;
+  oracle's witness, :class:`~spt_dgpq.oracle.OracleResult`) beside the learned ones;
 * :func:`plot_gap_map` (2-D tasks): over a grid of starts, the learned reach time minus the
   exact optimum (:func:`compute_gap_grids`); cells where no admissible sequence exists
   (infeasible), where the policy failed, or where the oracle did not finish are marked
@@ -56,7 +56,6 @@ from spt_dgpq.analysis.gapmap import (
     gap_grid,
     plot_gap_map,
 )
-from spt_dgpq.analysis.oracle import OracleResult, min_reach_times
 from spt_dgpq.analysis.plots import save_figure
 from spt_dgpq.analysis.rollouts import rollout_trajectories
 from spt_dgpq.drawing import (
@@ -69,6 +68,7 @@ from spt_dgpq.drawing import (
     outcome_of,
 )
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.oracle import OracleResult, min_reach_times
 
 __all__ = [
     "FIGURES_DIR",
@@ -375,20 +375,9 @@ def draw_compare_figures(
             labels=labels,
             title=head,
         )
-    chosen = [k for k, r in enumerate(oracle or []) if r is not None][
-        : integer(n_optimal, "n_optimal", 0)
-    ]
-    chosen = [k for k in chosen if all(k < len(recs) for recs in records.values())]
-    if chosen and oracle is not None:
-        written += plot_optimal_vs_learned(
-            inner or task,
-            [oracle[k] for k in chosen],
-            {m: [recs[k] for k in chosen] for m, recs in records.items()},
-            out / "optimal_vs_learned",
-            axes=pairs[0],
-            labels=labels,
-            title=title,
-        )
+    written += _optimal_figure(
+        inner or task, oracle, records, n_optimal, out, pairs[0], labels, title
+    )
     policies = {m: g for m, g in methods.items() if hasattr(g, "predict")}
     if gap_map and task.dim == 2 and inner is not None and policies:
         grids = compute_gap_grids(
@@ -400,6 +389,38 @@ def draw_compare_figures(
                 grid, inner, out / f"gap_map_{slug(method)}", labels=labels, title=head
             )
     return written
+
+
+def _optimal_figure(
+    env: Any,
+    oracle: Sequence[OracleResult | None] | None,
+    records: Mapping[str, Sequence[Record]],
+    n_optimal: int,
+    out: Path,
+    pair: AxesPair,
+    labels: Sequence[str] | None,
+    title: str,
+) -> list[Path]:
+    """The ``optimal_vs_learned`` figure of :func:`draw_compare_figures` (none without data).
+
+    It shows the first ``n_optimal`` starts with an oracle result that every method has a
+    record for.
+    """
+    chosen = [k for k, r in enumerate(oracle or []) if r is not None][
+        : integer(n_optimal, "n_optimal", 0)
+    ]
+    chosen = [k for k in chosen if all(k < len(recs) for recs in records.values())]
+    if not (chosen and oracle is not None):
+        return []
+    return plot_optimal_vs_learned(
+        env,
+        [oracle[k] for k in chosen],
+        {m: [recs[k] for k in chosen] for m, recs in records.items()},
+        out / "optimal_vs_learned",
+        axes=pair,
+        labels=labels,
+        title=title,
+    )
 
 
 def draw_evaluation_figures(

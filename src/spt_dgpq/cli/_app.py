@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Sequence
-from dataclasses import fields
 from typing import Any, NoReturn
 
 import click
@@ -13,8 +12,7 @@ import click
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._pool import one_line
 from spt_dgpq._version import __version__
-from spt_dgpq.learner.config import DGPQConfig
-from spt_dgpq.learner.cpace_config import CPaceConfig
+from spt_dgpq.learner.registry import learners
 
 __all__ = ["fail", "main", "parse_env_kwargs", "parse_overrides", "split_list"]
 
@@ -79,8 +77,9 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """Parse ``--set KEY=VALUE`` items into learner-config overrides.
 
     Keys are field names of a learner's config class
-    (:class:`~spt_dgpq.learner.cpace_config.CPaceConfig` of the default SPT-CPACE or
-    :class:`~spt_dgpq.learner.config.DGPQConfig` of SPT-DGPQ; ``-`` may stand for ``_``);
+    (of any registered learner: :class:`~spt_dgpq.learner.cpace.config.CPaceConfig` of the
+    default SPT-CPACE, :class:`~spt_dgpq.learner.dgpq.config.DGPQConfig` of SPT-DGPQ, ...;
+    ``-`` may stand for ``_``);
     which learner takes them is checked by :class:`~spt_dgpq.pipeline.config.ExperimentConfig`
     (a key of the other learner is named with the ``--algo`` that takes it). Values are parsed
     as JSON (``0.9``, ``[0.1, 0.2]``, ``null``), falling back to the raw string
@@ -95,7 +94,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     Raises:
         ConfigError: On a malformed item or an unknown key (the key is named).
     """
-    allowed = sorted({f.name for cls in (CPaceConfig, DGPQConfig) for f in fields(cls)})
+    allowed = sorted({key for spec in learners() for key in spec.settings_keys})
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")

@@ -8,6 +8,8 @@ from typing import Any
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.analysis.evaluation import EvaluationResult
+from spt_dgpq.learner.registry import learner_names, learner_spec
+from spt_dgpq.pipeline.config import STORED_DEFAULT_ALGO
 from spt_dgpq.sets import describe_set, set_from_dict
 
 __all__ = ["demo_table", "metric_lines", "pct", "settings_lines", "train_summary_lines"]
@@ -68,7 +70,8 @@ def train_summary_lines(metrics: dict[str, Any], run_dir: Any) -> list[str]:
     steps = int(stats["time/timesteps"])
     wall = float(stats["time/wall_s"])
     rate = f"{steps / wall:.0f} steps/s" if wall > 0 else "n/a steps/s"
-    name = "SPT-CPACE" if cfg.get("algo") == "spt-cpace" else "SPT-DGPQ"
+    algo = cfg.get("algo") or STORED_DEFAULT_ALGO
+    name = learner_spec(algo).label if algo in learner_names() else str(algo)
     lines = [
         f"trained {name} on {cfg['env_id']} (reward {cfg['reward']}, seed {cfg['seed']})",
         f"  steps       {steps} in {wall:.2f} s ({rate})",
@@ -86,7 +89,7 @@ def train_summary_lines(metrics: dict[str, Any], run_dir: Any) -> list[str]:
             f"  table size  {stats['train/table_size']} points "
             f"({stats['train/successful_updates']} successful updates)"
         )
-    else:
+    elif "train/samples" in stats:
         lines.append(f"  samples     {stats['train/samples']} ({stats['train/backups']} backups)")
     lines += [
         f"  model       {run_dir / 'model.zip'}",

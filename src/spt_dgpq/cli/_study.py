@@ -14,11 +14,11 @@ from spt_dgpq.cli._format import demo_table, pct, settings_lines
 from spt_dgpq.cli._tasks import task_option
 from spt_dgpq.envs.registration import BENCHMARK_IDS
 from spt_dgpq.envs.taskfile import load_task
-from spt_dgpq.pipeline.casestudy import CaseStudyConfig, run_case_study, summary_markdown
 from spt_dgpq.pipeline.config import DEFAULT_ALGO
-from spt_dgpq.pipeline.demo import DEMO_ALGOS, run_demo
-from spt_dgpq.pipeline.reproduce import ReproduceConfig, run_reproduction
-from spt_dgpq.pipeline.sweep import load_spec, run_sweep
+from spt_dgpq.studies.casestudy import CaseStudyConfig, run_case_study, summary_markdown
+from spt_dgpq.studies.demo import demo_algos, run_demo
+from spt_dgpq.studies.reproduce import ReproduceConfig, run_reproduction
+from spt_dgpq.studies.sweep import load_spec, run_sweep
 
 __all__ = ["case_study", "demo", "reproduce", "sweep"]
 
@@ -33,7 +33,7 @@ __all__ = ["case_study", "demo", "reproduce", "sweep"]
 )
 @click.option(
     "--algo",
-    type=click.Choice(list(DEMO_ALGOS)),
+    type=click.Choice(list(demo_algos())),
     default=DEFAULT_ALGO,
     show_default=True,
     help="Learner: SPT-CPACE (the library's default) or SPT-DGPQ (the paper's).",
@@ -55,10 +55,11 @@ __all__ = ["case_study", "demo", "reproduce", "sweep"]
 def demo(steps: int, episodes: int, seed: int, out: Path, algo: str = DEFAULT_ALGO) -> None:
     """The main job on a small default: random policy vs. a short training of the learner.
 
-    For each benchmark: print its settings, evaluate a uniformly random policy and the
-    default learner SPT-CPACE (SPT-DGPQ with --algo spt-dgpq) trained for --steps steps on
-    --episodes episodes (seed 1_000_000 + --seed), print a Markdown table and write
-    results.json into --out.
+    For each benchmark: print its settings, train the default learner SPT-CPACE (SPT-DGPQ
+    with --algo spt-dgpq) for --steps steps in the run directory --out/<benchmark>/, evaluate
+    it and a uniformly random policy on the same --episodes held-out starts (seed
+    1_000_000 + --seed), print a Markdown table and write results.json into --out. A
+    finished run in --out is reused; other settings need another --out.
     """
 
     def show(env_id: str, settings: dict[str, Any], rows: list[dict[str, Any]]) -> None:

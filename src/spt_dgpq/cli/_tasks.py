@@ -20,10 +20,11 @@ from spt_dgpq.envs.taskfile import (
     recorded_task,
     require_task_file,
 )
-from spt_dgpq.pipeline.compare import DEFAULT_METHODS, METHODS, CompareConfig, run_compare
 from spt_dgpq.pipeline.config import ExperimentConfig
-from spt_dgpq.pipeline.oracle_run import DEFAULT_MAX_NODES, run_oracle, summary_line
 from spt_dgpq.pipeline.rundir import eval_seed
+from spt_dgpq.studies.compare.config import CompareConfig, compare_methods, default_methods
+from spt_dgpq.studies.compare.runner import run_compare
+from spt_dgpq.studies.oracle_run import DEFAULT_MAX_NODES, run_oracle, summary_line
 
 __all__ = ["Target", "compare", "oracle", "resolve_target", "task_option", "use_task_file"]
 
@@ -174,8 +175,8 @@ def oracle(
     "--methods",
     default=None,
     metavar="LIST",
-    help=f"Comma-separated subset of {','.join(m.key for m in METHODS)} [default: "
-    f"{','.join(DEFAULT_METHODS)}; dqn only if the [peers] extra is installed].",
+    help=f"Comma-separated subset of {','.join(m.key for m in compare_methods())} [default: "
+    f"{','.join(default_methods())}; dqn only if the [peers] extra is installed].",
 )
 @click.option(
     "--out",

@@ -12,6 +12,7 @@ import gymnasium as gym
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._pool import one_line
 from spt_dgpq.bounds import (
+    BoundReport,
     eps_rec_report,
     format_log10,
     log10_r_max_lower_bound,
@@ -51,16 +52,28 @@ def bound(
 
     Defaults are the paper's worked example (section V-A).
     """
-    lower = r_max_lower_bound(d_max, gamma, horizon)
-    mono = r_max_monotonicity_bound(d_max, gamma, horizon)
+    out, report = _bound_numbers(eps, gamma, horizon, d_max, r_max)
+    if as_json:
+        finite = {
+            k: (None if isinstance(v, float) and math.isinf(v) else v) for k, v in out.items()
+        }
+        click.echo(json.dumps(finite, indent=2))
+        return
+    _echo_bounds(out, report)
+
+
+def _bound_numbers(
+    eps: float, gamma: float, horizon: int, d_max: float, r_max: float | None
+) -> tuple[dict[str, Any], BoundReport | None]:
+    """The numbers ``bound`` prints, and the eps_rec report (None without ``r_max``)."""
     out: dict[str, Any] = {
         "eps": eps,
         "gamma": gamma,
         "horizon": horizon,
         "d_max": d_max,
         "r_max": r_max,
-        "r_max_lower_bound": lower,
-        "r_max_monotonicity_bound": mono,
+        "r_max_lower_bound": r_max_lower_bound(d_max, gamma, horizon),
+        "r_max_monotonicity_bound": r_max_monotonicity_bound(d_max, gamma, horizon),
         # finite where the bounds themselves exceed the float range
         "r_max_lower_bound_log10": log10_r_max_lower_bound(d_max, gamma, horizon),
         "r_max_monotonicity_bound_log10": log10_r_max_monotonicity_bound(d_max, gamma, horizon),
@@ -74,22 +87,24 @@ def bound(
                 "reason": report.reason,
             }
         )
-    if as_json:
-        finite = {
-            k: (None if isinstance(v, float) and math.isinf(v) else v) for k, v in out.items()
-        }
-        click.echo(json.dumps(finite, indent=2))
-        return
+    return out, report
 
-    def big(x: float, log10: float | None = None) -> str:
-        if math.isinf(x) and log10 is not None:
-            return f"{format_log10(log10)} (beyond the float range: no r_max can meet it)"
-        return "inf" if math.isinf(x) else (f"{x:.1f}" if abs(x) < 1e12 else f"{x:.6g}")
 
-    big_lower = big(lower, out["r_max_lower_bound_log10"])
-    big_mono = big(mono, out["r_max_monotonicity_bound_log10"])
+def _big(x: float, log10: float | None = None) -> str:
+    """A bound on r_max for the text output (its log10 where it exceeds the float range)."""
+    if math.isinf(x) and log10 is not None:
+        return f"{format_log10(log10)} (beyond the float range: no r_max can meet it)"
+    return "inf" if math.isinf(x) else (f"{x:.1f}" if abs(x) < 1e12 else f"{x:.6g}")
 
-    click.echo(f"gamma = {gamma:g}, T = {horizon}, d_max = {d_max:g}, eps = {eps:g}")
+
+def _echo_bounds(out: dict[str, Any], report: BoundReport | None) -> None:
+    """Print the numbers of :func:`_bound_numbers` as text."""
+    gamma, horizon, r_max = out["gamma"], out["horizon"], out["r_max"]
+    lower, mono = out["r_max_lower_bound"], out["r_max_monotonicity_bound"]
+    big_lower = _big(lower, out["r_max_lower_bound_log10"])
+    big_mono = _big(mono, out["r_max_monotonicity_bound_log10"])
+
+    click.echo(f"gamma = {gamma:g}, T = {horizon}, d_max = {out['d_max']:g}, eps = {out['eps']:g}")
     click.echo(f"Eq. 8 lower bound on r_max:       r_max >= {big_lower}")
     click.echo(
         f"Lemma 1 monotonicity bound:       r_max >= {big_mono} "

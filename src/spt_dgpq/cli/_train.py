@@ -3,26 +3,22 @@
 from __future__ import annotations
 
 import sys
-from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import click
 from click.core import ParameterSource
 
 from spt_dgpq._errors import ConfigError
-from spt_dgpq._io import atomic_write_json, real_dir
-from spt_dgpq.analysis.evaluation import evaluate
-from spt_dgpq.analysis.taskplots import FIGURES_DIR, draw_evaluation_figures
+from spt_dgpq.analysis.taskplots import FIGURES_DIR
 from spt_dgpq.cli._app import main, parse_overrides
 from spt_dgpq.cli._format import metric_lines, train_summary_lines
 from spt_dgpq.cli._tasks import resolve_target, task_option, use_task_file
 from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS
-from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
-from spt_dgpq.learner.agent import SPTDGPQ
-from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.learner.registry import learners
 from spt_dgpq.pipeline.config import ExperimentConfig
+from spt_dgpq.pipeline.evaluate import evaluate_run
 from spt_dgpq.pipeline.experiment import (
-    check_run_identity,
     check_same_experiment,
     config_from_record,
     is_finished,
@@ -32,14 +28,9 @@ from spt_dgpq.pipeline.experiment import (
 from spt_dgpq.pipeline.lock import writer_lock
 from spt_dgpq.pipeline.rundir import (
     EPISODES_FILE,
-    EVAL_DIR,
     EVAL_SEED_OFFSET,
     METRICS_FILE,
-    MODEL_FILE,
-    claim_dir,
     clear_run_files,
-    eval_seed,
-    held_out_starts,
     make_run_dir,
     read_run_config,
 )
@@ -57,8 +48,22 @@ _FIXED_BY_RUN = (
     ("overwrite", "--overwrite"),
     ("algo", "--algo"),
 )
-#: The learners ``train --algo`` offers (DQN runs go through ``compare`` / sweeps).
-_TRAIN_ALGOS = ("spt-cpace", "spt-dgpq")
+
+
+def _train_algos() -> tuple[str, ...]:
+    """The learners ``train --algo`` offers: the package's (DQN runs go through ``compare``)."""
+    return tuple(s.algo for s in learners() if s.cls is not None)
+
+
+class _LearnerChoice(click.Choice):  # type: ignore[type-arg]
+    """``--algo``: the registered learners, read when the option is parsed (plugins included)."""
+
+    def __init__(self) -> None:
+        super().__init__(_train_algos())
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        self.choices = _train_algos()
+        return super().convert(value, param, ctx)
 
 
 def _out_dir(value: str | None) -> Path | None:
@@ -133,7 +138,7 @@ def _prepare_out(
 @click.option("--reward", type=click.Choice(REWARDS), default="spt", show_default=True)
 @click.option(
     "--algo",
-    type=click.Choice(_TRAIN_ALGOS),
+    type=_LearnerChoice(),
     default=None,
     help="Learner: SPT-CPACE (the library's default: the optimistic Lipschitz fixed point over "
     "all stored transitions; spt reward only) or SPT-DGPQ (the paper's DGPQ with the "
@@ -235,7 +240,7 @@ def train(
         cfg.validate()  # before any directory is made
     except ConfigError as exc:  # the learner settings are the --set options here
         text = str(exc)
-        for name in _TRAIN_ALGOS:  # the fix is an option here
+        for name in _train_algos():  # the fix is an option here
             text = text.replace(f"algo='{name}' (--algo {name})", f"--algo {name}")
         raise ConfigError(
             "--set: " + text.removeprefix("learner: ") if text.startswith("learner") else text
@@ -299,55 +304,22 @@ def evaluate_cmd(
     RUN_DIR/eval-<deploy>/), with --plots also the figures in RUN_DIR/eval/figures/. The
     held-out starts are those of the run's own evaluation.
     """
-    stored = read_run_config(run_dir)
-    cfg = config_from_record(stored)
-    use_task_file(cfg, task_file)  # a user-code task needs its file again (same hash)
-    seed = eval_seed(cfg.seed) if seed is None else seed
-    model_path = run_dir / MODEL_FILE
-    if model_path.is_symlink():
-        raise ConfigError(f"RUN_DIR: {model_path} is a symbolic link; links are never followed")
-    if not model_path.is_file():
-        raise ConfigError(
-            f"RUN_DIR: no {MODEL_FILE} in {run_dir}; the training did not finish, re-run it"
-        )
-    claim_dir(run_dir, "RUN_DIR")
-    env, reference = cfg.build()
-    try:
-        learner_cls = SPTCPace if cfg.algo == "spt-cpace" else SPTDGPQ
-        agent = learner_cls.load(model_path, env=env)
-        if reference is not None:  # the model must be this run's (not one copied in)
-            reference.experiment = cfg.to_dict()
-            check_run_identity(agent, reference, stored.get("run_id"), model_path)
-        out_dir = run_dir / EVAL_DIR
-        if deploy is not None:
-            agent.config = replace(agent.config, deploy=deploy)  # type: ignore[arg-type]
-            out_dir = run_dir / f"{EVAL_DIR}-{deploy}"
-        real_dir(out_dir)  # never through a link planted as eval/
-        inner = env.unwrapped
-        assert isinstance(inner, ReachAvoidEnv)
-        starts = held_out_starts(inner.task, seed, episodes)
-        with writer_lock(run_dir, "spt-dgpq evaluate", "RUN_DIR"):
-            res = evaluate(agent, env, seed=seed, stability=stability, starts=starts)
-            metrics = res.summary()
-            metrics.update(
-                {
-                    "env_id": cfg.env_id,
-                    "seed": seed,
-                    "model": str(model_path),
-                    "deploy": agent.config.deploy,
-                }
-            )
-            atomic_write_json(out_dir / METRICS_FILE, metrics)
-            res.save_records(out_dir / EPISODES_FILE)
-            figures = []
-            if plots:
-                fig_dir = out_dir / FIGURES_DIR
-                figures = draw_evaluation_figures(env, agent, starts, fig_dir)
-    finally:
-        env.close()
-    click.echo(f"evaluated {model_path} on {cfg.env_id}: {res.n_episodes} episodes, seed {seed}")
+    done = evaluate_run(
+        run_dir,
+        episodes,
+        seed,
+        stability,
+        deploy,
+        plots,
+        check_config=lambda cfg: use_task_file(cfg, task_file),  # a user-code task: its file
+    )
+    res, out_dir = done.result, done.out_dir
+    click.echo(
+        f"evaluated {done.model_path} on {done.config.env_id}: {res.n_episodes} episodes, "
+        f"seed {done.seed}"
+    )
     for line in metric_lines(res):
         click.echo(line)
     click.echo(f"wrote {out_dir / METRICS_FILE} and {out_dir / EPISODES_FILE}")
-    if figures:
-        click.echo(f"wrote {len(figures)} figures (PNG + SVG) to {out_dir / FIGURES_DIR}")
+    if done.figures:
+        click.echo(f"wrote {len(done.figures)} figures (PNG + SVG) to {out_dir / FIGURES_DIR}")

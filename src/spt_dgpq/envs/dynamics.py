@@ -36,7 +36,7 @@ class Dynamics(Protocol):
     ``(n, d)`` next states (used by the oracle).
 
     Optional step-bound declarations (not part of this protocol: a class without them is
-    still a ``Dynamics``). The exact oracle (:mod:`spt_dgpq.analysis.oracle`) turns them into
+    still a ``Dynamics``). The exact oracle (:mod:`spt_dgpq.oracle`) turns them into
     an admissible reach-time lower bound and then *proves* minimum reach times for the
     system; without them its answers for a user system are upper bounds (``proved=False``)
     unless the search is exhaustive. Both must be *sound* for every state and every control

@@ -53,6 +53,13 @@ from spt_dgpq._io import atomic_write_text
 from spt_dgpq.envs import _taskcode
 from spt_dgpq.envs import _taskschema as S
 from spt_dgpq.envs._taskschema import BUILTIN_DYNAMICS, TOP_KEYS
+from spt_dgpq.envs._tasktrust import (
+    check_source,
+    needs_task_file,
+    recorded_task,
+    require_task_file,
+    resolve_code,
+)
 from spt_dgpq.envs._toml import dumps
 from spt_dgpq.envs.dynamics import Dynamics
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
@@ -75,8 +82,6 @@ __all__ = [
     "require_task_file",
     "save_task",
 ]
-
-_SOURCE_KEYS = ("file", "sha256", "code_sha256")
 
 
 class TaskSpec:
@@ -126,7 +131,7 @@ class TaskSpec:
         data["dynamics"] = S.dynamics_dict(raw["dynamics"], where)
         factory = None
         if "code" in data["dynamics"]:
-            factory, source = _resolve_code(data["dynamics"], where, base_dir, source)
+            factory, source = resolve_code(data["dynamics"], where, base_dir, source)
         else:
             source = None  # built-in dynamics: pure data
         data["actions"] = raw["actions"]  # checked once the control dimension is known
@@ -156,7 +161,7 @@ class TaskSpec:
         source = raw.pop("source", None)
         base = None
         if source is not None:
-            source = _check_source(source, where)
+            source = check_source(source, where)
             path = _taskcode.trusted_path(source["sha256"])
             base = None if path is None else Path(path).parent
         return cls._parse(raw, where, base, source)
@@ -386,43 +391,6 @@ class TaskSpec:
         return (TaskSpec.from_dict, (self.to_dict(), self.where))
 
 
-def _check_source(value: Any, where: str) -> dict[str, Any]:
-    table = S.as_table(value, where, "source")
-    S.only(table, _SOURCE_KEYS, where, "source")
-    sha = table.get("sha256")
-    if not isinstance(sha, str) or len(sha) != 64:
-        raise S.err(where, "source.sha256", f"must be a SHA-256 hex digest (got {sha!r})")
-    return {k: table.get(k) for k in _SOURCE_KEYS}
-
-
-def _resolve_code(
-    dyn: dict[str, Any], where: str, base_dir: Path | None, source: dict[str, Any] | None
-) -> tuple[Callable[..., Any], dict[str, Any]]:
-    """Import the user factory of a trusted task (see the module docstring)."""
-    ref = _taskcode.parse_code_ref(dyn["code"], f"{where}: dynamics.code")
-    if source is None or base_dir is None or not _taskcode.is_trusted(source["sha256"]):
-        shown = source.get("file") if source else None
-        hint = f"pass the task file {shown} again" if shown else "pass the task file"
-        raise S.err(
-            where,
-            "dynamics.code",
-            f"{dyn['code']!r} is user code; it is imported only from a task file passed "
-            f"explicitly (--task FILE, load_task(path), gymnasium.make('{TASK_ENV_ID}', "
-            f"task=path)); {hint}",
-        )
-    factory, code_sha = _taskcode.load_factory(ref, base_dir, f"{where}: dynamics.code")
-    recorded = source.get("code_sha256")
-    if recorded is not None and code_sha is not None and recorded != code_sha:
-        raise S.err(
-            where,
-            "dynamics.code",
-            f"{ref.target} changed since this task was recorded (sha256 {recorded[:12]} there, "
-            f"{code_sha[:12]} here)",
-        )
-    S.check_kwargs(factory, dyn["kwargs"], where, "dynamics.kwargs", dyn["code"])
-    return factory, {**source, "code_sha256": code_sha}
-
-
 def load_task(path: str | os.PathLike[str], allow_code: bool = True) -> TaskSpec:
     """Read and validate a task file.
 
@@ -486,18 +454,6 @@ def save_task(spec: TaskSpec, path: str | os.PathLike[str]) -> Path:
     return atomic_write_text(p, spec.to_toml(code_ref=ref))
 
 
-def recorded_task(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any] | None:
-    """The task dict a run recorded (``env_kwargs["task"]`` of Task-v0), or ``None``."""
-    task = env_kwargs.get("task") if env_id == TASK_ENV_ID else None
-    return dict(task) if isinstance(task, Mapping) else None
-
-
-def needs_task_file(task: Mapping[str, Any]) -> bool:
-    """Whether a recorded task dict has user-code dynamics (rebuilding it needs its file)."""
-    dyn = task.get("dynamics")
-    return isinstance(dyn, Mapping) and "code" in dyn
-
-
 def check_recorded_task(
     recorded: Mapping[str, Any], spec: TaskSpec, field: str = "--task", where: str = "RUN_DIR"
 ) -> None:
@@ -526,26 +482,6 @@ def check_recorded_task(
             f"{field}: {spec.where} differs from the task of {where} ({key}: "
             f"{json.dumps(theirs.get(key))} recorded, {json.dumps(mine.get(key))} given)"
         )
-
-
-def require_task_file(recorded: Mapping[str, Any], where: str = "RUN_DIR") -> None:
-    """Refuse to rebuild a recorded user-code task whose file was not passed (one line).
-
-    Raises:
-        ConfigError: The dynamics is user code and its task file is not trusted here.
-    """
-    if not needs_task_file(recorded):
-        return
-    source = recorded.get("source")
-    sha = source.get("sha256") if isinstance(source, Mapping) else None
-    if isinstance(sha, str) and _taskcode.is_trusted(sha):
-        return
-    shown = source.get("file") if isinstance(source, Mapping) else None
-    code = recorded["dynamics"].get("code")
-    raise ConfigError(
-        f"{where}: the run's dynamics is user code ({code!r}), imported only from a task file "
-        f"passed explicitly; pass --task {shown or 'FILE'} again"
-    )
 
 
 def as_task_spec(task: Any) -> TaskSpec:

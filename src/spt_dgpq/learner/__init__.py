@@ -1,41 +1,51 @@
-"""The learners: SPT-CPACE (the default) and the paper's SPT-DGPQ, with their save formats.
+"""The learners: SPT-CPACE (the default) and the paper's SPT-DGPQ, their base class and registry.
 
-SPT-CPACE, the library's default learner (the optimistic Lipschitz fixed point over all
-stored transitions), is :class:`~spt_dgpq.learner.cpace.SPTCPace` with
-:class:`~spt_dgpq.learner.cpace_config.CPaceConfig` (modules ``cpace_config``,
-``cpace_state``, ``cpace_persist``, ``cpace`` and the compiled ``_cpace_grid`` (hash grid),
-``_cpace_values`` (caps, backups, sweeping), ``_cpace_kernels`` (insertion, queries) and
-``_cpace_shield``, with ``_cpace_deploy``). The paper's SPT-DGPQ, bottom-up:
-:mod:`~spt_dgpq.learner.config` (:class:`DGPQConfig`, per-benchmark defaults),
-:mod:`~spt_dgpq.learner.gp` (sparse online GP), :mod:`~spt_dgpq.learner.qtable` (Lipschitz
-upper and lower tables, with the compiled inner loops in ``_kernels``),
-:mod:`~spt_dgpq.learner.savefile` (the zip container), :mod:`~spt_dgpq.learner.logger`
-(training counters and log), :mod:`~spt_dgpq.learner.persist` (save format, checkpoints) and
-:mod:`~spt_dgpq.learner.agent` (:class:`SPTDGPQ`). The DQN peer,
-:mod:`spt_dgpq.learner.peers`, is not imported here: it needs the optional ``[peers]`` extra
-(imported lazily inside it), so import it explicitly.
+One folder per learner, Stable-Baselines3's layout: :mod:`spt_dgpq.learner.cpace` (SPT-CPACE,
+:class:`SPTCPace`, the library's default: the optimistic Lipschitz fixed point over all stored
+transitions), :mod:`spt_dgpq.learner.dgpq` (SPT-DGPQ, :class:`SPTDGPQ`, the paper's method)
+and :mod:`spt_dgpq.learner.dqn` (the Stable-Baselines3 DQN peer; not imported here: it needs
+the optional ``[peers]`` extra). :mod:`spt_dgpq.learner.common` holds what they share (the
+base class :class:`BaseLearner`, the save-file container, identity and resumption records,
+training counters and log) and imports none of them. :mod:`spt_dgpq.learner.registry` names
+every learner once (:func:`register_learner`): the pipeline, the studies and the CLI read it,
+so adding a learner is its folder and one registry entry.
 """
 
 from __future__ import annotations
 
-from spt_dgpq.learner.agent import (
-    CHECKPOINT_FILE,
-    SPTDGPQ,
-    TrainingStats,
-    default_obs_scale,
+from spt_dgpq.learner.common.base import BaseLearner, TrainLoop
+from spt_dgpq.learner.common.envinfo import default_obs_scale
+from spt_dgpq.learner.common.persist import CHECKPOINT_FILE
+from spt_dgpq.learner.common.stats import LearnerStats
+from spt_dgpq.learner.cpace.agent import SPTCPace
+from spt_dgpq.learner.cpace.config import CPaceConfig
+from spt_dgpq.learner.dgpq.agent import SPTDGPQ
+from spt_dgpq.learner.dgpq.config import BENCHMARK_DEFAULTS, DGPQConfig, benchmark_defaults
+from spt_dgpq.learner.dgpq.gp import PriorMean, RBFKernel, SparseOnlineGP
+from spt_dgpq.learner.dgpq.lower import LipschitzLowerTable
+from spt_dgpq.learner.dgpq.qtable import LipschitzQTable, Metric
+from spt_dgpq.learner.dgpq.stats import TrainingStats
+from spt_dgpq.learner.registry import (
+    LearnerSpec,
+    Variant,
+    ensure_registered,
+    learner_names,
+    learner_spec,
+    learners,
+    plugin_learners,
+    register_learner,
+    unregister_learner,
 )
-from spt_dgpq.learner.config import BENCHMARK_DEFAULTS, DGPQConfig, benchmark_defaults
-from spt_dgpq.learner.cpace import SPTCPace
-from spt_dgpq.learner.cpace_config import CPaceConfig
-from spt_dgpq.learner.gp import PriorMean, RBFKernel, SparseOnlineGP
-from spt_dgpq.learner.qtable import LipschitzLowerTable, LipschitzQTable, Metric
 
 __all__ = [
     "BENCHMARK_DEFAULTS",
     "CHECKPOINT_FILE",
     "SPTDGPQ",
+    "BaseLearner",
     "CPaceConfig",
     "DGPQConfig",
+    "LearnerSpec",
+    "LearnerStats",
     "LipschitzLowerTable",
     "LipschitzQTable",
     "Metric",
@@ -43,7 +53,16 @@ __all__ = [
     "RBFKernel",
     "SPTCPace",
     "SparseOnlineGP",
+    "TrainLoop",
     "TrainingStats",
+    "Variant",
     "benchmark_defaults",
     "default_obs_scale",
+    "ensure_registered",
+    "learner_names",
+    "learner_spec",
+    "learners",
+    "plugin_learners",
+    "register_learner",
+    "unregister_learner",
 ]

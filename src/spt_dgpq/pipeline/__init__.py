@@ -3,9 +3,10 @@
 Modules: :mod:`~spt_dgpq.pipeline.rundir` (the run-directory schema and the evaluation-seed
 rule), :mod:`~spt_dgpq.pipeline.config` (:class:`ExperimentConfig`),
 :mod:`~spt_dgpq.pipeline.experiment` (:func:`run_experiment`, the one run path every entry
-point uses), :mod:`~spt_dgpq.pipeline.lock` (one writer per directory),
-:mod:`~spt_dgpq.pipeline.sweep`,
-:mod:`~spt_dgpq.pipeline.reproduce` and :mod:`~spt_dgpq.pipeline.casestudy`. The pipeline never
+point uses; it trains through :mod:`~spt_dgpq.pipeline.training`),
+:mod:`~spt_dgpq.pipeline.lock` (one writer per directory),
+:mod:`~spt_dgpq.studies.sweep`,
+:mod:`~spt_dgpq.studies.reproduce` and :mod:`~spt_dgpq.studies.casestudy`. The pipeline never
 imports the CLI. Parallel runs use the base layer's process pool, :mod:`spt_dgpq._pool`.
 """
 

@@ -8,7 +8,7 @@ Config is data: a frozen dataclass validated at construction (one-line
 hash only when they differ from their defaults, so the hashes (and the run names) of 0.1.0
 configs are unchanged.
 
-The default learner is SPT-CPACE (:class:`~spt_dgpq.learner.cpace.SPTCPace`) with the SPT
+The default learner is SPT-CPACE (:class:`~spt_dgpq.learner.cpace.agent.SPTCPace`) with the SPT
 reward and SPT-DGPQ with the phi / distance rewards (:func:`default_algo`). A *stored*
 experiment without an ``algo`` key (a run directory, a checkpoint or a sweep written before
 SPT-CPACE became the default) was an SPT-DGPQ run: :meth:`ExperimentConfig.from_record` reads
@@ -26,16 +26,12 @@ from typing import Any
 from spt_dgpq._checks import check_json, integer, optional_integer, plain_json
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS, make_env
-from spt_dgpq.learner.agent import SPTDGPQ
-from spt_dgpq.learner.config import DGPQConfig
-from spt_dgpq.learner.cpace import SPTCPace
-from spt_dgpq.learner.cpace_config import CPaceConfig
+from spt_dgpq.learner.common.base import BaseLearner
+from spt_dgpq.learner.registry import LearnerSpec, learner_spec, learners
 from spt_dgpq.pipeline.rundir import curve_seed, eval_seed
 
 __all__ = [
-    "ALGOS",
     "DEFAULT_ALGO",
-    "RESUMABLE_ALGOS",
     "STORED_DEFAULT_ALGO",
     "ExperimentConfig",
     "as_config",
@@ -45,18 +41,12 @@ __all__ = [
     "run_name",
 ]
 
-#: Learners a run can train: SPT-DGPQ (:class:`~spt_dgpq.learner.agent.SPTDGPQ`, the paper's
-#: learner), the SB3 DQN peer (:mod:`spt_dgpq.learner.peers`, needs the ``[peers]`` extra) or
-#: SPT-CPACE (:class:`~spt_dgpq.learner.cpace.SPTCPace`, the SPT reward only; the default).
-ALGOS = ("spt-dgpq", "dqn", "spt-cpace")
-#: The algos whose runs checkpoint and resume (learners of this package).
-RESUMABLE_ALGOS = ("spt-dgpq", "spt-cpace")
+# The learners a run can train are those of the registry (spt_dgpq.learner.registry):
+# SPT-DGPQ (the paper's), the SB3 DQN peer (the [peers] extra) and SPT-CPACE (the default).
 #: The library's default learner (with the SPT reward; :func:`default_algo`).
 DEFAULT_ALGO = "spt-cpace"
 #: What a stored experiment without an ``algo`` key ran: the default when it was written.
 STORED_DEFAULT_ALGO = "spt-dgpq"
-#: The learner classes' names in messages.
-_LEARNER_NAMES = {"spt-dgpq": "SPT-DGPQ", "spt-cpace": "SPT-CPACE", "dqn": "DQN"}
 
 
 def default_algo(reward: str) -> str:
@@ -90,8 +80,8 @@ class ExperimentConfig:
             and a ``gamma`` learner override, ``reward_kwargs.gamma`` defaults to it (as
             ``spt-dgpq train`` does), so Eq. 8 uses the learner's discount.
         learner: Learner settings of the chosen (or default) ``algo``:
-            :class:`~spt_dgpq.learner.cpace_config.CPaceConfig` fields for
-            ``algo="spt-cpace"``, :class:`~spt_dgpq.learner.config.DGPQConfig` overrides for
+            :class:`~spt_dgpq.learner.cpace.config.CPaceConfig` fields for
+            ``algo="spt-cpace"``, :class:`~spt_dgpq.learner.dgpq.config.DGPQConfig` overrides for
             ``algo="spt-dgpq"`` (unset fields take the per-benchmark default, then the
             DGPQConfig default), DQN hyperparameter overrides for ``algo="dqn"`` (the keys
             of the two learners of this package are validated here).
@@ -103,7 +93,8 @@ class ExperimentConfig:
             is redone from the start; with it, from the last checkpoint). SPT-DGPQ and
             SPT-CPACE only.
         log_interval: Steps between ``progress.csv`` rows.
-        algo: ``"spt-dgpq"``, ``"dqn"`` or ``"spt-cpace"`` (:data:`ALGOS`); ``None`` (the
+        algo: A registered learner (:func:`~spt_dgpq.learner.registry.learner_names`:
+            ``"spt-dgpq"``, ``"dqn"``, ``"spt-cpace"`` and any registered since); ``None`` (the
             default) resolves at construction to the library's default learner
             (:func:`default_algo`): ``"spt-cpace"`` with ``reward="spt"``, ``"spt-dgpq"``
             with ``"phi"`` or ``"distance"`` (SPT-CPACE learns on the SPT reward only). The
@@ -147,8 +138,7 @@ class ExperimentConfig:
             raise ConfigError(f"reward: must be one of {list(REWARDS)} (got {self.reward!r})")
         if self.algo is None:
             object.__setattr__(self, "algo", default_algo(self.reward))
-        if self.algo not in ALGOS:
-            raise ConfigError(f"algo: must be one of {list(ALGOS)} (got {self.algo!r})")
+        spec = learner_spec(self.resolved_algo)
         for name in ("env_kwargs", "learner"):
             value = getattr(self, name)
             if not isinstance(value, Mapping):
@@ -157,53 +147,26 @@ class ExperimentConfig:
             object.__setattr__(self, name, plain_json(value))
         if "reward" in self.env_kwargs:
             raise ConfigError("env_kwargs: 'reward' is chosen with the reward field")
-        if self.algo == "spt-dgpq":
-            self._check_keys(DGPQConfig)
-        elif self.algo == "spt-cpace":
-            self._check_cpace()
-        elif self.checkpoint_every is not None:
-            raise ConfigError("checkpoint_every: only supported for algo 'spt-dgpq' or 'spt-cpace'")
-        self._check_numbers()
-
-    def _check_cpace(self) -> None:
-        """SPT-CPACE learns on the SPT reward; its settings are a CPaceConfig."""
-        if self.reward != "spt":
+        if not spec.learns(self.reward):
+            names = " or ".join(r.upper() for r in spec.rewards or ())
             raise ConfigError(
-                f"reward: algo 'spt-cpace' needs the SPT reward (got {self.reward!r}); pass "
-                "reward='spt'"
+                f"reward: algo '{spec.algo}' needs the {names} reward (got {self.reward!r}); "
+                f"pass reward='{(spec.rewards or ('spt',))[0]}'"
             )
-        self._check_keys(CPaceConfig)
-        try:
-            CPaceConfig.from_dict(dict(self.learner))
-        except ConfigError as exc:
-            raise ConfigError(f"learner.{exc}") from None
-
-    def _check_keys(self, config_class: type[DGPQConfig] | type[CPaceConfig]) -> None:
-        """Every learner key is a field of the chosen learner's config class.
-
-        Raises:
-            ConfigError: One line naming the unknown keys, the learner and the fix (a key of
-                the other learner names the ``algo`` that takes it).
-        """
-        allowed = sorted(f.name for f in fields(config_class))
-        unknown = sorted(set(self.learner) - set(allowed))
-        if not unknown:
-            return
-        algo = self.resolved_algo
-        other = "spt-cpace" if algo == "spt-dgpq" else "spt-dgpq"
-        other_class = CPaceConfig if other == "spt-cpace" else DGPQConfig
-        theirs = sorted(set(unknown) & {f.name for f in fields(other_class)})
-        hint = ""
-        if theirs:
-            hint = (
-                f"; {theirs} {'is a' if len(theirs) == 1 else 'are'} {other_class.__name__} "
-                f"setting{'' if len(theirs) == 1 else 's'} of {_LEARNER_NAMES[other]}: pass "
-                f"algo='{other}' (--algo {other})"
+        if spec.config_class is not None:
+            check_learner_keys(spec, self.learner)
+            from_dict = getattr(spec.config_class, "from_dict", None)
+            if callable(from_dict) and spec.check_settings:
+                try:
+                    from_dict(dict(self.learner))
+                except ConfigError as exc:
+                    raise ConfigError(f"learner.{exc}") from None
+        if not spec.resumable and self.checkpoint_every is not None:
+            resumable = [s.algo for s in learners() if s.resumable]
+            raise ConfigError(
+                f"checkpoint_every: only supported for algo {' or '.join(map(repr, resumable))}"
             )
-        raise ConfigError(
-            f"learner: unknown {_LEARNER_NAMES[algo]} (algo '{algo}') settings "
-            f"{unknown}{hint}; allowed: {', '.join(allowed)}"
-        )
+        self._check_numbers()
 
     def _check_numbers(self) -> None:
         integer(self.seed, "seed", 0)
@@ -240,7 +203,8 @@ class ExperimentConfig:
     def resolved_env_kwargs(self) -> dict[str, Any]:
         """``env_kwargs`` with the SPT reward's ``gamma`` tied to the learner's (if set)."""
         kwargs: dict[str, Any] = json.loads(json.dumps(self.env_kwargs))
-        if self.reward == "spt" and self.algo == "spt-dgpq" and "gamma" in self.learner:
+        tied = learner_spec(self.resolved_algo).tie_gamma
+        if self.reward == "spt" and tied and "gamma" in self.learner:
             rk = kwargs.get("reward_kwargs")
             if rk is None or isinstance(rk, dict):
                 rk = dict(rk or {})
@@ -283,30 +247,28 @@ class ExperimentConfig:
             spec = {**spec, "algo": STORED_DEFAULT_ALGO}
         return cls.from_dict(spec)
 
-    def build(self) -> tuple[Any, Any]:
+    def build(self) -> tuple[Any, BaseLearner | None]:
         """Make the env and an untrained agent (full validation of both settings).
 
         Returns:
-            ``(env, agent)``: an :class:`SPTDGPQ` or (``algo="spt-cpace"``) an
-            :class:`SPTCPace`; ``agent`` is ``None`` for ``algo="dqn"`` (its hyperparameters
-            are checked by :func:`~spt_dgpq.learner.peers.resolve_dqn_hyperparams`).
+            ``(env, agent)``: an instance of the registered learner's class; ``agent`` is
+            ``None`` for a peer (``algo="dqn"``, whose hyperparameters are checked by
+            :func:`~spt_dgpq.learner.dqn.peer.resolve_dqn_hyperparams`).
 
         Raises:
             ConfigError: Unknown env, bad env kwargs or learner settings (named).
         """
-        if self.algo == "spt-dgpq" and "gamma" in self.learner:
+        spec = learner_spec(self.resolved_algo)
+        if spec.tie_gamma and spec.config_class is not None and "gamma" in self.learner:
             try:  # checked first: the SPT reward's gamma is tied to it
-                DGPQConfig(gamma=self.learner["gamma"])
+                spec.config_class(gamma=self.learner["gamma"])
             except ConfigError as exc:
                 raise ConfigError(f"learner.{exc}") from None
         env = make_env(self.env_id, self.reward, self.resolved_env_kwargs)
-        if self.algo == "dqn":
+        if spec.cls is None:
             return env, None
         try:
-            if self.algo == "spt-cpace":
-                agent: SPTDGPQ | SPTCPace = SPTCPace(env, seed=self.seed, **self.learner)
-            else:
-                agent = SPTDGPQ(env, seed=self.seed, **self.learner)
+            agent = spec.cls(env, seed=self.seed, **self.learner)
         except ConfigError as exc:
             env.close()
             raise ConfigError(f"learner.{exc}") from None
@@ -323,6 +285,35 @@ class ExperimentConfig:
         """
         env, _ = self.build()
         env.close()
+
+
+def check_learner_keys(spec: LearnerSpec, learner: Mapping[str, Any]) -> None:
+    """Every learner key is a setting of the chosen learner.
+
+    Raises:
+        ConfigError: One line naming the unknown keys, the learner and the fix (a key of
+            another learner names the ``algo`` that takes it).
+    """
+    allowed = sorted(spec.settings_keys)
+    unknown = sorted(set(learner) - set(allowed))
+    if not unknown:
+        return
+    hint = ""
+    for other in learners():
+        theirs = sorted(set(unknown) & other.settings_keys)
+        if other.algo == spec.algo or not theirs or other.config_class is None:
+            continue
+        one = len(theirs) == 1
+        hint = (
+            f"; {theirs} {'is a' if one else 'are'} {other.config_class.__name__} "
+            f"setting{'' if one else 's'} of {other.label}: pass "
+            f"algo='{other.algo}' (--algo {other.algo})"
+        )
+        break
+    raise ConfigError(
+        f"learner: unknown {spec.label} (algo '{spec.algo}') settings "
+        f"{unknown}{hint}; allowed: {', '.join(allowed)}"
+    )
 
 
 def as_config(config: ExperimentConfig | Mapping[str, Any]) -> ExperimentConfig:

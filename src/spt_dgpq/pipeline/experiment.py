@@ -8,7 +8,7 @@ directory (the schema of :mod:`spt_dgpq.pipeline.rundir`), every file atomically
 A run directory whose ``metrics.json`` carries the config's hash is *finished*: calling
 :func:`run_experiment` on it again returns the stored metrics without redoing anything. An
 unfinished one (a crash or a kill) is redone, continuing from ``checkpoint.zip`` when there is
-one; the checkpoint contract of :meth:`~spt_dgpq.learner.agent.SPTDGPQ.learn` makes the result
+one; the checkpoint contract of :meth:`~spt_dgpq.learner.dgpq.agent.SPTDGPQ.learn` makes the result
 identical to an uninterrupted run.
 
 Everything except ``metrics["run_info"]`` and the wall-clock fields of ``train_stats.json``
@@ -23,22 +23,21 @@ import os
 import time
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._io import atomic_write_json
 from spt_dgpq._version import __version__
-from spt_dgpq.analysis.evaluation import EvaluationResult, Policy, evaluate
+from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate
 from spt_dgpq.analysis.rollouts import rollout_trajectories
 from spt_dgpq.envs.factory import env_settings, make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
-from spt_dgpq.learner.agent import SPTDGPQ
-from spt_dgpq.learner.cpace import SPTCPace
-from spt_dgpq.learner.peers import resolve_dqn_hyperparams, train_dqn
+from spt_dgpq.learner.common.base import BaseLearner
+from spt_dgpq.learner.dqn.peer import resolve_dqn_hyperparams
+from spt_dgpq.learner.registry import learner_spec, learners
 from spt_dgpq.pipeline.config import (
-    RESUMABLE_ALGOS,
     ExperimentConfig,
     as_config,
     config_hash,
@@ -54,8 +53,6 @@ from spt_dgpq.pipeline.rundir import (
     EPISODES_FILE,
     METRICS_FILE,
     MODEL_FILE,
-    PROGRESS_FILE,
-    STATS_FILE,
     TRAJECTORIES_FILE,
     claim_dir,
     clean_stale_tmp,
@@ -65,9 +62,11 @@ from spt_dgpq.pipeline.rundir import (
     read_json_object,
     read_metrics,
     read_run_config,
+    stored_config_hash,
     trim_progress,
     write_run_metadata,
 )
+from spt_dgpq.pipeline.training import Trained, train_learner, train_peer
 
 __all__ = [
     "EPISODES_FILE",
@@ -102,7 +101,7 @@ def is_finished(
     metrics = read_metrics(d)
     if metrics is None or metrics.get("config_hash") != h:
         return False
-    if _stored_hash(d) not in (None, h):  # config.json was replaced since (another run)
+    if stored_config_hash(d) not in (None, h):  # config.json was replaced since (another run)
         return False
     if evaluated and (metrics.get("eval") is None or not (d / EPISODES_FILE).is_file()):
         return False
@@ -148,153 +147,7 @@ def config_from_record(record: Mapping[str, Any], where: str = "RUN_DIR") -> Exp
 
 
 #: A learner of this package (trained, checkpointed and resumed by :func:`run_experiment`).
-Learner = SPTDGPQ | SPTCPace
-#: Its class per algo.
-_LEARNERS: dict[str, type[SPTDGPQ] | type[SPTCPace]] = {"spt-dgpq": SPTDGPQ, "spt-cpace": SPTCPace}
-
-
-def _learner_extra(agent: Learner) -> dict[str, Any]:
-    """The learner's size counters for ``metrics.json``."""
-    if isinstance(agent, SPTCPace):
-        return {"samples": int(agent.n)}
-    return {
-        "table_size": int(agent.table.size),
-        "gp_basis_total": int(sum(g.n_basis for g in agent.gps)),
-    }
-
-
-@dataclass
-class _Trained:
-    """What training produced."""
-
-    policy: Policy
-    model_path: Path
-    learner: dict[str, Any]
-    train: dict[str, Any]
-    wall: float
-    cpu: float
-    resumed_from: int | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-    stats: dict[str, Any] = field(default_factory=dict)
-
-
-def _load_checkpoint(
-    cfg: ExperimentConfig, env: Any, agent: Learner, d: Path, field_name: str
-) -> Learner | None:
-    """The checkpoint of this run in ``d`` (``None``: none, unusable, or past ``cfg.steps``).
-
-    Raises:
-        ConfigError: The checkpoint belongs to another run.
-    """
-    ckpt = d / CHECKPOINT_FILE
-    stored = read_json_object(d / CONFIG_FILE)
-    if stored is None or _stored_hash(d) != config_hash(cfg) or not ckpt.is_file():
-        return None
-    if ckpt.is_symlink():
-        raise ConfigError(f"{field_name}: {ckpt} is a symbolic link; links are never followed")
-    try:
-        loaded = type(agent).load_checkpoint(ckpt, env=env)
-    except SaveFileError:
-        return None  # unusable checkpoint: redo from the start
-    check_run_identity(loaded, agent, stored.get("run_id"), ckpt, field_name)
-    return loaded if loaded.num_timesteps <= cfg.steps else None
-
-
-def _train_learner(
-    cfg: ExperimentConfig,
-    env: Any,
-    agent: Learner,
-    d: Path,
-    record: dict[str, Any],
-    curve: Curve | None,
-    progress_bar: bool,
-    field_name: str,
-) -> _Trained:
-    resumed_from: int | None = None
-    ckpt = d / CHECKPOINT_FILE
-    agent.experiment = cfg.to_dict()
-    loaded = _load_checkpoint(cfg, env, agent, d, field_name)
-    if loaded is not None:
-        agent = loaded
-        agent.experiment = cfg.to_dict()  # the same run, possibly with a new total
-        resumed_from = agent.num_timesteps
-    if resumed_from is None:
-        # the run id is the config hash at the start; a resume with more --steps keeps it
-        agent.run_id = record["run_id"] = record["config_hash"]
-        write_run_metadata(d, record)
-        ckpt.unlink(missing_ok=True)
-        (d / CURVE_FILE).unlink(missing_ok=True)
-    else:
-        trim_progress(d / PROGRESS_FILE, resumed_from)
-        if curve is not None:
-            curve.restore(resumed_from)
-    every = cfg.curve_every
-
-    def on_step(a: Any) -> None:
-        if curve is not None and a.num_timesteps % every == 0:
-            curve.add(a.num_timesteps, a)
-
-    if curve is not None and resumed_from is None:
-        curve.add(0, agent)
-    t0, c0 = time.perf_counter(), time.process_time()
-    agent.learn(
-        cfg.steps - (resumed_from or 0),
-        callback=on_step if curve is not None else None,
-        progress_bar=progress_bar,
-        log_dir=d,
-        log_interval=cfg.log_interval,
-        reset_num_timesteps=resumed_from is None,
-        checkpoint_every=cfg.checkpoint_every,
-        checkpoint_path=ckpt if cfg.checkpoint_every is not None else None,
-    )
-    wall = time.perf_counter() - t0 - (curve.excluded_wall if curve else 0.0)
-    cpu = time.process_time() - c0 - (curve.excluded_cpu if curve else 0.0)
-    model_path = agent.save(d / MODEL_FILE)
-    stats = agent.get_stats()
-    atomic_write_json(d / STATS_FILE, stats)
-    train = asdict(agent.stats)
-    train.pop("wall_time", None)
-    train.pop("recent_reach_times", None)
-    learner = {
-        "name": type(agent).__name__,
-        "config": asdict(agent.config),
-        "resolved": agent.resolved_settings(),
-    }
-    extra = _learner_extra(agent)
-    return _Trained(
-        agent, model_path, learner, train, max(wall, 0.0), max(cpu, 0.0), resumed_from, extra, stats
-    )
-
-
-def _train_dqn(
-    cfg: ExperimentConfig, env: Any, d: Path, record: dict[str, Any], curve: Curve | None
-) -> _Trained:
-    write_run_metadata(d, record)
-    (d / CURVE_FILE).unlink(missing_ok=True)
-    peer = train_dqn(
-        env,
-        cfg.steps,
-        cfg.seed,
-        log_dir=d,
-        on_checkpoint=(lambda step, policy: curve.add(step, policy)) if curve else None,
-        checkpoint_every=cfg.curve_every,
-        hyperparams=dict(cfg.learner) or None,
-    )
-    model_path = peer.save(d / MODEL_FILE)
-    learner = {
-        "name": "stable_baselines3.DQN",
-        "hyperparams": peer.hyperparams,
-        "reward_scale": peer.reward_scale,
-        "obs_scale": peer.policy.obs_scale.tolist(),
-        "obs_offset": peer.policy.obs_offset.tolist(),
-    }
-    return _Trained(peer.policy, model_path, learner, {}, peer.train_time_s, peer.train_cpu_s)
-
-
-def _stored_hash(run_dir: Path) -> str | None:
-    data = read_json_object(run_dir / CONFIG_FILE)
-    h = data.get("config_hash") if data is not None else None
-    return h if isinstance(h, str) else None
+Learner = BaseLearner
 
 
 def _run_record(
@@ -333,7 +186,7 @@ def _run_record(
 
 
 def _evaluate_run(
-    cfg: ExperimentConfig, trained: _Trained, d: Path
+    cfg: ExperimentConfig, trained: Trained, d: Path
 ) -> tuple[EvaluationResult, float]:
     """Evaluate the saved policy on the held-out starts; write episodes and trajectories."""
     t0 = time.perf_counter()
@@ -343,8 +196,9 @@ def _evaluate_run(
         assert isinstance(inner, ReachAvoidEnv)
         starts = held_out_starts(inner.task, cfg.resolved_eval_seed, cfg.eval_episodes)
         policy = trained.policy
-        if cfg.algo in _LEARNERS:  # evaluate what was saved: the file is the product
-            policy = _LEARNERS[cfg.algo].load(trained.model_path, env=eval_env)
+        cls = learner_spec(cfg.resolved_algo).cls
+        if cls is not None:  # evaluate what was saved: the file is the product
+            policy = cls.load(trained.model_path, env=eval_env)
         res = evaluate(
             policy, eval_env, seed=cfg.resolved_eval_seed, stability=cfg.stability, starts=starts
         )
@@ -394,7 +248,7 @@ def check_same_experiment(
     d = Path(run_dir)
     cfg = as_config(config)
     h = config_hash(cfg)
-    stored_hash = _stored_hash(d)
+    stored_hash = stored_config_hash(d)
     if stored_hash is None or stored_hash == h:
         return
     try:
@@ -482,10 +336,10 @@ def _run_locked(
     curve = _make_curve(cfg, d)
     try:
         record = _run_record(cfg, env, agent, h, command)
-        if cfg.algo == "dqn":
-            trained = _train_dqn(cfg, env, d, record, curve)
+        if agent is None:  # the peer (DQN)
+            trained = train_peer(cfg, env, d, record, curve)
         else:
-            trained = _train_learner(cfg, env, agent, d, record, curve, progress_bar, dir_field)
+            trained = train_learner(cfg, env, agent, d, record, curve, progress_bar, dir_field)
         if curve is not None and (not curve.points or curve.points[-1]["step"] != cfg.steps):
             curve.add(cfg.steps, trained.policy)
     finally:
@@ -547,10 +401,9 @@ def resume_experiment(
     """
     d = Path(run_dir)
     cfg = config_from_record(read_run_config(d))
-    if cfg.algo not in RESUMABLE_ALGOS:
-        raise ConfigError(
-            f"RUN_DIR: {d} is a {cfg.algo} run; --resume continues SPT-DGPQ and SPT-CPACE runs"
-        )
+    if not learner_spec(cfg.resolved_algo).resumable:
+        names = " and ".join(s.label for s in learners() if s.resumable)
+        raise ConfigError(f"RUN_DIR: {d} is a {cfg.algo} run; --resume continues {names} runs")
     claim_dir(d, "RUN_DIR")
     with writer_lock(d, "spt-dgpq train", "RUN_DIR"):
         stored = read_run_config(d)  # re-read under the lock
@@ -571,6 +424,7 @@ def _resume_start(d: Path, stored: dict[str, Any], new: ExperimentConfig) -> tup
     another run is refused.
     """
     env, reference = new.build()
+    assert reference is not None  # resume_experiment refuses peers' runs
     try:
         reference.experiment = new.to_dict()
         run_id = stored.get("run_id")
@@ -627,7 +481,7 @@ def _resume_locked(
             }
         )
         write_run_metadata(d, record)
-    elif _stored_hash(d) is None:  # a 0.1.0 train directory: adopt it
+    elif stored_config_hash(d) is None:  # a 0.1.0 train directory: adopt it
         write_run_metadata(
             d, {**stored, "experiment": new.to_dict(), "config_hash": config_hash(new)}
         )

@@ -12,8 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.learner.agent import SPTDGPQ
-from spt_dgpq.learner.cpace import SPTCPace
+from spt_dgpq.learner.common.base import BaseLearner
 from spt_dgpq.pipeline.config import _LATER_FIELDS
 
 __all__ = [
@@ -26,7 +25,7 @@ __all__ = [
 
 
 #: The learners whose runs carry an identity (SPT-DGPQ and SPT-CPACE files).
-_Agent = SPTDGPQ | SPTCPace
+_Agent = BaseLearner
 
 
 def difference(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:

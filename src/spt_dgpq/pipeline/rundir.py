@@ -83,6 +83,7 @@ __all__ = [
     "read_json_object",
     "read_metrics",
     "read_run_config",
+    "stored_config_hash",
     "trim_progress",
     "write_run_metadata",
 ]
@@ -345,6 +346,13 @@ def read_json_object(path: str | os.PathLike[str]) -> dict[str, Any] | None:
     except (OSError, ConfigError, UnicodeDecodeError, json.JSONDecodeError):
         return None
     return data if isinstance(data, dict) else None
+
+
+def stored_config_hash(run_dir: Path) -> str | None:
+    """The ``config_hash`` in ``run_dir/config.json`` (``None``: no readable one)."""
+    data = read_json_object(run_dir / CONFIG_FILE)
+    h = data.get("config_hash") if data is not None else None
+    return h if isinstance(h, str) else None
 
 
 def _read_json(path: str | os.PathLike[str]) -> Any:

@@ -1,0 +1,99 @@
+"""The user-code rule of task files, applied: a trusted task's code and recorded tasks.
+
+:func:`resolve_code` imports the dynamics factory of a task whose file was passed explicitly
+(the rule of :mod:`spt_dgpq.envs._taskcode`); :func:`recorded_task`, :func:`needs_task_file`
+and :func:`require_task_file` read the task dict a run recorded and refuse to rebuild one with
+user code whose file was not passed. Used by (and re-exported from)
+:mod:`spt_dgpq.envs.taskfile`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from spt_dgpq._errors import ConfigError
+from spt_dgpq.envs import _taskcode
+from spt_dgpq.envs import _taskschema as S
+from spt_dgpq.envs.registration import TASK_ENV_ID
+
+__all__ = [
+    "check_source",
+    "needs_task_file",
+    "recorded_task",
+    "require_task_file",
+    "resolve_code",
+]
+
+_SOURCE_KEYS = ("file", "sha256", "code_sha256")
+
+
+def check_source(value: Any, where: str) -> dict[str, Any]:
+    """The ``source`` entry of a task dict: ``file``, ``sha256`` and ``code_sha256``."""
+    table = S.as_table(value, where, "source")
+    S.only(table, _SOURCE_KEYS, where, "source")
+    sha = table.get("sha256")
+    if not isinstance(sha, str) or len(sha) != 64:
+        raise S.err(where, "source.sha256", f"must be a SHA-256 hex digest (got {sha!r})")
+    return {k: table.get(k) for k in _SOURCE_KEYS}
+
+
+def resolve_code(
+    dyn: dict[str, Any], where: str, base_dir: Path | None, source: dict[str, Any] | None
+) -> tuple[Callable[..., Any], dict[str, Any]]:
+    """Import the user factory of a trusted task (see the module docstring)."""
+    ref = _taskcode.parse_code_ref(dyn["code"], f"{where}: dynamics.code")
+    if source is None or base_dir is None or not _taskcode.is_trusted(source["sha256"]):
+        shown = source.get("file") if source else None
+        hint = f"pass the task file {shown} again" if shown else "pass the task file"
+        raise S.err(
+            where,
+            "dynamics.code",
+            f"{dyn['code']!r} is user code; it is imported only from a task file passed "
+            f"explicitly (--task FILE, load_task(path), gymnasium.make('{TASK_ENV_ID}', "
+            f"task=path)); {hint}",
+        )
+    factory, code_sha = _taskcode.load_factory(ref, base_dir, f"{where}: dynamics.code")
+    recorded = source.get("code_sha256")
+    if recorded is not None and code_sha is not None and recorded != code_sha:
+        raise S.err(
+            where,
+            "dynamics.code",
+            f"{ref.target} changed since this task was recorded (sha256 {recorded[:12]} there, "
+            f"{code_sha[:12]} here)",
+        )
+    S.check_kwargs(factory, dyn["kwargs"], where, "dynamics.kwargs", dyn["code"])
+    return factory, {**source, "code_sha256": code_sha}
+
+
+def recorded_task(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The task dict a run recorded (``env_kwargs["task"]`` of Task-v0), or ``None``."""
+    task = env_kwargs.get("task") if env_id == TASK_ENV_ID else None
+    return dict(task) if isinstance(task, Mapping) else None
+
+
+def needs_task_file(task: Mapping[str, Any]) -> bool:
+    """Whether a recorded task dict has user-code dynamics (rebuilding it needs its file)."""
+    dyn = task.get("dynamics")
+    return isinstance(dyn, Mapping) and "code" in dyn
+
+
+def require_task_file(recorded: Mapping[str, Any], where: str = "RUN_DIR") -> None:
+    """Refuse to rebuild a recorded user-code task whose file was not passed (one line).
+
+    Raises:
+        ConfigError: The dynamics is user code and its task file is not trusted here.
+    """
+    if not needs_task_file(recorded):
+        return
+    source = recorded.get("source")
+    sha = source.get("sha256") if isinstance(source, Mapping) else None
+    if isinstance(sha, str) and _taskcode.is_trusted(sha):
+        return
+    shown = source.get("file") if isinstance(source, Mapping) else None
+    code = recorded["dynamics"].get("code")
+    raise ConfigError(
+        f"{where}: the run's dynamics is user code ({code!r}), imported only from a task file "
+        f"passed explicitly; pass --task {shown or 'FILE'} again"
+    )

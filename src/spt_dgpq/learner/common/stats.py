@@ -1,0 +1,77 @@
+"""Training counters every learner keeps (saved with the agent, written to ``progress.csv``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["LearnerStats"]
+
+#: Reach times kept for the rolling success rate (trimmed to the last 100 past 1000).
+_KEEP, _TRIM_AT = 100, 1000
+
+
+@dataclass
+class LearnerStats:
+    """Counters of a training run (all cumulative); learners subclass it with their own.
+
+    ``non_finite`` and ``out_of_bounds`` count the episodes that the environment ended because
+    the dynamics produced NaN/inf or left the task's declared ``state_bounds``; training goes
+    on with a fresh episode after either. ``recent_reach_times`` holds the reach time of each
+    recent episode (``-1``: not reached), for the rolling success rate.
+    """
+
+    timesteps: int = 0
+    episodes: int = 0
+    successes: int = 0
+    collisions: int = 0
+    non_finite: int = 0
+    out_of_bounds: int = 0
+    wall_time: float = 0.0
+    recent_reach_times: list[int] = field(default_factory=list)
+
+    def record_episode(self, info: dict[str, Any]) -> None:
+        """Count one finished episode from the env's last ``info``."""
+        self.episodes += 1
+        reason = info.get("termination_reason")
+        self.collisions += int(reason == "unsafe")
+        self.non_finite += int(reason == "non_finite")
+        self.out_of_bounds += int(reason == "out_of_bounds")
+        if info.get("is_success"):
+            self.successes += 1
+            self.recent_reach_times.append(int(info.get("reach_time") or 0))
+        else:
+            self.recent_reach_times.append(-1)
+        if len(self.recent_reach_times) > _TRIM_AT:
+            del self.recent_reach_times[:-_KEEP]
+
+    def _train_columns(self) -> dict[str, float | int]:
+        """The learner's own counters as ``train/...`` columns (after its size columns)."""
+        return {}
+
+    def as_row(self, sizes: dict[str, float | int]) -> dict[str, float | int]:
+        """A flat record for CSV / TensorBoard logging.
+
+        Args:
+            sizes: The learner's size columns (``train/...``), placed before its counters.
+        """
+        window = self.recent_reach_times[-_KEEP:]
+        return {
+            "time/timesteps": self.timesteps,
+            "time/episodes": self.episodes,
+            "time/wall_s": round(self.wall_time, 4),
+            "time/steps_per_s": round(self.timesteps / self.wall_time, 1)
+            if self.wall_time
+            else 0.0,
+            "rollout/success_rate_100": (
+                round(float(np.mean([t >= 0 for t in window])), 4) if window else 0.0
+            ),
+            **sizes,
+            **self._train_columns(),
+            "safety/collisions": self.collisions,
+            "safety/non_finite": self.non_finite,
+            "safety/out_of_bounds": self.out_of_bounds,
+            "rollout/successes": self.successes,
+        }

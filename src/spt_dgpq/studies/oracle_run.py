@@ -1,0 +1,217 @@
+"""``spt-dgpq oracle``: the exact minimum reach time of every held-out start of a task.
+
+The starts are the pipeline's held-out starts of training seed ``seed``
+(:func:`~spt_dgpq.pipeline.rundir.held_out_starts` with
+:func:`~spt_dgpq.pipeline.rundir.eval_seed`), so the optimum of start ``i`` is the one a run of
+that seed is evaluated on. Each start gets a status:
+
+* ``proved``: ``optimal`` is the proven minimum reach time;
+* ``infeasible``: proven that no admissible action sequence reaches the target within ``T``;
+* ``unproved``: the node budget stopped the search; ``optimal`` is the best reach time found
+  (an upper bound, or empty) and ``lower_bound`` the proven lower bound.
+
+Writes ``OUT/oracle.csv`` (one row per start) and ``OUT/oracle.json`` (the summary).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spt_dgpq._checks import FloatArray, integer
+from spt_dgpq._io import atomic_write_json, atomic_write_text
+from spt_dgpq.envs.factory import make_env
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.oracle import OracleResult, min_reach_times
+from spt_dgpq.pipeline.lock import writer_lock
+from spt_dgpq.pipeline.rundir import claim_dir, eval_seed, held_out_starts
+
+__all__ = [
+    "DEFAULT_MAX_NODES",
+    "ORACLE_COLUMNS",
+    "OracleReport",
+    "csv_text",
+    "oracle_rows",
+    "run_oracle",
+    "solve_starts",
+    "summarize_rows",
+    "summary_line",
+]
+
+#: Per-start node budget of ``spt-dgpq oracle`` (the issue's "2 million nodes").
+DEFAULT_MAX_NODES = 2_000_000
+#: Columns of ``oracle.csv``.
+ORACLE_COLUMNS = (
+    "start",
+    "x0",
+    "status",
+    "optimal",
+    "proved",
+    "lower_bound",
+    "nodes",
+    "method",
+)
+
+
+@dataclass(frozen=True)
+class OracleReport:
+    """What :func:`run_oracle` computed and wrote.
+
+    Attributes:
+        rows: One dict per start (the :data:`ORACLE_COLUMNS`).
+        summary: Counts, mean optimum, timing and settings (``oracle.json``).
+        files: The written files.
+    """
+
+    rows: list[dict[str, Any]]
+    summary: dict[str, Any]
+    files: list[Path]
+
+
+def _status(r: OracleResult) -> str:
+    if not r.proved:
+        return "unproved"
+    return "infeasible" if r.steps is None else "proved"
+
+
+def oracle_rows(starts: FloatArray, results: list[OracleResult]) -> list[dict[str, Any]]:
+    """The ``oracle.csv`` rows of ``results`` (one per start)."""
+    return [
+        {
+            "start": i,
+            "x0": " ".join(repr(float(v)) for v in x),
+            "status": _status(r),
+            "optimal": r.steps,
+            "proved": bool(r.proved),
+            "lower_bound": int(r.lower_bound),
+            "nodes": int(r.nodes_expanded),
+            "method": r.method,
+        }
+        for i, (x, r) in enumerate(zip(starts, results, strict=True))
+    ]
+
+
+def summarize_rows(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts per status and the mean proven optimum."""
+    proved = [int(r["optimal"]) for r in rows if r["status"] == "proved"]
+    return {
+        "starts": len(rows),
+        "proved": len(proved),
+        "unproved": sum(r["status"] == "unproved" for r in rows),
+        "infeasible": sum(r["status"] == "infeasible" for r in rows),
+        "mean_optimal": float(np.mean(proved)) if proved else None,
+        "min_optimal": min(proved) if proved else None,
+        "max_optimal": max(proved) if proved else None,
+    }
+
+
+def summary_line(summary: dict[str, Any]) -> str:
+    """``"100 starts: 98 proved (mean optimum 34.20 steps), 1 unproved, 1 infeasible; ..."``."""
+    mean = summary.get("mean_optimal")
+    opt = "" if mean is None else f" (mean optimum {mean:.2f} steps)"
+    timing = ""
+    if "wall_s" in summary:
+        timing = f"; {summary['wall_s']:.1f} s with {summary.get('jobs', 1)} job(s)"
+    return (
+        f"{summary['starts']} starts: {summary['proved']} proved{opt}, "
+        f"{summary['unproved']} unproved, {summary['infeasible']} infeasible{timing}"
+    )
+
+
+def csv_text(rows: list[dict[str, Any]]) -> str:
+    """``oracle.csv`` text (empty cells for ``None``)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(ORACLE_COLUMNS)
+    for r in rows:
+        w.writerow(["" if r[c] is None else r[c] for c in ORACLE_COLUMNS])
+    return buf.getvalue()
+
+
+def solve_starts(
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    seed: int,
+    n: int,
+    jobs: int = 1,
+    max_nodes: int = DEFAULT_MAX_NODES,
+) -> tuple[FloatArray, list[OracleResult], float]:
+    """The held-out starts of training seed ``seed`` and their exact optima.
+
+    Returns:
+        ``(starts, results, wall_seconds)``.
+
+    Raises:
+        ConfigError: Unknown env, bad kwargs or settings.
+    """
+    integer(n, "starts", 1)
+    integer(seed, "seed", 0)
+    integer(max_nodes, "max_nodes", 1)
+    env = make_env(env_id, "spt", env_kwargs)
+    try:
+        inner = env.unwrapped
+        assert isinstance(inner, ReachAvoidEnv)
+        starts = held_out_starts(inner.task, eval_seed(seed), n)
+        t0 = time.perf_counter()
+        results = min_reach_times(inner, starts, jobs=jobs, max_nodes=max_nodes)
+        wall = time.perf_counter() - t0
+    finally:
+        env.close()
+    return starts, results, wall
+
+
+def run_oracle(
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    starts: int,
+    out: str | os.PathLike[str],
+    seed: int = 0,
+    jobs: int = 1,
+    max_nodes: int = DEFAULT_MAX_NODES,
+    label: str | None = None,
+) -> OracleReport:
+    """Solve the held-out starts of ``seed`` exactly and write ``oracle.csv`` / ``oracle.json``.
+
+    Args:
+        env_id: A reach-avoid env id (``spt_dgpq/Task-v0`` for a task file).
+        env_kwargs: Its ``gymnasium.make`` arguments (``{"task": ...}`` for a task file).
+        starts: Number of held-out starts.
+        out: Output directory (created; must be new, empty or one of ours).
+        seed: Training seed whose held-out starts are solved (``1_000_000 + seed``).
+        jobs: Oracle worker processes.
+        max_nodes: Per-start node budget (exhausted: ``unproved``).
+        label: Name of the task in the summary.
+
+    Returns:
+        The :class:`OracleReport`.
+
+    Raises:
+        ConfigError: Bad settings, or ``out`` is not usable.
+    """
+    integer(jobs, "jobs", 1)
+    d = claim_dir(out, "--out")
+    with writer_lock(d, "spt-dgpq oracle", "--out"):
+        points, results, wall = solve_starts(env_id, env_kwargs, seed, starts, jobs, max_nodes)
+        rows = oracle_rows(points, results)
+        summary = {
+            "task": label or env_id,
+            "env_id": env_id,
+            "seed": int(seed),
+            "eval_seed": eval_seed(seed),
+            "max_nodes": int(max_nodes),
+            **summarize_rows(rows),
+            "wall_s": round(wall, 3),
+            "jobs": int(jobs),
+        }
+        files = [
+            atomic_write_text(d / "oracle.csv", csv_text(rows)),
+            atomic_write_json(d / "oracle.json", {**summary, "env_kwargs": env_kwargs}),
+        ]
+    return OracleReport(rows, summary, files)
