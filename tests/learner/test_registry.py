@@ -39,20 +39,18 @@ from spt_dgpq.learner import (
 )
 from spt_dgpq.learner.common.persist import (
     Resumption,
-    agent_identity,
-    checkpoint_record,
-    checkpoint_state,
-    guard_restore,
-    require_checkpoint,
+    check_env_identity,
+    common_metadata,
+    load_file,
     restore_identity,
+    save_file,
     saved_env,
-    write_checked,
 )
-from spt_dgpq.learner.common.savefile import check_format, jsonable, read_save
+from spt_dgpq.learner.common.savefile import read_save
 from spt_dgpq.pipeline import ExperimentConfig, run_experiment
 from spt_dgpq.pipeline.config import ExperimentConfig as _Cfg
 
-_FORMAT = "tiny-learner"
+_FORMAT = ("tiny-learner", 1)
 
 
 @dataclass(frozen=True)
@@ -128,28 +126,9 @@ class TinyLearner(BaseLearner):
         return np.array(best) if obs.ndim == 1 else np.full(obs.shape[0], best)
 
     def _write(self, path: str | os.PathLike[str], episode_started: bool | None) -> Path:
-        meta = {
-            "format": _FORMAT,
-            "format_version": 1,
-            "config": asdict(self.config),
-            "seed": self.seed,
-            "env_id": self.env_id,
-            "env_kwargs": jsonable(self.env_kwargs),
-            "num_timesteps": self.num_timesteps,
-            "stats": asdict(self.stats),
-            "rng_state": self.rng.bit_generator.state,
-            "identity": agent_identity(self),
-        }
-        if episode_started is not None:
-            meta["checkpoint"] = checkpoint_record(self, episode_started)
+        meta = common_metadata(self, *_FORMAT)
         arrays = {"sums": self.sums.copy(), "counts": self.counts.copy()}
-        cls = type(self)
-
-        def load_back(back: dict[str, Any], p: Path) -> None:
-            check_format(back, p, _FORMAT, 1)
-            guard_restore(p, lambda: cls._restore(back, arrays, p, self.env))
-
-        return write_checked(path, meta, arrays, load_back)
+        return save_file(self, path, episode_started, meta, arrays, _FORMAT, type(self)._restore)
 
     @classmethod
     def _read(
@@ -159,17 +138,21 @@ class TinyLearner(BaseLearner):
         allow_other_env: bool,
         checkpoint: bool,
     ) -> tuple[TinyLearner, Resumption | None]:
-        meta, arrays = read_save(Path(path), _FORMAT, 1)
-        if checkpoint:
-            require_checkpoint(meta, path)
-        agent = guard_restore(path, lambda: cls._restore(meta, arrays, path, env))
-        return agent, (checkpoint_state(meta, agent, path) if checkpoint else None)
+        contents = read_save(Path(path), *_FORMAT)
+        return load_file(path, contents, env, allow_other_env, checkpoint, cls._restore)
 
     @classmethod
     def _restore(
-        cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], path: Any, env: Any
+        cls,
+        meta: dict[str, Any],
+        arrays: dict[str, np.ndarray],
+        path: Path,
+        env: gym.Env[Any, Any] | None,
+        allow_other_env: bool,
     ) -> TinyLearner:
         agent = cls(env if env is not None else saved_env(meta, path), seed=meta["seed"])
+        if not allow_other_env:
+            check_env_identity(meta, agent, path)
         agent.config = TinyConfig.from_dict(meta["config"])
         restore_identity(agent, meta, path, legacy=False)
         agent.sums = np.asarray(arrays["sums"], dtype=np.float64)
@@ -246,6 +229,8 @@ def test_a_registered_learner_runs_through_train_evaluate_and_compare(
     assert "trained Tiny on spt_dgpq/DCMotor-v0" in res.output
     model = TinyLearner.load(run / "model.zip")
     assert model.num_timesteps == 300 and model.config.explore == 0.8
+    with pytest.raises(SaveFileError, match="saved for 'spt_dgpq/DCMotor-v0'"):
+        TinyLearner.load(run / "model.zip", env=gym.make("spt_dgpq/AircraftPitch-v0"))
     res = runner.invoke(main, ["evaluate", str(run), "--episodes", "5"])
     assert res.exit_code == 0, res.output
     assert json.loads((run / "eval" / "metrics.json").read_text())["n_episodes"] == 5

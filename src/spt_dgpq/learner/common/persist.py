@@ -34,6 +34,7 @@ import numpy as np
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._version import __version__
 from spt_dgpq.learner.common.savefile import (
+    check_format,
     env_fingerprint,
     jsonable,
     one_line,
@@ -51,9 +52,11 @@ __all__ = [
     "checkpoint_state",
     "common_metadata",
     "guard_restore",
+    "load_file",
     "require_checkpoint",
     "restore_identity",
     "resumption_state",
+    "save_file",
     "saved_env",
     "write_checked",
 ]
@@ -70,6 +73,7 @@ _BIT_GENERATORS: dict[str, Callable[[], np.random.BitGenerator]] = {
 }
 
 _T = TypeVar("_T")
+_S = TypeVar("_S", bound="SavedLearner")
 
 
 class SavedLearner(Protocol):
@@ -364,3 +368,79 @@ def write_checked(
             "agent's state is not finite or not consistent"
         ) from None
     return write_container(p, text, arrays)
+
+
+#: ``restore(meta, arrays, path, env, allow_other_env)``: build the agent a file describes.
+Restore = Callable[
+    [dict[str, Any], dict[str, np.ndarray], Path, "gym.Env[Any, Any] | None", bool], _T
+]
+
+
+def save_file(
+    agent: SavedLearner,
+    path: str | os.PathLike[str],
+    episode_started: bool | None,
+    meta: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+    fmt: tuple[str, int],
+    restore: Restore[Any],
+    allow_nan: bool = False,
+) -> Path:
+    """Save ``agent`` in format ``fmt`` (with ``episode_started`` not ``None``: a checkpoint).
+
+    Adds the ``checkpoint`` record, then writes with :func:`write_checked`, the load-back
+    check being the format check and ``restore`` on the agent's env.
+
+    Args:
+        agent: The agent saved.
+        path: Target file; ``.zip`` is appended if missing.
+        episode_started: For a checkpoint (at an episode boundary): whether the env has had
+            its first (seeded) reset; ``None`` for a model file.
+        meta: The format's metadata record (:func:`common_metadata` plus its own).
+        arrays: The format's arrays.
+        fmt: ``(format name, version)``.
+        restore: Builds the agent from a file's contents (what loading does).
+        allow_nan: See :func:`write_checked`.
+
+    Raises:
+        ConfigError: ``path`` is a directory or cannot be written.
+        SaveFileError: The file would not load back (nothing written).
+    """
+    if episode_started is not None:
+        meta["checkpoint"] = checkpoint_record(agent, episode_started)
+
+    def load_back(back: dict[str, Any], p: Path) -> None:
+        check_format(back, p, *fmt)
+        guard_restore(p, lambda: restore(back, arrays, p, agent.env, True))
+
+    return write_checked(path, meta, arrays, load_back, allow_nan)
+
+
+def load_file(
+    path: str | os.PathLike[str],
+    contents: tuple[dict[str, Any], dict[str, np.ndarray]],
+    env: gym.Env[Any, Any] | None,
+    allow_other_env: bool,
+    checkpoint: bool,
+    restore: Restore[_S],
+) -> tuple[_S, Resumption | None]:
+    """Build the agent of a read file (with ``checkpoint``: and its resumption state).
+
+    Args:
+        path: The file (for messages).
+        contents: Its ``(metadata, arrays)``, format-checked.
+        env: The env to attach (``None``: the saved registered id).
+        allow_other_env: Attach ``env`` even if it is not the saved one.
+        checkpoint: Require a checkpoint and return its resumption state.
+        restore: Builds the agent from the contents.
+
+    Raises:
+        SaveFileError: One line for anything wrong (see :func:`guard_restore`), a plain model
+            file where a checkpoint is asked for, or another env's kwargs.
+    """
+    meta, arrays = contents
+    if checkpoint:
+        require_checkpoint(meta, path)
+    p = Path(path)
+    agent = guard_restore(p, lambda: restore(meta, arrays, p, env, allow_other_env))
+    return agent, (checkpoint_state(meta, agent, path) if checkpoint else None)

@@ -19,6 +19,7 @@ Version history: 1 = first version.
 from __future__ import annotations
 
 import os
+from functools import partial
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
@@ -31,16 +32,13 @@ from spt_dgpq.learner.common.persist import (
     Resumption,
     SavedLearner,
     check_env_identity,
-    checkpoint_record,
-    checkpoint_state,
     common_metadata,
-    guard_restore,
-    require_checkpoint,
+    load_file,
     restore_identity,
+    save_file,
     saved_env,
-    write_checked,
 )
-from spt_dgpq.learner.common.savefile import check_format, read_save
+from spt_dgpq.learner.common.savefile import read_save
 from spt_dgpq.learner.cpace.config import CPaceConfig, DerivedSettings
 from spt_dgpq.learner.cpace.state import (
     LEVEL_CHECK,
@@ -153,17 +151,9 @@ def write(agent: CPaceState, path: str | os.PathLike[str], episode_started: bool
         ConfigError: ``path`` is a directory or cannot be written.
         SaveFileError: The state would not load back (nothing written).
     """
-    meta = _metadata(agent)
-    if episode_started is not None:
-        meta["checkpoint"] = checkpoint_record(agent, episode_started)
-    arrays = _arrays(agent)
-    cls = type(agent)
-
-    def load_back(back: dict[str, Any], p: Path) -> None:
-        check_format(back, p, CPACE_FORMAT, CPACE_VERSION)
-        guard_restore(p, lambda: _restore(cls, back, arrays, p, agent.env, True))
-
-    return write_checked(path, meta, arrays, load_back)
+    restore = partial(_restore, type(agent))
+    fmt = (CPACE_FORMAT, CPACE_VERSION)
+    return save_file(agent, path, episode_started, _metadata(agent), _arrays(agent), fmt, restore)
 
 
 # ---------------------------------------------------------------------- loading
@@ -181,11 +171,8 @@ def read(
             unregistered saved env id (without ``env``), another env (without
             ``allow_other_env``), or (``checkpoint``) a plain model file.
     """
-    meta, arrays = read_cpace(path)
-    if checkpoint:
-        require_checkpoint(meta, path)
-    agent = guard_restore(path, lambda: _restore(cls, meta, arrays, path, env, allow_other_env))
-    return agent, (checkpoint_state(meta, agent, path) if checkpoint else None)
+    contents = read_cpace(path)
+    return load_file(path, contents, env, allow_other_env, checkpoint, partial(_restore, cls))
 
 
 def _restore(

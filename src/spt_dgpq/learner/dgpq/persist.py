@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import os
+from functools import partial
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
@@ -47,19 +48,15 @@ from spt_dgpq.learner.common.persist import (
     Resumption,
     SavedLearner,
     check_env_identity,
-    checkpoint_record,
-    checkpoint_state,
     common_metadata,
-    guard_restore,
-    require_checkpoint,
+    load_file,
     restore_identity,
+    save_file,
     saved_env,
 )
-from spt_dgpq.learner.common.persist import write_checked as _write_checked
 from spt_dgpq.learner.common.savefile import (
     MAX_ARRAYS_BYTES,
     MAX_METADATA_BYTES,
-    check_format,
     join_state,
     read_save,
     split_state,
@@ -141,8 +138,6 @@ def write(agent: DGPQState, path: str | os.PathLike[str], episode_started: bool 
             written.
     """
     meta = agent_metadata(agent)
-    if episode_started is not None:
-        meta["checkpoint"] = checkpoint_record(agent, episode_started)
     arrays: dict[str, np.ndarray] = {}
     scalars: dict[str, Any] = {}
     for key, tvalue in agent.table.state_dict().items():
@@ -153,13 +148,9 @@ def write(agent: DGPQState, path: str | os.PathLike[str], episode_started: bool 
         for key, value in gp.state_dict().items():
             split_state(f"gp{i}/{key}", value, arrays, scalars)
     meta["scalars"] = scalars
-    cls = type(agent)
-
-    def load_back(back: dict[str, Any], p: Path) -> None:
-        check_format(back, p, SAVE_FORMAT, SAVE_VERSION)
-        guard_restore(p, lambda: _restore(cls, back, arrays, p, agent.env, True))
-
-    return _write_checked(path, meta, arrays, load_back, allow_nan=True)
+    restore = partial(_restore, type(agent))
+    fmt = (SAVE_FORMAT, SAVE_VERSION)
+    return save_file(agent, path, episode_started, meta, arrays, fmt, restore, allow_nan=True)
 
 
 # ---------------------------------------------------------------------- loading
@@ -177,11 +168,8 @@ def read(
             env id (without ``env``), an ``env`` other than the saved one (unless
             ``allow_other_env``), or (``checkpoint``) a plain model file.
     """
-    meta, arrays = read_save(Path(path), SAVE_FORMAT, SAVE_VERSION)
-    if checkpoint:
-        require_checkpoint(meta, path)
-    agent = guard_restore(path, lambda: _restore(cls, meta, arrays, path, env, allow_other_env))
-    return agent, (checkpoint_state(meta, agent, path) if checkpoint else None)
+    contents = read_save(Path(path), SAVE_FORMAT, SAVE_VERSION)
+    return load_file(path, contents, env, allow_other_env, checkpoint, partial(_restore, cls))
 
 
 def _saved_int(meta: dict[str, Any], key: str, path: str | os.PathLike[str]) -> int:
