@@ -13,13 +13,12 @@ from spt_dgpq._checks import integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.factory import make_env
 from spt_dgpq.envs.registration import BENCHMARK_IDS
-from spt_dgpq.learner.cpace.config import CPaceConfig
-from spt_dgpq.learner.dgpq.agent import SPTDGPQ
 from spt_dgpq.learner.dqn.peer import (
     PEERS_MISSING_MESSAGE,
     peers_available,
     resolve_dqn_hyperparams,
 )
+from spt_dgpq.learner.registry import learner_spec
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.rundir import EVAL_SEED_OFFSET
 from spt_dgpq.studies.reproduce.paper import DEFAULT_METHODS, METHODS, resolve_benchmark
@@ -276,15 +275,13 @@ def make_run_specs(
 def _learner_config(benchmark: str, method: str, steps: int) -> dict[str, Any]:
     """The resolved learner settings of a method on a benchmark (JSON-friendly)."""
     info = METHODS[method]
-    if info.algo == "dqn":
+    cls = learner_spec(info.algo).cls
+    if cls is None:  # the DQN peer
         hp: dict[str, Any] = json.loads(json.dumps(resolve_dqn_hyperparams(steps)))
         return hp
-    if info.algo == "spt-cpace":
-        cp: dict[str, Any] = json.loads(json.dumps(asdict(CPaceConfig())))
-        return cp
     env = make_env(benchmark, info.reward)
-    try:
-        cfg: dict[str, Any] = json.loads(json.dumps(asdict(SPTDGPQ(env).config)))
+    try:  # what the learner resolves on this benchmark (per-benchmark defaults included)
+        cfg: dict[str, Any] = json.loads(json.dumps(asdict(cls(env).config)))
     finally:
         env.close()
     return cfg
