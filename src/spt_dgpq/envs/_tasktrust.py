@@ -22,6 +22,7 @@ __all__ = [
     "check_source",
     "needs_task_file",
     "recorded_task",
+    "refuse_task_path",
     "require_task_file",
     "resolve_code",
 ]
@@ -65,6 +66,28 @@ def resolve_code(
         )
     S.check_kwargs(factory, dyn["kwargs"], where, "dynamics.kwargs", dyn["code"])
     return factory, {**source, "code_sha256": code_sha}
+
+
+def refuse_task_path(env_id: Any, env_kwargs: Any, where: str) -> None:
+    """Refuse a record whose task is a path: a record carries the task's content, never a path.
+
+    A path in a record (``config.json``, a model's metadata, a checkpoint, a sweep spec) would
+    be opened, and its user code imported, on the record's say-so; the task's content (with its
+    file's hashes) is what a run records, and user code comes only from a file passed now.
+
+    Raises:
+        ConfigError: ``env_kwargs["task"]`` of ``spt_dgpq/Task-v0`` is not a task table (one
+            line naming ``where``).
+    """
+    if env_id != TASK_ENV_ID or not isinstance(env_kwargs, Mapping) or "task" not in env_kwargs:
+        return
+    task = env_kwargs["task"]
+    if not isinstance(task, Mapping):
+        raise ConfigError(
+            f"{where}: env_kwargs.task is {type(task).__name__} {task!r}, not a task table; a "
+            "record carries the task's content, never a path that would be opened (pass the "
+            "task file explicitly: --task FILE, load_task(path), or env= when loading a model)"
+        )
 
 
 def recorded_task(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any] | None:

@@ -57,6 +57,7 @@ from spt_dgpq.envs._tasktrust import (
     check_source,
     needs_task_file,
     recorded_task,
+    refuse_task_path,
     require_task_file,
     resolve_code,
 )
@@ -79,6 +80,7 @@ __all__ = [
     "load_task",
     "needs_task_file",
     "recorded_task",
+    "refuse_task_path",
     "require_task_file",
     "save_task",
 ]

@@ -26,6 +26,8 @@ from typing import Any
 from spt_dgpq._checks import check_json, integer, optional_integer, plain_json
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.factory import DEFAULT_ENV, REWARDS, make_env
+from spt_dgpq.envs.registration import TASK_ENV_ID
+from spt_dgpq.envs.taskfile import load_task, refuse_task_path
 from spt_dgpq.learner.common.base import BaseLearner
 from spt_dgpq.learner.registry import LearnerSpec, learner_spec, learners
 from spt_dgpq.pipeline.rundir import curve_seed, eval_seed
@@ -147,6 +149,7 @@ class ExperimentConfig:
             object.__setattr__(self, name, plain_json(value))
         if "reward" in self.env_kwargs:
             raise ConfigError("env_kwargs: 'reward' is chosen with the reward field")
+        self._task_content()
         if not spec.learns(self.reward):
             names = " or ".join(r.upper() for r in spec.rewards or ())
             raise ConfigError(
@@ -167,6 +170,18 @@ class ExperimentConfig:
                 f"checkpoint_every: only supported for algo {' or '.join(map(repr, resumable))}"
             )
         self._check_numbers()
+
+    def _task_content(self) -> None:
+        """A task file given by path (the user's own call) is recorded as its content.
+
+        ``env_kwargs={"task": "my_task.toml"}`` loads the file now (:func:`load_task`: the
+        user passes it, so its user code is trusted in this process) and keeps the task table
+        with its file's hashes, so the run's record never holds a path.
+        """
+        task = self.env_kwargs.get("task") if self.env_id == TASK_ENV_ID else None
+        if isinstance(task, str):
+            content = load_task(task).env_kwargs()["task"]
+            object.__setattr__(self, "env_kwargs", {**self.env_kwargs, "task": content})
 
     def _check_numbers(self) -> None:
         integer(self.seed, "seed", 0)
@@ -238,11 +253,14 @@ class ExperimentConfig:
 
         As :meth:`from_dict`, except that a missing ``algo`` means ``"spt-dgpq"``
         (:data:`STORED_DEFAULT_ALGO`): what a record without it ran when it was written, before
-        SPT-CPACE became the default.
+        SPT-CPACE became the default; and a task given by path is refused (a record carries
+        the task's content: :func:`~spt_dgpq.envs.taskfile.refuse_task_path`).
 
         Raises:
-            ConfigError: As :meth:`from_dict`.
+            ConfigError: As :meth:`from_dict`, or a task path in the record.
         """
+        if isinstance(spec, Mapping):
+            refuse_task_path(spec.get("env_id"), spec.get("env_kwargs"), "experiment")
         if isinstance(spec, Mapping) and spec.get("algo") is None:
             spec = {**spec, "algo": STORED_DEFAULT_ALGO}
         return cls.from_dict(spec)

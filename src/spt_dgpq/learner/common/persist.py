@@ -33,6 +33,7 @@ import numpy as np
 
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._version import __version__
+from spt_dgpq.envs.taskfile import refuse_task_path
 from spt_dgpq.learner.common.savefile import (
     check_format,
     env_fingerprint,
@@ -193,6 +194,10 @@ def saved_env(meta: dict[str, Any], path: str | os.PathLike[str]) -> gym.Env[Any
             "load() builds only registered ids and never imports a module named by a file: "
             "pass env= (the env the agent was trained on)"
         )
+    try:  # a task path would be opened (and its code imported) on the file's say-so
+        refuse_task_path(env_id, kwargs, f"{path}: metadata.json")
+    except ConfigError as exc:
+        raise SaveFileError(str(exc)) from None
     try:
         return gym.make(env_id, **kwargs)
     except gym.error.Error as exc:

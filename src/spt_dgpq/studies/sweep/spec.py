@@ -67,7 +67,7 @@ from typing import Any
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._pool import one_line
 from spt_dgpq.envs.factory import DEFAULT_ENV
-from spt_dgpq.envs.taskfile import TASK_ENV_ID, load_task
+from spt_dgpq.envs.taskfile import TASK_ENV_ID, load_task, refuse_task_path
 from spt_dgpq.learner.registry import learner_names, learner_spec, learners
 from spt_dgpq.pipeline.config import ExperimentConfig, default_algo
 from spt_dgpq.studies.sweep.values import (
@@ -312,6 +312,8 @@ def _configs(
         params[f"{part}.{k}"] = v
     configs = []
     task = plan.tasks.get(env_id)  # env = "task:FILE": Task-v0 with the task, kwargs on top
+    where = f"point {index} ({_describe(params)})"
+    refuse_task_path(env_id, env_kwargs, f"{where}: a sweep spec is data; use env = 'task:FILE'")
     for seed in plan.seeds:
         try:
             cfg = ExperimentConfig(
