@@ -23,6 +23,7 @@ from click.testing import CliRunner
 from spt_dgpq import ConfigError, SaveFileError
 from spt_dgpq.cli import main
 from spt_dgpq.envs import TASK_ENV_ID, _taskcode
+from spt_dgpq.envs.taskfile import TaskSpec, load_task
 from spt_dgpq.learner import SPTDGPQ, SPTCPace
 from spt_dgpq.pipeline import ExperimentConfig
 from spt_dgpq.pipeline.rundir import read_run_config
@@ -118,3 +119,20 @@ def test_a_task_path_in_the_users_own_config_is_recorded_as_content(tmp_path: Pa
     assert same == cfg  # the record round-trips as content
     path.write_text(path.read_text().replace("horizon", "# edited\nhorizon", 1))
     assert ExperimentConfig.from_record(cfg.to_dict()) == cfg  # the file is not read again
+
+
+def test_a_record_keeping_a_trusted_hash_cannot_change_the_code_it_names(planted: Path) -> None:
+    spec = load_task(planted / "car.toml")  # passed now: trusted
+    (planted / "MARKER").unlink()  # its own code ran (as it should)
+    record = spec.to_dict()
+    for code, kwargs in (
+        ("subprocess:Popen", {"args": ["touch", str(planted / "MARKER")]}),
+        (record["dynamics"]["code"], {**record["dynamics"]["kwargs"], "speed": 9.0}),
+    ):
+        edited = json.loads(json.dumps(record))
+        edited["dynamics"] = {"code": code, "kwargs": kwargs}
+        edited["source"]["code_sha256"] = None
+        with pytest.raises(ConfigError, match="not those of the task file"):
+            gym.make(TASK_ENV_ID, task=edited)
+    assert TaskSpec.from_dict(record) == spec  # the unedited record still rebuilds
+    assert not (planted / "MARKER").exists()

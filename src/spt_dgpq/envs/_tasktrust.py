@@ -9,6 +9,9 @@ user code whose file was not passed. Used by (and re-exported from)
 
 from __future__ import annotations
 
+import hashlib
+import json
+import tomllib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -55,6 +58,7 @@ def resolve_code(
             f"explicitly (--task FILE, load_task(path), gymnasium.make('{TASK_ENV_ID}', "
             f"task=path)); {hint}",
         )
+    _same_as_trusted(dyn, where, source["sha256"])
     factory, code_sha = _taskcode.load_factory(ref, base_dir, f"{where}: dynamics.code")
     recorded = source.get("code_sha256")
     if recorded is not None and code_sha is not None and recorded != code_sha:
@@ -66,6 +70,41 @@ def resolve_code(
         )
     S.check_kwargs(factory, dyn["kwargs"], where, "dynamics.kwargs", dyn["code"])
     return factory, {**source, "code_sha256": code_sha}
+
+
+def _same_as_trusted(dyn: Mapping[str, Any], where: str, sha256: str) -> None:
+    """The dynamics to import must be the trusted file's own (a record is only compared).
+
+    A task dict names its file by content hash; the code reference and its arguments are
+    taken from that file, so a record that kept the hash but changed ``code`` or ``kwargs``
+    is refused before anything is imported.
+
+    Raises:
+        ConfigError: The trusted file is unreadable or changed, or its dynamics differ.
+    """
+    path = _taskcode.trusted_path(sha256)
+    try:
+        raw_bytes = Path(str(path)).read_bytes()
+        raw = tomllib.loads(raw_bytes.decode("utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        raise S.err(where, "dynamics.code", f"cannot read its trusted task file {path}") from None
+    if hashlib.sha256(raw_bytes).hexdigest() != sha256:
+        raise S.err(where, "dynamics.code", f"{path} changed since it was passed; pass it again")
+    theirs = raw.get("dynamics")
+    theirs = theirs if isinstance(theirs, Mapping) else {}
+    same_code = theirs.get("code") == dyn.get("code")
+    canon = [
+        json.dumps(k, sort_keys=True, default=str)
+        for k in (theirs.get("kwargs", {}), dyn.get("kwargs", {}))
+    ]
+    if not same_code or canon[0] != canon[1]:
+        raise S.err(
+            where,
+            "dynamics",
+            f"the recorded code {dyn.get('code')!r} and its kwargs are not those of the task "
+            f"file {path} it names by hash; a record is only compared with the file, never "
+            "imported on its own",
+        )
 
 
 def refuse_task_path(env_id: Any, env_kwargs: Any, where: str) -> None:

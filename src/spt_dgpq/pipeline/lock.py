@@ -29,11 +29,11 @@ _HELD: dict[Path, int] = {}
 
 def pid_alive(pid: int) -> bool:
     """Whether a process with this pid exists (on this machine)."""
-    if pid <= 0:
+    if pid <= 0 or pid > 2**31 - 1:  # no such pid (os.kill would overflow)
         return False
     try:
         os.kill(pid, 0)  # signal 0: existence check only
-    except ProcessLookupError:
+    except (ProcessLookupError, OverflowError):
         return False
     except PermissionError:
         return True

@@ -204,10 +204,10 @@ class BaseLearner(ABC):
         """
         self.env = env
         self.env_id, self.env_kwargs = env_id_of(env)
-        self.seed = seed
+        self.seed = optional_integer(seed, "seed", 0)
         self.verbose = int(verbose)
         self.tensorboard_log = tensorboard_log
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(self.seed)
         self.num_timesteps = 0
         self.run_id: str | None = None
         self.experiment: dict[str, Any] | None = None
@@ -309,6 +309,10 @@ class BaseLearner(ABC):
             ConfigError: Invalid arguments (named).
         """
         total = integer(total_timesteps, "total_timesteps", 0)
+        if callback is not None and not callable(callback):
+            raise ConfigError(
+                f"callback: must be a function callback(agent) (got {type(callback).__name__})"
+            )
         log_every = integer(log_interval, "log_interval", 1)
         every = optional_integer(checkpoint_every, "checkpoint_every", 1)
         ckpt: Path | None = None

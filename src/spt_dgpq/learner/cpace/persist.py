@@ -26,6 +26,7 @@ from typing import Any, Protocol, TypeVar
 import gymnasium as gym
 import numpy as np
 
+from spt_dgpq._checks import integer
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.common.persist import (
@@ -211,7 +212,7 @@ def _restore_state(
 ) -> None:
     d, A = agent.dim, agent.n_actions
     agent.rng.bit_generator.state = meta["rng_state"]
-    agent.num_timesteps = int(meta["num_timesteps"])
+    agent.num_timesteps = integer(meta["num_timesteps"], "metadata.json num_timesteps", 0)
     agent.stats = CPaceStats(**dict(meta["stats"]))
     agent._prev_a = int(meta.get("prev_a", -1))
     umax_seen = np.asarray(meta["umax_seen"], np.float64)

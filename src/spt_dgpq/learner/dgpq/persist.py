@@ -43,6 +43,7 @@ from typing import Any, Protocol, TypeVar
 import gymnasium as gym
 import numpy as np
 
+from spt_dgpq._checks import integer
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq.learner.common.persist import (
     Resumption,
@@ -237,7 +238,7 @@ def _restore(
         for i, gp in enumerate(agent.gps):
             gp.load_state_dict(join_state(f"gp{i}/", arrays, scalars))
         agent.rng.bit_generator.state = meta["rng_state"]
-        agent.num_timesteps = int(meta.get("num_timesteps", 0))
+        agent.num_timesteps = integer(meta.get("num_timesteps", 0), "num_timesteps", 0)
         agent.stats = TrainingStats(**dict(meta.get("stats", {})))
     except (ConfigError, KeyError, TypeError, ValueError) as exc:
         raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None

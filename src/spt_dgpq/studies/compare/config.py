@@ -135,9 +135,11 @@ class CompareConfig:
             by_key = _by_key()
             if not self.methods:
                 raise ConfigError(f"methods: give at least one of {', '.join(by_key)}")
-            for m in self.methods:
+            for k, m in enumerate(self.methods):
                 if m not in by_key:
                     raise ConfigError(f"methods: unknown method {m!r}; use {', '.join(by_key)}")
+                if m in self.methods[:k]:
+                    raise ConfigError(f"methods: {m!r} is given twice; give each method once")
         object.__setattr__(self, "env_kwargs", plain_json(self.env_kwargs))
         object.__setattr__(self, "learner", plain_json(self.learner))
         self._check_learner_keys()

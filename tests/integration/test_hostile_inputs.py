@@ -1,0 +1,74 @@
+"""Hostile inputs that gave a traceback or a silent wrong result now give one clear line.
+
+Each case is one found by trying the library as a hostile user would: a corrupt counter in a
+model file, seeds and callbacks of the wrong type, a lock file with an absurd pid, a method
+given twice to ``compare``.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import pytest
+
+from spt_dgpq import ConfigError, SaveFileError
+from spt_dgpq.learner import SPTDGPQ, SPTCPace
+from spt_dgpq.pipeline.lock import LOCK_FILE, lock_owner, pid_alive, writer_lock
+from spt_dgpq.studies.compare.config import CompareConfig
+
+MOTOR = "spt_dgpq/DCMotor-v0"
+
+
+def _rewrite_meta(path: Path, edit: Any) -> None:
+    with zipfile.ZipFile(path) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    meta = json.loads(members["metadata.json"])
+    edit(meta)
+    members["metadata.json"] = json.dumps(meta).encode()
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+
+
+@pytest.mark.parametrize("cls", [SPTDGPQ, SPTCPace])
+@pytest.mark.parametrize("value", [-5, 1.5, "3", True])
+def test_a_model_with_an_impossible_step_count_is_refused(
+    cls: Any, value: Any, tmp_path: Path
+) -> None:
+    path = cls(gym.make(MOTOR), seed=0).learn(150).save(tmp_path / "m.zip")
+    _rewrite_meta(path, lambda m: m.update(num_timesteps=value))
+    with pytest.raises(SaveFileError, match="num_timesteps: must be an integer >= 0"):
+        cls.load(path)
+
+
+@pytest.mark.parametrize("cls", [SPTDGPQ, SPTCPace])
+@pytest.mark.parametrize("seed", [1.5, "0", -1, True])
+def test_a_seed_that_is_not_a_natural_number_is_one_line(cls: Any, seed: Any) -> None:
+    with pytest.raises(ConfigError, match=r"^seed: must be an integer >= 0"):
+        cls(gym.make(MOTOR), seed=seed)
+
+
+@pytest.mark.parametrize("cls", [SPTDGPQ, SPTCPace])
+def test_a_callback_that_is_not_callable_is_one_line(cls: Any) -> None:
+    agent = cls(gym.make(MOTOR), seed=0)
+    with pytest.raises(ConfigError, match=r"^callback: must be a function callback\(agent\)"):
+        agent.learn(10, callback=5)
+    assert agent.num_timesteps == 0  # refused before anything ran
+
+
+@pytest.mark.parametrize("text", [str(2**40), "1e23", '{"pid": 1099511627776, "command": "x"}'])
+def test_a_lock_with_an_absurd_pid_is_stale(text: str, tmp_path: Path) -> None:
+    (tmp_path / LOCK_FILE).write_text(text)
+    owner = lock_owner(tmp_path)
+    assert owner is not None and not pid_alive(owner[0])
+    with writer_lock(tmp_path, "test"):  # taken over, no OverflowError
+        assert json.loads((tmp_path / LOCK_FILE).read_text())["command"] == "test"
+
+
+def test_compare_refuses_a_method_given_twice() -> None:
+    with pytest.raises(ConfigError, match=r"^methods: 'spt-cpace' is given twice"):
+        CompareConfig(env_id=MOTOR, methods=("spt-cpace", "spt-cpace"))
