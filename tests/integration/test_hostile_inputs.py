@@ -72,3 +72,34 @@ def test_a_lock_with_an_absurd_pid_is_stale(text: str, tmp_path: Path) -> None:
 def test_compare_refuses_a_method_given_twice() -> None:
     with pytest.raises(ConfigError, match=r"^methods: 'spt-cpace' is given twice"):
         CompareConfig(env_id=MOTOR, methods=("spt-cpace", "spt-cpace"))
+
+
+@pytest.mark.parametrize("bad", [{}, "garbage", {"success_rate": "x"}, "nan-rate"])
+def test_a_stored_evaluation_that_no_run_writes_is_not_finished(bad: Any, tmp_path: Path) -> None:
+    from spt_dgpq.pipeline import ExperimentConfig, is_finished, run_experiment
+
+    cfg = ExperimentConfig(env_id=MOTOR, steps=100, eval_episodes=3)
+    run_experiment(cfg, tmp_path / "run")
+    assert is_finished(tmp_path / "run", cfg)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    metrics["eval"] = (
+        {**metrics["eval"], "success_rate": float("nan")} if bad == "nan-rate" else bad
+    )
+    (tmp_path / "run" / "metrics.json").write_text(json.dumps(metrics))
+    assert not is_finished(tmp_path / "run", cfg)  # redone, never shown as a number
+    again = run_experiment(cfg, tmp_path / "run")
+    assert again["eval"]["n_episodes"] == 3
+
+
+def test_an_edited_oracle_cache_is_recomputed(tmp_path: Path) -> None:
+    from spt_dgpq.studies.compare.oracle import _read_oracle_csv
+
+    good = (
+        "start,x0,status,optimal,proved,lower_bound,nodes,method\n0,0.5 0.1,proved,7,True,7,9,m\n"
+    )
+    (tmp_path / "ok.csv").write_text(good)
+    assert _read_oracle_csv(tmp_path / "ok.csv") is not None
+    for edit in (",7,True,7,", ",-7,True,-7,", ",3,True,7,", ",7,yes,7,"):
+        (tmp_path / "bad.csv").write_text(good.replace(",7,True,7,", edit))
+        expect_ok = edit == ",7,True,7,"
+        assert (_read_oracle_csv(tmp_path / "bad.csv") is not None) is expect_ok, edit

@@ -14,20 +14,28 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import gymnasium as gym
 import numpy as np
 
-from spt_dgpq._checks import integer
+from spt_dgpq._checks import integer, is_real
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_text
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 
-__all__ = ["EpisodeRecord", "EvaluationResult", "Policy", "evaluate", "read_records"]
+__all__ = [
+    "EpisodeRecord",
+    "EvaluationResult",
+    "Policy",
+    "evaluate",
+    "read_records",
+    "valid_summary",
+]
 
 
 class Policy(Protocol):
@@ -122,6 +130,37 @@ class EvaluationResult:
     def save_records(self, path: str | os.PathLike[str]) -> Path:
         """Write :meth:`records_csv` atomically."""
         return atomic_write_text(path, self.records_csv())
+
+
+def _rate(value: Any) -> bool:
+    return is_real(value) and math.isfinite(float(value)) and 0.0 <= float(value) <= 1.0
+
+
+def valid_summary(summary: Any) -> bool:
+    """Whether ``summary`` is an :meth:`EvaluationResult.summary` a run could have written.
+
+    A stored summary that is not (``{}``, ``"garbage"``, a rate outside ``[0, 1]``, a non-finite
+    time) is treated as corrupt by the readers (the run is redone), never shown as a number.
+    """
+    if not isinstance(summary, dict):
+        return False
+    n, horizon = summary.get("n_episodes"), summary.get("horizon")
+    if not isinstance(n, int) or not isinstance(horizon, int) or isinstance(n, bool):
+        return False
+    if n < 1 or horizon < 1 or isinstance(horizon, bool):
+        return False
+    if not (_rate(summary.get("success_rate")) and _rate(summary.get("collision_rate"))):
+        return False
+    stable = summary.get("stable_rate")
+    if stable is not None and not _rate(stable):
+        return False
+    times = (summary.get("mean_reach_time"), summary.get("success_reach_time_mean"))
+    for k, v in enumerate(times):
+        if v is None and k == 1:  # no success: no mean over successes
+            continue
+        if not is_real(v) or not 0.0 <= float(cast(float, v)) <= horizon + 1:
+            return False  # (NaN fails the comparison)
+    return True
 
 
 def read_records(path: str | os.PathLike[str]) -> list[EpisodeRecord]:

@@ -30,7 +30,7 @@ from typing import Any
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._io import atomic_write_json
 from spt_dgpq._version import __version__
-from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate
+from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate, valid_summary
 from spt_dgpq.analysis.rollouts import rollout_trajectories
 from spt_dgpq.envs.factory import env_settings, make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
@@ -103,8 +103,8 @@ def is_finished(
         return False
     if stored_config_hash(d) not in (None, h):  # config.json was replaced since (another run)
         return False
-    if evaluated and (metrics.get("eval") is None or not (d / EPISODES_FILE).is_file()):
-        return False
+    if evaluated and not (valid_summary(metrics.get("eval")) and (d / EPISODES_FILE).is_file()):
+        return False  # a summary that is not one a run writes is corrupt: the run is redone
     return (d / MODEL_FILE).is_file()
 
 

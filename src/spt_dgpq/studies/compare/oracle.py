@@ -54,24 +54,31 @@ def _oracle_key(cfg: OracleSettings, seed: int) -> dict[str, Any]:
     }
 
 
+def _oracle_row(k: int, r: dict[str, str]) -> dict[str, Any]:
+    """One cached row, checked (``ValueError`` for anything a solve cannot have written)."""
+    row: dict[str, Any] = {
+        **r,
+        "start": int(r["start"]),
+        "optimal": None if r["optimal"] == "" else int(r["optimal"]),
+        "proved": {"True": True, "False": False}[r["proved"]],
+        "lower_bound": int(r["lower_bound"]),
+        "nodes": int(r["nodes"]),
+    }
+    opt, lower = row["optimal"], row["lower_bound"]
+    if row["start"] != k or row["nodes"] < 0 or lower < 0:
+        raise ValueError(f"row {k}")
+    if opt is not None and (opt < max(lower, 0) or (row["proved"] and opt != lower)):
+        raise ValueError(f"row {k}: optimum {opt} against lower bound {lower}")
+    return row
+
+
 def _read_oracle_csv(path: Path) -> list[dict[str, Any]] | None:
+    """The cached rows of a seed, or ``None`` (missing, or not what a solve writes: redone)."""
     try:
         rows = list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
-        out = []
-        for r in rows:
-            out.append(
-                {
-                    **r,
-                    "start": int(r["start"]),
-                    "optimal": None if r["optimal"] == "" else int(r["optimal"]),
-                    "proved": r["proved"] == "True",
-                    "lower_bound": int(r["lower_bound"]),
-                    "nodes": int(r["nodes"]),
-                }
-            )
+        return [_oracle_row(k, r) for k, r in enumerate(rows)]
     except (OSError, UnicodeDecodeError, KeyError, ValueError):
         return None
-    return out
 
 
 def cached_oracle(cfg: OracleSettings, seed: int, out: Path) -> dict[str, Any] | None:
