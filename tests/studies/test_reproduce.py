@@ -336,7 +336,7 @@ def test_lock_refuses_a_live_owner_and_takes_over_a_dead_one(tmp_path: Path) -> 
     lock = tmp_path / LOCK_FILE
     owner = {"pid": os.getppid(), "command": "spt-dgpq reproduce"}  # live, and not us
     lock.write_text(json.dumps(owner))
-    with pytest.raises(ConfigError, match=r"^out: another `spt-dgpq reproduce`"):
+    with pytest.raises(ConfigError, match=r"^--out: another `spt-dgpq reproduce`"):
         run_reproduction(cfg, tmp_path, progress=False)
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()

@@ -364,6 +364,7 @@ def test_failing_runs_are_retried_then_reported(tmp_path: Path) -> None:
     run_dir = tmp_path / "runs" / run_name(cfg)
     (run_dir / "metrics.json").mkdir(parents=True)
     (run_dir / MARKER_FILE).touch()  # our run directory (else it is refused, not retried)
+    (tmp_path / MARKER_FILE).touch()  # and our sweep directory
     lines: list[str] = []
     res = run_sweep(spec, tmp_path, jobs=1, max_retries=2, echo=lines.append)
     assert not res.ok
@@ -530,6 +531,7 @@ def test_cli_sweep_reports_failures_with_exit_1(tmp_path: Path) -> None:
     out = tmp_path / "out"
     (out / "runs" / run_name(cfg) / "metrics.json").mkdir(parents=True)
     (out / "runs" / run_name(cfg) / MARKER_FILE).touch()
+    (out / MARKER_FILE).touch()  # our sweep directory
     res = CliRunner().invoke(
         main, ["sweep", str(tmp_path / "s.json"), "--out", str(out), "--max-retries", "0"]
     )
@@ -647,3 +649,23 @@ def test_resuming_a_default_sweep_keeps_its_learner(tmp_path: Path) -> None:
     assert again.n_skipped == 1 and again.n_ran == 0
     other = run_sweep({**spec, "algo": "spt-dgpq"}, out, jobs=1)  # named: the user's choice
     assert other.ok and other.n_ran == 1 and other.rows[0]["algo"] == "spt-dgpq"
+
+
+def test_a_sweep_never_writes_into_a_users_folder(tmp_path: Path) -> None:
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "results.csv").write_text("my own results\n")
+    (out / "summary.md").write_text("# my notes\n")
+    spec = parse_spec({**TINY, "seeds": [0], "grid": {"env": [PITCH]}})
+    with pytest.raises(ConfigError, match=r"^--out: .* is not empty and was not made by spt-dgpq"):
+        run_sweep(spec, out, jobs=1)
+    assert sorted(p.name for p in out.iterdir()) == ["results.csv", "summary.md"]
+    assert (out / "results.csv").read_text() == "my own results\n"
+
+
+def test_a_sweep_directory_of_an_earlier_version_is_adopted(tmp_path: Path) -> None:
+    spec = parse_spec({**TINY, "seeds": [0], "grid": {"env": [PITCH]}})
+    first = run_sweep(spec, tmp_path / "s", jobs=1)
+    (tmp_path / "s" / MARKER_FILE).unlink()  # as written before sweeps were claimed
+    again = run_sweep(spec, tmp_path / "s", jobs=1)
+    assert again.n_skipped == first.n_runs and (tmp_path / "s" / MARKER_FILE).is_file()

@@ -251,7 +251,7 @@ def run_reproduction(
         [m for m in DEFAULT_METHODS if m not in methods] if config.methods is None else []
     )
     out = make_run_dir(out_dir, "reproduce")
-    with writer_lock(out, "spt-dgpq reproduce", "out"):
+    with writer_lock(out, "spt-dgpq reproduce", "--out"):
         todo, results, skipped = _split_finished(make_run_specs(config, out, methods))
         resolved = _write_config(out, config, methods, skipped_methods)
         trained = _train_all(out, todo, results, int(config.jobs), progress, say)

@@ -33,12 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from spt_dgpq._errors import ConfigError
-from spt_dgpq._io import atomic_write_json
+from spt_dgpq._io import atomic_write_json, atomic_write_text
 from spt_dgpq._pool import PoolTask
+from spt_dgpq._version import __version__
 from spt_dgpq.pipeline.config import STORED_DEFAULT_ALGO, run_name
 from spt_dgpq.pipeline.experiment import is_finished
 from spt_dgpq.pipeline.lock import writer_lock
-from spt_dgpq.pipeline.rundir import read_json_object
+from spt_dgpq.pipeline.rundir import MARKER_FILE, claim_dir, read_json_object
 from spt_dgpq.studies.sweep.backends import (
     BACKENDS,
     backend_label,
@@ -48,6 +49,7 @@ from spt_dgpq.studies.sweep.backends import (
     sweep_task,
 )
 from spt_dgpq.studies.sweep.report import (
+    TABLE_FILES,
     aggregate,
     run_report,
     sweep_record,
@@ -158,15 +160,31 @@ def _check_arguments(backend: str, jobs: int | None, address: str | None, retrie
 
 
 def _out_dir(out_dir: str | os.PathLike[str] | None, spec: SweepSpec) -> Path:
-    """The sweep directory, created (with ``runs/``) and resolved."""
+    """The sweep directory: new, empty or ours (claimed, with ``runs/``), resolved.
+
+    A user's non-empty folder is refused untouched; a sweep directory an earlier version wrote
+    (its ``sweep.json`` and only the sweep's files, no marker yet) is adopted.
+    """
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"sweep__{spec.name}"
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out: {out} exists and is not a directory")
+    if _is_unmarked_sweep(out):
+        atomic_write_text(out / MARKER_FILE, f"spt-dgpq {__version__}\n")
+    claim_dir(out, "--out")
     try:
-        (out / "runs").mkdir(parents=True, exist_ok=True)
+        (out / "runs").mkdir(exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"--out: cannot create {out} ({exc.strerror or exc})") from None
     return out.resolve()
+
+
+def _is_unmarked_sweep(out: Path) -> bool:
+    """A sweep directory of an earlier version: our ``sweep.json`` and only the sweep's files."""
+    if out.is_symlink() or not out.is_dir() or (out / MARKER_FILE).exists():
+        return False
+    record = read_json_object(out / "sweep.json")
+    if record is None or "spec" not in record:
+        return False
+    ours = {"sweep.json", "runs", *TABLE_FILES}
+    return all(p.name in ours or p.name.startswith(".") for p in out.iterdir())
 
 
 def _tasks(spec: SweepSpec, out: Path) -> tuple[list[PoolTask], list[PoolTask]]:
