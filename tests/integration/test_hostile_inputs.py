@@ -103,3 +103,43 @@ def test_an_edited_oracle_cache_is_recomputed(tmp_path: Path) -> None:
         (tmp_path / "bad.csv").write_text(good.replace(",7,True,7,", edit))
         expect_ok = edit == ",7,True,7,"
         assert (_read_oracle_csv(tmp_path / "bad.csv") is not None) is expect_ok, edit
+
+
+def _train(out: Path, *extra: str) -> Any:
+    from click.testing import CliRunner
+
+    from spt_dgpq.cli import main
+
+    args = ["train", "--env", MOTOR, "--steps", "100", "--out", str(out), "--no-progress"]
+    return CliRunner().invoke(main, [*args, *extra])
+
+
+def test_train_never_replaces_a_compare_output(tmp_path: Path) -> None:
+    from spt_dgpq.studies.compare.runner import run_compare
+
+    out = tmp_path / "cmp"
+    run_compare(
+        CompareConfig(
+            env_id=MOTOR, steps=100, seeds=1, starts=2, jobs=1, max_nodes=500,
+            methods=("spt-cpace",), figures=False,
+        ),
+        out,
+    )  # fmt: skip
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    res = _train(out)
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and "something other than a run" in lines[0], res.output
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+def test_train_never_replaces_an_old_run_of_another_seed(tmp_path: Path) -> None:
+    run = tmp_path / "old"
+    assert _train(run, "--seed", "3").exit_code == 0
+    record = json.loads((run / "config.json").read_text())
+    record.pop("config_hash")  # as 0.1.0 wrote it
+    (run / "config.json").write_text(json.dumps(record))
+    res = _train(run, "--seed", "4")
+    assert res.exit_code == 2 and "holds a different experiment (seed" in res.output, res.output
+    assert json.loads((run / "config.json").read_text())["experiment"]["seed"] == 3
+    assert _train(run, "--seed", "4", "--overwrite").exit_code == 0

@@ -249,13 +249,26 @@ def check_same_experiment(
     cfg = as_config(config)
     h = config_hash(cfg)
     stored_hash = stored_config_hash(d)
-    if stored_hash is None or stored_hash == h:
+    if stored_hash == h:
         return
-    try:
-        other = hash_fields(config_from_record(read_json_object(d / CONFIG_FILE) or {}))
-        why = difference(other, hash_fields(cfg))
+    record = read_json_object(d / CONFIG_FILE)
+    if stored_hash is None and record is None and not (d / CONFIG_FILE).exists():
+        return  # no run here yet
+    legacy = record is not None and ("experiment" in record or "overrides" in record)
+    try:  # a run without a hash (0.1.0) is the same run only if its experiment is
+        if stored_hash is None and not legacy:
+            raise ConfigError("not a run record")
+        other = config_from_record(record or {})
     except ConfigError:
-        why = f"config hash {stored_hash[:12]} != {h[:12]}"
+        raise ConfigError(
+            f"{field_name}: {d} holds {CONFIG_FILE} of something other than a run (a compare, "
+            f"sweep or reproduce output?); {hint}"
+        ) from None
+    if stored_hash is None and config_hash(other) == h:
+        return
+    why = difference(hash_fields(other), hash_fields(cfg)) or (
+        f"config hash {(stored_hash or config_hash(other))[:12]} != {h[:12]}"
+    )
     raise ConfigError(f"{field_name}: {d} holds a different experiment ({why}); {hint}")
 
 
