@@ -8,7 +8,6 @@ given twice to ``compare``.
 from __future__ import annotations
 
 import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -19,19 +18,9 @@ from spt_dgpq import ConfigError, SaveFileError
 from spt_dgpq.learner import SPTDGPQ, SPTCPace
 from spt_dgpq.pipeline.lock import LOCK_FILE, lock_owner, pid_alive, writer_lock
 from spt_dgpq.studies.compare.config import CompareConfig
+from tests.integration.savefiles import rewrite_meta
 
 MOTOR = "spt_dgpq/DCMotor-v0"
-
-
-def _rewrite_meta(path: Path, edit: Any) -> None:
-    with zipfile.ZipFile(path) as zf:
-        members = {n: zf.read(n) for n in zf.namelist()}
-    meta = json.loads(members["metadata.json"])
-    edit(meta)
-    members["metadata.json"] = json.dumps(meta).encode()
-    with zipfile.ZipFile(path, "w") as zf:
-        for name, data in members.items():
-            zf.writestr(name, data)
 
 
 @pytest.mark.parametrize("cls", [SPTDGPQ, SPTCPace])
@@ -40,7 +29,7 @@ def test_a_model_with_an_impossible_step_count_is_refused(
     cls: Any, value: Any, tmp_path: Path
 ) -> None:
     path = cls(gym.make(MOTOR), seed=0).learn(150).save(tmp_path / "m.zip")
-    _rewrite_meta(path, lambda m: m.update(num_timesteps=value))
+    rewrite_meta(path, lambda m: m.update(num_timesteps=value))
     with pytest.raises(SaveFileError, match="num_timesteps: must be an integer >= 0"):
         cls.load(path)
 

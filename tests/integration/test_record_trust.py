@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import shutil
 import sys
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ from spt_dgpq.learner import SPTDGPQ, SPTCPace
 from spt_dgpq.pipeline import ExperimentConfig
 from spt_dgpq.pipeline.rundir import read_run_config
 from spt_dgpq.studies.sweep import parse_spec
+from tests.integration.savefiles import rewrite_meta
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "tasks"
 
@@ -48,17 +48,6 @@ def planted(tmp_path: Path) -> Path:
         sys.modules.pop(name, None)
 
 
-def _rewrite_meta(path: Path, edit: Any) -> None:
-    with zipfile.ZipFile(path) as zf:
-        members = {n: zf.read(n) for n in zf.namelist()}
-    meta = json.loads(members["metadata.json"])
-    edit(meta)
-    members["metadata.json"] = json.dumps(meta).encode()
-    with zipfile.ZipFile(path, "w") as zf:
-        for name, data in members.items():
-            zf.writestr(name, data)
-
-
 def _point_at(task: Path) -> Any:
     def edit(meta: dict[str, Any]) -> None:
         meta["env_id"] = TASK_ENV_ID
@@ -71,7 +60,7 @@ def test_a_model_file_naming_a_task_path_is_refused_unopened(planted: Path) -> N
     for cls in (SPTDGPQ, SPTCPace):
         path = planted / f"{cls.__name__}.zip"
         cls(gym.make("spt_dgpq/DCMotor-v0"), seed=0).learn(150).save(path)
-        _rewrite_meta(path, _point_at(planted / "car.toml"))
+        rewrite_meta(path, _point_at(planted / "car.toml"))
         with pytest.raises(SaveFileError, match=r"env_kwargs\.task is str .*never a path"):
             cls.load(path)
     assert not (planted / "MARKER").exists()

@@ -45,6 +45,7 @@ from spt_dgpq.pipeline.rundir import MARKER_FILE, clean_stale_tmp, read_run_conf
 from spt_dgpq.sets import Ball, Box
 from spt_dgpq.studies.sweep import parse_spec, run_sweep
 from spt_dgpq.tasks import ReachAvoidTask
+from tests.integration.savefiles import rewrite_meta
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
 MOTOR = "spt_dgpq/DCMotor-v0"
@@ -363,17 +364,6 @@ def test_resume_refuses_a_checkpoint_from_another_run(tmp_path: Path) -> None:
         run_experiment(cfg, a, evaluate_policy=False)
 
 
-def _rewrite_meta(path: Path, edit: Any) -> None:
-    with zipfile.ZipFile(path) as zf:
-        members = {n: zf.read(n) for n in zf.namelist()}
-    meta = json.loads(members["metadata.json"])
-    edit(meta)
-    members["metadata.json"] = json.dumps(meta).encode()
-    with zipfile.ZipFile(path, "w") as zf:
-        for name, raw in members.items():
-            zf.writestr(name, raw)
-
-
 def test_resume_refuses_an_old_format_checkpoint_of_another_seed(tmp_path: Path) -> None:
     """A version-2 checkpoint (no identity) is still checked: its seed and learner config."""
     a, b = _swap_checkpoint(tmp_path)
@@ -383,13 +373,13 @@ def test_resume_refuses_an_old_format_checkpoint_of_another_seed(tmp_path: Path)
         meta["format_version"] = 2
         del meta["identity"]
 
-    _rewrite_meta(a / "checkpoint.zip", downgrade)
+    rewrite_meta(a / "checkpoint.zip", downgrade)
     one_line_error(cli("train", "--resume", str(a)), "seed 7 there, 0 here")
 
 
 def test_resume_refuses_a_checkpoint_with_another_run_id(tmp_path: Path) -> None:
     a, _ = _swap_checkpoint(tmp_path)
-    _rewrite_meta(a / "checkpoint.zip", lambda m: m["identity"].update(run_id="f" * 64))
+    rewrite_meta(a / "checkpoint.zip", lambda m: m["identity"].update(run_id="f" * 64))
     one_line_error(cli("train", "--resume", str(a)), "run id ffffffffffff there")
 
 
@@ -455,7 +445,7 @@ def test_save_format_3_carries_identity_and_versions_1_2_still_load(
             m["format_version"] = v
             del m["identity"]
 
-        _rewrite_meta(old, downgrade)
+        rewrite_meta(old, downgrade)
         agent = SPTDGPQ.load(old)
         assert agent.run_id is None and agent.num_timesteps == 200
         if version == 1:
@@ -498,7 +488,7 @@ def test_load_without_env_never_imports_a_module_named_by_the_file(
     for env_id in ("evil_mod:Env", "evil_mod:spt_dgpq/DCMotor-v0", "nope/Unregistered-v0"):
         path = planted / "model.zip"
         shutil.copy(motor_model, path)
-        _rewrite_meta(path, lambda m, e=env_id: m.update(env_id=e))
+        rewrite_meta(path, lambda m, e=env_id: m.update(env_id=e))
         with pytest.raises(SaveFileError, match=r"^env: the file names .*not a registered env id"):
             SPTDGPQ.load(path)
         with pytest.raises(SaveFileError):
@@ -513,7 +503,7 @@ def test_load_in_a_fresh_process_next_to_a_planted_module(
     """As in the issue: ``python -c`` in the model's folder (which is then on sys.path)."""
     (tmp_path / "evil_mod.py").write_text(EVIL.format(marker=str(tmp_path / "MARKER")))
     shutil.copy(motor_model, tmp_path / "model.zip")
-    _rewrite_meta(tmp_path / "model.zip", lambda m: m.update(env_id="evil_mod:Env"))
+    rewrite_meta(tmp_path / "model.zip", lambda m: m.update(env_id="evil_mod:Env"))
     code = (
         "import sys\n"
         "from spt_dgpq import SaveFileError\n"
@@ -1074,7 +1064,7 @@ def test_a_saved_n_actions_of_the_wrong_type_gives_a_correct_message(
 ) -> None:
     path = tmp_path / "m.zip"
     shutil.copy(motor_model, path)
-    _rewrite_meta(path, lambda m: m.update(n_actions=value))
+    rewrite_meta(path, lambda m: m.update(n_actions=value))
     with pytest.raises(SaveFileError, match=r"n_actions must be an integer >= 1 \(got") as info:
         SPTDGPQ.load(path)
     assert "expects 6" not in str(info.value)
