@@ -132,3 +132,28 @@ def test_train_never_replaces_an_old_run_of_another_seed(tmp_path: Path) -> None
     assert res.exit_code == 2 and "holds a different experiment (seed" in res.output, res.output
     assert json.loads((run / "config.json").read_text())["experiment"]["seed"] == 3
     assert _train(run, "--seed", "4", "--overwrite").exit_code == 0
+
+
+@pytest.mark.parametrize("cls", [SPTDGPQ, SPTCPace])
+@pytest.mark.parametrize("env", [None, 5, "nope/Missing-v0"])
+def test_a_learner_without_an_env_is_one_line(cls: Any, env: Any) -> None:
+    with pytest.raises(ConfigError, match=r"^env: "):
+        cls(env)
+
+
+def test_bad_save_and_log_paths_and_seeds_are_one_line(tmp_path: Path) -> None:
+    from spt_dgpq import evaluate
+
+    agent = SPTDGPQ(gym.make(MOTOR), seed=0)
+    for bad in (None, "", 5):
+        with pytest.raises(ConfigError, match=r"^path: must be a file name"):
+            agent.save(bad)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"^path: cannot write .*File name too long"):
+        agent.save(tmp_path / ("x" * 300))
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(ConfigError, match=r"^log_dir: cannot use .*afile as a directory"):
+        agent.learn(10, log_dir=tmp_path / "afile")
+    with pytest.raises(ConfigError, match=r"^seed: must be an integer >= 0"):
+        evaluate(agent, gym.make(MOTOR), n_episodes=2, seed=1.5)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"^seed: must be an integer >= 0"):
+        gym.make(MOTOR).reset(seed=1.5)  # type: ignore[arg-type]

@@ -23,7 +23,7 @@ from typing import Any, Protocol, cast
 import gymnasium as gym
 import numpy as np
 
-from spt_dgpq._checks import integer, is_real
+from spt_dgpq._checks import integer, is_real, optional_integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_text
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
@@ -288,6 +288,7 @@ def evaluate(
             ``n_episodes``.
     """
     inner, n, starts = _check_inputs(policy, env, n_episodes, starts)
+    seed = optional_integer(seed, "seed", 0)
     if stability is None:
         stability = type(inner).__name__ == "InvertedPendulumEnv"
     old_flag = inner.terminate_on_target

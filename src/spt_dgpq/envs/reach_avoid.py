@@ -13,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from spt_dgpq._checks import optional_integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.drawing import TaskCanvas, TaskWindow, state_labels
 from spt_dgpq.envs.dynamics import Dynamics, as_control
@@ -233,7 +234,7 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         """Start an episode (see the class docstring for ``options``)."""
-        super().reset(seed=seed)
+        super().reset(seed=optional_integer(seed, "seed", 0))
         if options is not None and not isinstance(options, dict):
             raise ConfigError(
                 f"options: must be a dict such as {{'initial_state': x0}} "

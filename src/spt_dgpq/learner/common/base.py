@@ -217,6 +217,23 @@ class BaseLearner(ABC):
         self._episode_started = False
 
     @staticmethod
+    def as_env(env: Any) -> gym.Env[Any, Any]:
+        """``env`` itself, or ``gymnasium.make(env)`` of a registered id (one-line errors)."""
+        if isinstance(env, str):
+            try:
+                env = gym.make(env)
+            except gym.error.Error as exc:
+                raise ConfigError(
+                    f"env: cannot make {env!r} ({exc}); pass a registered id"
+                ) from None
+        if not isinstance(env, gym.Env):
+            raise ConfigError(
+                f"env: must be a gymnasium.Env or a registered id such as "
+                f"'spt_dgpq/DCMotor-v0' (got {type(env).__name__})"
+            )
+        return env
+
+    @staticmethod
     def step_env_of(env: gym.Env[Any, Any]) -> gym.Env[Any, Any]:
         """The env to step: unwrapped when ``env`` has only passive checker wrappers."""
         return env.unwrapped if only_passive_wrappers(env) else env

@@ -40,7 +40,12 @@ class Logger:
         self._header_done = False
         if log_dir is not None:
             d = Path(log_dir)
-            d.mkdir(parents=True, exist_ok=True)
+            try:
+                d.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:  # a file there, or a name the file system refuses
+                raise ConfigError(
+                    f"log_dir: cannot use {d} as a directory ({exc.strerror or exc}); pass a folder"
+                ) from None
             self._path = d / "progress.csv"
             has_rows = (
                 append

@@ -224,15 +224,24 @@ def env_fingerprint(env: gym.Env[Any, Any]) -> dict[str, Any] | None:
 
 
 def zip_target(path: str | os.PathLike[str]) -> Path:
-    """The file a save writes: ``path`` with ``.zip`` appended if missing."""
+    """The file a save writes: ``path`` with ``.zip`` appended if missing.
+
+    Raises:
+        ConfigError: Not a path, a directory, or a name the file system refuses (one line).
+    """
+    if not isinstance(path, (str, os.PathLike)) or str(path) == "":
+        raise ConfigError(f"path: must be a file name such as model.zip (got {path!r})")
     p = Path(path)
     hint = "pass a file name such as"
-    if p.is_dir():
-        raise ConfigError(f"path: {p} is a directory; {hint} {p / 'model.zip'}")
-    if p.suffix != ".zip":
-        p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
-    if p.is_dir():
-        raise ConfigError(f"path: {p} is a directory; {hint} {p / 'model.zip'}")
+    try:
+        if p.is_dir():
+            raise ConfigError(f"path: {p} is a directory; {hint} {p / 'model.zip'}")
+        if p.suffix != ".zip":
+            p = p.with_suffix(p.suffix + ".zip") if p.suffix else p.with_suffix(".zip")
+        if p.is_dir():
+            raise ConfigError(f"path: {p} is a directory; {hint} {p / 'model.zip'}")
+    except OSError as exc:  # e.g. a name longer than the file system allows
+        raise ConfigError(f"path: cannot write {p} ({exc.strerror or exc})") from None
     return p
 
 

@@ -138,8 +138,7 @@ class SPTCPace(BaseLearner):
         tensorboard_log: str | os.PathLike[str] | None = None,
         **kwargs: Any,
     ) -> None:
-        if isinstance(env, str):
-            env = gym.make(env)
+        env = self.as_env(env)
         inner, actions, reward = _checked_env(env)
         spec = asdict(config) if config is not None else {}
         spec.update(kwargs)

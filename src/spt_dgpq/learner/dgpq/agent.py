@@ -91,8 +91,7 @@ class SPTDGPQ(BaseLearner):
         tensorboard_log: str | os.PathLike[str] | None = None,
         **kwargs: Any,
     ) -> None:
-        if isinstance(env, str):
-            env = gym.make(env)
+        env = self.as_env(env)
         if not isinstance(env.action_space, gym.spaces.Discrete):
             raise ConfigError(
                 f"env: SPT-DGPQ needs a Discrete action space (got {env.action_space}); "
