@@ -157,3 +157,23 @@ def test_bad_save_and_log_paths_and_seeds_are_one_line(tmp_path: Path) -> None:
         evaluate(agent, gym.make(MOTOR), n_episodes=2, seed=1.5)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"^seed: must be an integer >= 0"):
         gym.make(MOTOR).reset(seed=1.5)  # type: ignore[arg-type]
+
+
+def test_as_table_is_not_a_task_key(tmp_path: Path) -> None:
+    from spt_dgpq.envs.taskfile import load_task
+
+    src = Path(__file__).resolve().parents[2] / "examples" / "tasks" / "double_integrator.toml"
+    (tmp_path / "t.toml").write_text("as_table = 5\n" + src.read_text())
+    with pytest.raises(ConfigError, match=r"as_table") as info:
+        load_task(tmp_path / "t.toml")
+    assert "as_table" not in str(info.value).split("allowed:")[-1]
+
+
+def test_resume_with_fewer_steps_than_trained_says_so(tmp_path: Path) -> None:
+    from spt_dgpq.pipeline import resume_experiment
+
+    run = tmp_path / "run"
+    assert _train(run, "--steps", "300").exit_code == 0  # (the helper's 100 is overridden)
+    metrics, message = resume_experiment(run, steps=100)
+    assert metrics is None
+    assert "already trained for 300 steps, more than --steps 100" in message

@@ -61,7 +61,6 @@ TOP_KEYS = (
     "horizon",
     "safety_margin",
     "actions",
-    "as_table",
     "terminate_on_target",
     "d_max",
     "dynamics",

@@ -19,7 +19,7 @@ from spt_dgpq._io import atomic_write_json, real_dir
 from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate
 from spt_dgpq.analysis.taskplots import FIGURES_DIR, draw_evaluation_figures
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
-from spt_dgpq.learner.registry import learner_spec
+from spt_dgpq.learner.registry import learner_spec, learners
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.experiment import config_from_record
 from spt_dgpq.pipeline.identity import check_run_identity
@@ -102,7 +102,11 @@ def evaluate_run(
         )
     learner_cls = learner_spec(cfg.resolved_algo).cls
     if learner_cls is None:
-        raise ConfigError(f"RUN_DIR: {run_dir} is a {cfg.algo} run; evaluate reads learners' runs")
+        names = ", ".join(s.label for s in learners() if s.cls is not None)
+        raise ConfigError(
+            f"RUN_DIR: {run_dir} is a {cfg.algo} run (a peer, whose model is not read back); "
+            f"evaluate reads the runs of {names}"
+        )
     claim_dir(run_dir, "RUN_DIR")
     env, reference = cfg.build()
     try:

@@ -480,6 +480,11 @@ def _resume_locked(
     progress_bar: bool,
 ) -> tuple[dict[str, Any] | None, str]:
     complete, start = _resume_start(d, stored, new)
+    if complete is not None and complete > new.steps:
+        return None, (
+            f"{d} is already trained for {complete} steps, more than --steps {new.steps}; "
+            "nothing to do"
+        )
     if complete is not None:
         return None, f"{d} is complete ({complete} of {new.steps} steps); nothing to do"
     if new != cfg:
