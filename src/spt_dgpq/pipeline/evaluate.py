@@ -19,6 +19,7 @@ from spt_dgpq._io import atomic_write_json, real_dir
 from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate
 from spt_dgpq.analysis.taskplots import FIGURES_DIR, draw_evaluation_figures
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner.common.base import BaseLearner
 from spt_dgpq.learner.registry import learner_spec, learners
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.experiment import config_from_record
@@ -59,6 +60,25 @@ class RunEvaluation:
     figures: list[Path]
 
 
+def _saved_model(run_dir: Path, cfg: ExperimentConfig) -> tuple[Path, type[BaseLearner]]:
+    """The run's model file and its learner's class, checked (one-line errors)."""
+    model_path = run_dir / MODEL_FILE
+    if model_path.is_symlink():
+        raise ConfigError(f"RUN_DIR: {model_path} is a symbolic link; links are never followed")
+    if not model_path.is_file():
+        raise ConfigError(
+            f"RUN_DIR: no {MODEL_FILE} in {run_dir}; the training did not finish, re-run it"
+        )
+    learner_cls = learner_spec(cfg.resolved_algo).cls
+    if learner_cls is None:
+        names = ", ".join(s.label for s in learners() if s.cls is not None)
+        raise ConfigError(
+            f"RUN_DIR: {run_dir} is a {cfg.algo} run (a peer, whose model is not read back); "
+            f"evaluate reads the runs of {names}"
+        )
+    return model_path, learner_cls
+
+
 def evaluate_run(
     run_dir: Path,
     episodes: int = 1000,
@@ -93,20 +113,7 @@ def evaluate_run(
     if check_config is not None:
         check_config(cfg)
     seed = eval_seed(cfg.seed) if seed is None else seed
-    model_path = run_dir / MODEL_FILE
-    if model_path.is_symlink():
-        raise ConfigError(f"RUN_DIR: {model_path} is a symbolic link; links are never followed")
-    if not model_path.is_file():
-        raise ConfigError(
-            f"RUN_DIR: no {MODEL_FILE} in {run_dir}; the training did not finish, re-run it"
-        )
-    learner_cls = learner_spec(cfg.resolved_algo).cls
-    if learner_cls is None:
-        names = ", ".join(s.label for s in learners() if s.cls is not None)
-        raise ConfigError(
-            f"RUN_DIR: {run_dir} is a {cfg.algo} run (a peer, whose model is not read back); "
-            f"evaluate reads the runs of {names}"
-        )
+    model_path, learner_cls = _saved_model(run_dir, cfg)
     claim_dir(run_dir, "RUN_DIR")
     env, reference = cfg.build()
     try:
