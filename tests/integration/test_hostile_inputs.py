@@ -177,3 +177,20 @@ def test_resume_with_fewer_steps_than_trained_says_so(tmp_path: Path) -> None:
     metrics, message = resume_experiment(run, steps=100)
     assert metrics is None
     assert "already trained for 300 steps, more than --steps 100" in message
+
+
+def test_a_lock_is_never_seen_empty(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+
+    seen: list[str] = []
+    real_link = os.link
+
+    def spy(src: Any, dst: Any, **kw: Any) -> None:
+        seen.append(Path(src).read_text())  # what the lock holds the moment it appears
+        real_link(src, dst, **kw)
+
+    monkeypatch.setattr(os, "link", spy)
+    with writer_lock(tmp_path, "spt-dgpq test"):
+        assert lock_owner(tmp_path) == (os.getpid(), "spt-dgpq test")
+    assert seen and json.loads(seen[0])["pid"] == os.getpid()
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no temporary file left

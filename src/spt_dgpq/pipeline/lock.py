@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from spt_dgpq._errors import ConfigError
+from spt_dgpq._io import TMP_SUFFIX
 
 __all__ = ["LOCK_FILE", "lock_owner", "pid_alive", "writer_lock"]
 
@@ -62,12 +64,33 @@ def lock_owner(directory: str | os.PathLike[str]) -> tuple[int, str] | None:
 
 
 def _try_create(lock: Path, command: str) -> bool:
+    """Create the lock with its content in one step (never seen empty by a second writer).
+
+    The record is written to a temporary file that is then hard-linked to the lock name
+    (``link`` fails if the lock exists); where hard links are not supported, an exclusive
+    create followed by the write is used.
+    """
+    record = json.dumps({"pid": os.getpid(), "command": command})
+    tmp = lock.with_name(f"{lock.name}.{os.getpid()}.{secrets.token_hex(4)}{TMP_SUFFIX}")
+    try:
+        fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY | os.O_NOFOLLOW, 0o644)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(record)
+        try:
+            os.link(tmp, lock, follow_symlinks=False)
+            return True
+        except FileExistsError:
+            return False
+        except OSError:  # no hard links here: exclusive create, then the record
+            pass
+    finally:
+        tmp.unlink(missing_ok=True)
     try:
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY | os.O_NOFOLLOW, 0o644)
     except FileExistsError:
         return False
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        json.dump({"pid": os.getpid(), "command": command}, fh)
+        fh.write(record)
     return True
 
 

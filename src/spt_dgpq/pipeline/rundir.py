@@ -163,7 +163,10 @@ def _claim_leftover(name: str) -> bool:
     ``.spt-dgpq-run.<random>.tmp``; :func:`clean_stale_tmp` removes it under the lock): neither
     makes the directory someone else's.
     """
-    return name == _LOCK_NAME or (name.startswith(f".{MARKER_FILE}.") and name.endswith(TMP_SUFFIX))
+    if name == _LOCK_NAME:
+        return True
+    temps = (f".{MARKER_FILE}.", f"{_LOCK_NAME}.")  # a marker's, or a lock's being created
+    return name.startswith(temps) and name.endswith(TMP_SUFFIX)
 
 
 def claim_dir(path: str | os.PathLike[str], field: str = "--out") -> Path:
