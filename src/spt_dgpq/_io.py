@@ -21,7 +21,9 @@ Every file the project writes goes through :func:`atomic_write_bytes` (or the lo
 
 Reads of files named by a run directory use :func:`read_bytes_no_follow` (no symlinks, a size
 limit) and zip members :func:`read_zip_member` (a limit on the *decompressed* size, checked
-before anything is decompressed).
+before anything is decompressed). Records are parsed with :func:`loads_json` (any parser with
+:func:`parse_nested`): data nested more than :data:`MAX_NESTING` levels deep is a one-line
+:class:`~spt_dgpq.ConfigError` naming the file, never a ``RecursionError``.
 """
 
 from __future__ import annotations
@@ -33,19 +35,24 @@ import re
 import stat
 import tempfile
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
 from spt_dgpq._errors import ConfigError
 
 __all__ = [
+    "MAX_NESTING",
     "PARENT_ENV",
     "TMP_SUFFIX",
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
+    "check_nesting",
     "exit_if_orphaned",
+    "loads_json",
     "open_no_follow",
+    "parse_nested",
     "read_bytes_no_follow",
     "read_zip_member",
     "real_dir",
@@ -58,6 +65,8 @@ __all__ = [
 PARENT_ENV = "SPT_DGPQ_POOL_PARENT"
 #: Suffix of the temporary files of :func:`atomic_write_bytes`.
 TMP_SUFFIX = ".tmp"
+#: Deepest nesting of lists and objects in a record that is read (no record of ours has 20).
+MAX_NESTING = 100
 _ORPHAN_EXIT = 70
 
 
@@ -240,6 +249,63 @@ def read_zip_member(zf: zipfile.ZipFile, name: str, limit: int) -> bytes:
     if len(data) > limit:
         raise ConfigError(f"{name}: decompresses to more than the limit of {limit} bytes")
     return data
+
+
+def _too_deep(where: str, limit: int) -> ConfigError:
+    return ConfigError(
+        f"{where}: nested more than {limit} levels deep (the limit of the files spt-dgpq reads)"
+    )
+
+
+def check_nesting(value: Any, where: str, limit: int = MAX_NESTING) -> None:
+    """Refuse data (parsed JSON / TOML / YAML) whose lists and dicts nest over ``limit`` deep.
+
+    Walks ``value`` without recursion, so any depth is checked.
+
+    Raises:
+        ConfigError: Nested deeper than ``limit`` (one line naming ``where``).
+    """
+    stack: list[tuple[Any, int]] = [(value, 0)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict):
+            children: Any = item.values()
+        elif isinstance(item, (list, tuple)):
+            children = item
+        else:
+            continue
+        if depth >= limit:
+            raise _too_deep(where, limit)
+        stack.extend((child, depth + 1) for child in children)
+
+
+def parse_nested(parse: Callable[[Any], Any], text: Any, where: str) -> Any:
+    """``parse(text)`` (``json.loads``, ``tomllib.loads``, ...) with the nesting limit.
+
+    Data nested over :data:`MAX_NESTING` levels is refused, whether the parser's own recursion
+    gives up first (a ``RecursionError`` never escapes) or :func:`check_nesting` finds it.
+
+    Raises:
+        ConfigError: Nested too deep (one line naming ``where``).
+        Exception: Whatever ``parse`` raises for malformed text (the caller words it).
+    """
+    try:
+        data = parse(text)
+    except RecursionError:
+        raise _too_deep(where, MAX_NESTING) from None
+    check_nesting(data, where)
+    return data
+
+
+def loads_json(text: str | bytes, where: str) -> Any:
+    """``json.loads(text)`` with the nesting limit (:func:`parse_nested`).
+
+    Raises:
+        ConfigError: Nested too deep (one line naming ``where``).
+        json.JSONDecodeError: Not JSON (the caller words it).
+        UnicodeDecodeError: ``text`` is bytes that are not UTF-8.
+    """
+    return parse_nested(json.loads, text, where)
 
 
 _TMP_RE = re.compile(r"^\.(?P<name>.+)\.[A-Za-z0-9_]{6,}" + re.escape(TMP_SUFFIX) + "$")

@@ -121,13 +121,40 @@ class SPTReward:
         self._obs = np.zeros(1)
 
     def bind(self, task: ReachAvoidTask) -> None:
-        """Derive ``r_max`` from the task when not given."""
+        """Derive ``r_max`` from the task when not given.
+
+        Raises:
+            ConfigError: The derived ``r_max`` overflows (it grows like ``gamma^-T``): one line
+                naming the largest horizon for which it is finite.
+        """
         if self._r_max_arg is None:
-            rule = r_max_monotonicity_bound if self.r_max_rule == "lemma1" else r_max_lower_bound
-            # Lemma 1's bound is 0 for T = 1 (nothing to order); keep r_max positive
-            self.r_max = max(
-                rule(task.distance_bound, self.gamma, task.horizon), task.distance_bound
+            d_max, horizon = task.distance_bound, task.horizon
+            self.r_max = self._derived_r_max(d_max, horizon)
+            if not math.isfinite(self.r_max):
+                raise self._overflow(d_max, horizon)
+
+    def _derived_r_max(self, d_max: float, horizon: int) -> float:
+        rule = r_max_monotonicity_bound if self.r_max_rule == "lemma1" else r_max_lower_bound
+        # Lemma 1's bound is 0 for T = 1 (nothing to order); keep r_max positive
+        return max(rule(d_max, self.gamma, horizon), d_max)
+
+    def _overflow(self, d_max: float, horizon: int) -> ConfigError:
+        """The error for an ``r_max`` that is not finite, with the largest horizon that is."""
+        lo, hi = 0, horizon  # r_max is finite at lo (0: none) and not at hi; it grows with T
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if math.isfinite(self._derived_r_max(d_max, mid)) else (lo, mid)
+        what = f"r_max of the SPT reward ({self.r_max_rule} rule, gamma = {self.gamma}"
+        if lo == 0:
+            return ConfigError(
+                f"d_max: {d_max:.6g} is too large: {what}) is not finite even for T = 1; move "
+                "the initial set closer to the target, or give the reward a finite r_max"
             )
+        return ConfigError(
+            f"horizon: T = {horizon} makes {what}, d_max = {d_max:.6g}) overflow to inf; the "
+            f"largest horizon supported here is T = {lo}; lower horizon, raise the reward's "
+            "gamma towards 1, or give the reward a finite r_max"
+        )
 
     def reset(self, d_target: float, d_unsafe: float) -> None:
         """``r_prev <- -d_target(s_0)``."""
@@ -234,7 +261,7 @@ class DistanceReward:
 
     def __init__(self, w_target: float = 1.0, w_unsafe: float = 1.0) -> None:
         for n, v in (("w_target", w_target), ("w_unsafe", w_unsafe)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            if not (_is_real(v) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"{n}: must be a finite number >= 0 (got {v!r})")
         self.w_target = float(w_target)
         self.w_unsafe = float(w_unsafe)

@@ -127,6 +127,12 @@ class ReachAvoidTask:
             d_max = self.target.max_distance_over_box(low, high)
         else:
             d_max = _finite_float(self.d_max, "d_max")
+        if self.d_max is None and not math.isfinite(d_max):
+            raise ConfigError(
+                f"initial_set: its largest distance to the target (d_max of Eq. 8) is not "
+                f"finite ({d_max}); keep the initial set and the target within about 1e150 of "
+                "the origin, or give a finite d_max"
+            )
         if not d_max > 0.0:
             if self.d_max is None:
                 raise ConfigError(

@@ -30,7 +30,7 @@ from spt_dgpq.cli import main
 from spt_dgpq.envs import TASK_ENV_ID, _taskcode, load_task
 from spt_dgpq.learner.dqn.peer import peers_available
 from spt_dgpq.pipeline.rundir import eval_seed, held_out_starts, read_run_config
-from spt_dgpq.studies.compare import oracle as compare_oracle
+from spt_dgpq.studies import oracle_cache
 from spt_dgpq.studies.compare import runner as compare_module
 from spt_dgpq.studies.compare.runner import (
     CompareConfig,
@@ -378,7 +378,7 @@ def test_compare_oracle_continues_a_killed_seed(
     cfg = CompareConfig(
         env_id=TASK_ENV_ID, env_kwargs=load_task(tiny).env_kwargs(), starts=120, seeds=1
     )
-    solve = compare_oracle.min_reach_times
+    solve = oracle_cache.min_reach_times
     asked: list[int] = []
     die_at = [2]
 
@@ -388,7 +388,7 @@ def test_compare_oracle_continues_a_killed_seed(
             raise KeyboardInterrupt  # the worker dies in this chunk
         return solve(env, starts, **kw)
 
-    monkeypatch.setattr(compare_oracle, "min_reach_times", counting)  # its module since 0.2
+    monkeypatch.setattr(oracle_cache, "min_reach_times", counting)  # where the solve loop is
     out = tmp_path / "killed"
     with pytest.raises(KeyboardInterrupt):
         compare_module.oracle_one(cfg, 0, out)

@@ -81,7 +81,7 @@ def test_a_stored_evaluation_that_no_run_writes_is_not_finished(bad: Any, tmp_pa
 
 
 def test_an_edited_oracle_cache_is_recomputed(tmp_path: Path) -> None:
-    from spt_dgpq.studies.compare.oracle import _read_oracle_csv
+    from spt_dgpq.studies.oracle_cache import read_oracle_csv as _read_oracle_csv
 
     good = (
         "start,x0,status,optimal,proved,lower_bound,nodes,method\n0,0.5 0.1,proved,7,True,7,9,m\n"

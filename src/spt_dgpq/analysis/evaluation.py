@@ -7,7 +7,9 @@
   ``T`` (the env is run past the first reach for this, ``terminate_on_target=False``).
 
 Any object with an SB3-style ``predict(obs, deterministic=True) -> (action, state)`` is a
-policy (:class:`Policy`).
+policy (:class:`Policy`). An evaluation keeps one record per episode: a count of episodes whose
+records (and starts) would need more than :data:`MAX_EVAL_BYTES` of memory is refused before
+anything is allocated (:func:`check_episode_memory`).
 """
 
 from __future__ import annotations
@@ -29,13 +31,48 @@ from spt_dgpq._io import atomic_write_text
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 
 __all__ = [
+    "MAX_EVAL_BYTES",
     "EpisodeRecord",
     "EvaluationResult",
     "Policy",
+    "check_episode_memory",
+    "episode_bytes",
     "evaluate",
     "read_records",
     "valid_summary",
 ]
+
+
+#: Memory an evaluation may use for its starts and episode records (4 GiB).
+MAX_EVAL_BYTES = 4 * 2**30
+
+
+def episode_bytes(dim: int) -> int:
+    """Estimated memory of one evaluated episode with a ``dim``-dimensional state (bytes).
+
+    Its start as drawn (rejection sampling draws about twice as many) and kept, its
+    :class:`EpisodeRecord` (with the start as a tuple of floats) and its ``episodes.csv`` row;
+    an episode's steps are not kept, so the horizon does not enter.
+    """
+    return 512 + 96 * max(int(dim), 1)
+
+
+def check_episode_memory(n: int, dim: int, field: str = "n_episodes") -> int:
+    """``n``, if an evaluation of ``n`` episodes fits :data:`MAX_EVAL_BYTES`.
+
+    Raises:
+        ConfigError: ``n`` is not an integer >= 1, or its episodes would need more memory than
+            the limit (one line naming ``field``, the estimate and the largest count that fits).
+    """
+    n = integer(n, field, 1)
+    each = episode_bytes(dim)
+    if n * each > MAX_EVAL_BYTES:
+        raise ConfigError(
+            f"{field}: {n} episodes would need about {n * each / 2**30:.1f} GiB of memory "
+            f"({each} bytes each for a {dim}-dimensional state); at most "
+            f"{MAX_EVAL_BYTES // each} fit the limit of {MAX_EVAL_BYTES // 2**30} GiB, pass fewer"
+        )
+    return n
 
 
 class Policy(Protocol):
@@ -199,7 +236,7 @@ def _check_inputs(
         if starts.ndim != 2 or starts.shape[1] != inner.task.dim:
             raise ConfigError(f"starts: expected shape (n, {inner.task.dim}), got {starts.shape}")
         n_episodes = starts.shape[0]
-    return inner, integer(n_episodes, "n_episodes", 1), starts
+    return inner, check_episode_memory(n_episodes, inner.task.dim, "n_episodes"), starts
 
 
 def _episode(
@@ -285,7 +322,7 @@ def evaluate(
 
     Raises:
         ConfigError: Not a reach-avoid env, no ``predict``, bad ``starts`` or
-            ``n_episodes``.
+            ``n_episodes`` (also: more episodes than fit :data:`MAX_EVAL_BYTES`).
     """
     inner, n, starts = _check_inputs(policy, env, n_episodes, starts)
     seed = optional_integer(seed, "seed", 0)

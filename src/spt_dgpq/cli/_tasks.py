@@ -11,7 +11,8 @@ import click
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.cli._app import main, parse_env_kwargs, parse_overrides, split_list
-from spt_dgpq.envs.factory import DEFAULT_ENV
+from spt_dgpq.envs.factory import DEFAULT_ENV, make_env
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.envs.taskfile import (
     TASK_ENV_ID,
     TaskSpec,
@@ -20,6 +21,7 @@ from spt_dgpq.envs.taskfile import (
     recorded_task,
     require_task_file,
 )
+from spt_dgpq.oracle.api import check_start_count
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.rundir import eval_seed
 from spt_dgpq.studies.compare.config import CompareConfig, compare_methods, default_methods
@@ -126,6 +128,13 @@ def oracle(
     nodes) and OUT/oracle.json, and prints the counts.
     """
     target = resolve_target(task_file, env_id, env_kwargs)
+    env = make_env(target.env_id, "spt", target.env_kwargs)
+    try:  # a start count that cannot fit is refused before the banner (one error line)
+        inner = env.unwrapped
+        assert isinstance(inner, ReachAvoidEnv)
+        check_start_count(starts, inner.task.dim, "--starts")
+    finally:
+        env.close()
     out_dir = out if out is not None else Path("runs") / f"oracle__{target.label}"
     click.echo(
         f"oracle: {target.label}, {starts} held-out starts of seed {seed} (generator seed "
@@ -203,6 +212,15 @@ def oracle(
     show_default=True,
     help="Draw the state-space figures into OUT/figures (a 2-D task also gets a gap map).",
 )
+@click.option(
+    "--certify",
+    "certify_n",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    metavar="N",
+    help="Also certify every run on N i.i.d. starts (spt-dgpq certify; 0: no certificates).",
+)
 def compare(
     task_file: Path | None,
     env_id: str | None,
@@ -218,6 +236,7 @@ def compare(
     progress: bool | None,
     figures: bool = True,
     settings: tuple[str, ...] = (),
+    certify_n: int = 0,
 ) -> None:
     """Compare the learners with library defaults and the exact optimum on one task.
 
@@ -225,7 +244,8 @@ def compare(
     table as the policy) and SB3 DQN (with the [peers] extra) are trained on --seeds seeds and
     evaluated on the same held-out starts, which the exact oracle also solves. Writes
     OUT/compare.md, compare.csv, results.json, the run directories and (when available)
-    figures/.
+    figures/; with --certify N also each run's certificate (RUN_DIR/certificate/) and
+    OUT/certificate.md|csv|json.
     """
     target = resolve_target(task_file, env_id, env_kwargs)
     cfg = CompareConfig(
@@ -241,6 +261,7 @@ def compare(
         methods=split_list(methods),
         figures=figures,
         learner=parse_overrides(settings),
+        certify=certify_n,
     )
     res = run_compare(cfg, out, progress=progress, echo=lambda line: click.echo(line, err=True))
     click.echo(res["table_md"])
@@ -249,6 +270,9 @@ def compare(
         f"({res['wall_time_s']:.1f} s; {len(res['trained'])} task(s) run, "
         f"{len(res['reused'])} reused)"
     )
+    if certify_n:
+        click.echo(res["certificate_md"])
+        click.echo(f"wrote {res['out_dir'] / 'certificate.md'}, certificate.csv and .json")
 
 
 def use_task_file(cfg: ExperimentConfig, task_file: Path | None, where: str = "RUN_DIR") -> None:

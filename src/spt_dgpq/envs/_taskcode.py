@@ -148,7 +148,7 @@ def _module_from_file(path: Path, field: str) -> ModuleType:
     sys.modules[name] = module  # dataclasses and same-process pickling look it up here
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:  # not KeyboardInterrupt
         sys.modules.pop(name, None)
         raise ConfigError(
             f"{field}: importing {path} failed ({type(exc).__name__}: {exc})"
@@ -188,7 +188,7 @@ def load_factory(ref: CodeRef, base: Path, field: str) -> tuple[Callable[..., An
     else:
         try:
             module = importlib.import_module(ref.target)
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:  # not KeyboardInterrupt
             raise ConfigError(
                 f"{field}: cannot import module {ref.target!r} ({type(exc).__name__}: {exc})"
             ) from None
@@ -233,7 +233,7 @@ def make_user_object(
         obj = factory(**kwargs)
     except ConfigError as exc:
         raise ConfigError(f"{field}.{exc}") from None
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:  # not KeyboardInterrupt
         raise ConfigError(f"{field}: {ref_text} raised {type(exc).__name__}: {exc}") from None
     try:
         obj._spt_dgpq_origin = (task_sha256, ref_text, dict(kwargs))

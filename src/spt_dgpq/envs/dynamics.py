@@ -2,12 +2,18 @@
 
 The learner never sees these models (the paper's dynamics are *unknown*); they are what the
 environments simulate and what the exact oracle searches over.
+
+A system whose class is defined outside ``spt_dgpq`` is *user code*: the env and the oracle
+call it through :func:`user_step` / :func:`user_step_batch` (copies of the inputs; an
+exception, a wrong shape or a NaN/inf next state is a one-line :class:`~spt_dgpq.ConfigError`
+naming the class and the method; in the env, NaN/inf is an error only for a system built from
+a task file, others end the episode as ``"non_finite"``), the library's own systems directly.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import scipy.linalg
@@ -22,6 +28,12 @@ __all__ = [
     "PendulumDynamics",
     "StepBoxDynamics",
     "as_control",
+    "call_user",
+    "checked_next_state",
+    "is_task_file_dynamics",
+    "is_user_dynamics",
+    "user_step",
+    "user_step_batch",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -61,6 +73,10 @@ class Dynamics(Protocol):
       the box centre ``c``.
 
     The oracle combines every declaration it finds (the largest of their bounds).
+
+    ``step`` and ``step_batch`` must return finite next states (the oracle refuses NaN and
+    inf); they are given copies of the states and controls, so writing into their arguments
+    has no effect outside.
     """
 
     @property
@@ -186,7 +202,14 @@ class LinearSystem:
         aug = np.zeros((d + m, d + m))
         aug[:d, :d] = a
         aug[:d, d:] = b
-        phi = scipy.linalg.expm(aug * self._dt)
+        with np.errstate(all="ignore"):
+            phi = scipy.linalg.expm(aug * self._dt)
+        if not np.all(np.isfinite(phi)):
+            raise ConfigError(
+                f"dt: the zero-order hold of A and B over dt = {self._dt} s is not finite "
+                "(expm(A dt) overflows), so every step would leave the float range; pass a "
+                "smaller dt, e.g. 0.05"
+            )
         self.Ad: FloatArray = np.ascontiguousarray(phi[:d, :d])
         self.Bd: FloatArray = np.ascontiguousarray(phi[:d, d:])
         self._d = d
@@ -296,3 +319,134 @@ class PendulumDynamics:
 
     def __repr__(self) -> str:
         return f"PendulumDynamics(g={self.g}, dt={self._dt}, max_speed={self.max_speed})"
+
+
+# ---------------------------------------------------------------------- calling user code
+# A system whose class is not the library's is *user code*: its calls go through the guards
+# below (copies of the inputs, exceptions and malformed or non-finite output as one-line
+# ConfigErrors naming the class and the method). The library's own systems are called
+# directly (the env step and the oracle are hot paths).
+
+
+def is_user_dynamics(dyn: object) -> bool:
+    """Whether ``dyn``'s class is user code (defined outside ``spt_dgpq``), so calls are guarded."""
+    return not str(getattr(type(dyn), "__module__", "")).startswith("spt_dgpq.")
+
+
+def is_task_file_dynamics(dyn: object) -> bool:
+    """Whether ``dyn`` was built from a task file's ``code`` (its non-finite steps are errors)."""
+    module = str(getattr(type(dyn), "__module__", ""))
+    return getattr(dyn, "_spt_dgpq_origin", None) is not None or module.startswith(
+        "_spt_dgpq_user_"
+    )
+
+
+def _shown(arr: ArrayLike) -> str:
+    """A short one-line rendering of a state or a control."""
+    text = " ".join(str(np.asarray(arr).tolist()).split())
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def call_user(dyn: object, method: str, where: str, *args: Any) -> Any:
+    """``dyn.<method>(*args)``; an exception (or ``SystemExit``) becomes one ConfigError line.
+
+    ``KeyboardInterrupt`` still interrupts. ``where`` says at which inputs (for the message).
+
+    Raises:
+        ConfigError: ``dynamics: <Class>.<method> raised <Type>: <message> (<where>)``.
+    """
+    try:
+        return getattr(dyn, method)(*args)
+    except (Exception, SystemExit) as exc:
+        text = " ".join(str(exc).split())
+        text = text if len(text) <= 200 else text[:197] + "..."
+        hint = "; user code must not exit the process" if isinstance(exc, SystemExit) else ""
+        raise ConfigError(
+            f"dynamics: {type(dyn).__name__}.{method} raised {type(exc).__name__}: {text} "
+            f"({where}){hint}"
+        ) from exc
+
+
+def checked_next_state(nxt: Any, dyn: object, shape: tuple[int, ...]) -> FloatArray:
+    """The output of ``dyn.step`` as a fresh float64 array of ``shape``, or a ConfigError."""
+    name = type(dyn).__name__
+    if not isinstance(nxt, np.ndarray):
+        raise ConfigError(
+            f"dynamics: {name}.step returned {type(nxt).__name__}, not a numpy array of "
+            f"shape {shape}; return the next state as an array"
+        )
+    if nxt.shape != shape or not (
+        np.issubdtype(nxt.dtype, np.floating) or np.issubdtype(nxt.dtype, np.integer)
+    ):
+        raise ConfigError(
+            f"dynamics: {name}.step returned an array of shape {nxt.shape} and dtype "
+            f"{nxt.dtype}, expected real values of shape {shape}"
+        )
+    out: FloatArray = nxt.astype(np.float64)
+    return out
+
+
+def _non_finite(dyn: object, method: str, y: FloatArray, x: FloatArray, u: FloatArray) -> str:
+    return (
+        f"dynamics: {type(dyn).__name__}.{method} returned a next state that is not finite "
+        f"({_shown(y)}) at x = {_shown(x)}, u = {_shown(u)}; the dynamics must return finite "
+        "numbers (NaN and inf are not states)"
+    )
+
+
+def user_step(dyn: Dynamics, x: FloatArray, u: FloatArray, finite: bool = True) -> FloatArray:
+    """``dyn.step(x, u)`` for user code: copies in, a checked ``(d,)`` float64 array out.
+
+    Args:
+        dyn: A user system (:func:`is_user_dynamics`).
+        x: State ``(d,)`` (not modified, whatever ``step`` does).
+        u: Control ``(m,)`` (not modified).
+        finite: Refuse NaN or inf in the next state.
+
+    Raises:
+        ConfigError: ``step`` raised, returned no ``(d,)`` real array, or (``finite``) a
+            non-finite one; naming the class, the method, the state and the control.
+    """
+    where = f"at x = {_shown(x)}, u = {_shown(u)}"
+    nxt = checked_next_state(call_user(dyn, "step", where, x.copy(), u.copy()), dyn, x.shape)
+    if finite and not np.all(np.isfinite(nxt)):
+        raise ConfigError(_non_finite(dyn, "step", nxt, x, u))
+    return nxt
+
+
+def user_step_batch(dyn: Dynamics, xs: FloatArray, us: FloatArray, copy: bool = True) -> FloatArray:
+    """``dyn.step_batch(xs, us)`` for user code: a checked finite ``(n, d)`` float64 array.
+
+    Args:
+        dyn: A user system (:func:`is_user_dynamics`).
+        xs: States ``(n, d)``.
+        us: Controls ``(n, m)``.
+        copy: Pass copies (``False`` when the caller made the arrays for this call only).
+
+    Raises:
+        ConfigError: ``step_batch`` raised, returned something that is not ``(n, d)`` real
+            numbers, or NaN/inf (naming the class, the method and the first bad row).
+    """
+    n, d = xs.shape
+    name = type(dyn).__name__
+    where = f"on a batch of {n} states"
+    out = call_user(dyn, "step_batch", where, *((xs.copy(), us.copy()) if copy else (xs, us)))
+    try:
+        if np.iscomplexobj(out):
+            raise TypeError("complex")
+        ys = np.array(out, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(
+            f"dynamics: {name}.step_batch returned {type(out).__name__}, not real numbers of "
+            f"shape (n_states, state_dim) = ({n}, {d}); return the next states as an array"
+        ) from None
+    if ys.shape != (n, d):
+        raise ConfigError(
+            f"dynamics: {name}.step_batch returned shape {ys.shape}; expected "
+            f"(n_states, state_dim) = ({n}, {d}) (one next state per row of x)"
+        )
+    ok = np.isfinite(ys)
+    if not ok.all():
+        r = int(np.flatnonzero(~ok.all(axis=1))[0])
+        raise ConfigError(_non_finite(dyn, "step_batch", ys[r], xs[r], us[r]))
+    return ys

@@ -16,7 +16,14 @@ from numpy.typing import ArrayLike, NDArray
 from spt_dgpq._checks import optional_integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.drawing import TaskCanvas, TaskWindow, state_labels
-from spt_dgpq.envs.dynamics import Dynamics, as_control
+from spt_dgpq.envs.dynamics import (
+    Dynamics,
+    as_control,
+    checked_next_state,
+    is_task_file_dynamics,
+    is_user_dynamics,
+    user_step,
+)
 from spt_dgpq.rewards import Reward, make_reward
 from spt_dgpq.sets import SetBase, as_real_array, point_distance_fn
 from spt_dgpq.tasks import ReachAvoidTask
@@ -78,7 +85,8 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
       ``terminate_on_target=False``), comes within ``safety_margin`` of the unsafe set
       (``cost = 1.0``), becomes NaN/inf or so large that its float32 observation is not
       finite (``termination_reason = "non_finite"``; the last finite state is kept, so the
-      observation stays finite), or leaves the task's ``state_bounds``;
+      observation stays finite; a system from a task file's ``code`` that returns NaN/inf is
+      a ``ConfigError`` instead, see Inputs), or leaves the task's ``state_bounds``;
     * ``truncated``: ``T`` steps were taken (the learner bootstraps on truncation only).
 
     ## Info
@@ -103,7 +111,12 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
     ``ConfigError``. Unknown constructor arguments (``gymnasium.make(id, bad=...)``) and a
     ``reward_kwargs`` that is not a dict are ``ConfigError`` too, and so is a
     :class:`~spt_dgpq.envs.dynamics.Dynamics` whose ``step`` returns anything but a real
-    array of the state's shape (the message names the dynamics class).
+    array of the state's shape (the message names the dynamics class). A system defined
+    outside ``spt_dgpq`` (user code) gets copies of the state and the control, so writing
+    into them changes nothing here; an exception it raises (``SystemExit`` too, not
+    ``KeyboardInterrupt``) is a one-line ``ConfigError`` naming its class, the method, the
+    state and the control, and so is a NaN/inf next state of a system built from a task
+    file (:func:`~spt_dgpq.envs.dynamics.user_step`).
 
     ## Rendering
     ``render_mode="rgb_array"``: :meth:`render` returns an RGB frame ``(480, 480, 3)`` (uint8)
@@ -168,6 +181,9 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
                 f"render_mode: must be None, 'rgb_array' or 'human' (got {render_mode!r})"
             )
         self.dynamics = dynamics
+        # None: a library system (called directly); user code goes through dynamics.user_step
+        # (copies in, errors as one line; True: a task file's, whose states must be finite)
+        self._user_finite = is_task_file_dynamics(dynamics) if is_user_dynamics(dynamics) else None
         self.task = task
         self.controls = as_control(actions, dynamics.control_dim)
         if reward_kwargs is not None and not isinstance(reward_kwargs, dict):
@@ -187,9 +203,7 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         d = task.dim
         self._obs_dim = d + int(self.reward_fn.extra_obs_dim)
         self.action_space = spaces.Discrete(self.controls.shape[0])
-        self.observation_space = spaces.Box(
-            -np.inf, np.inf, shape=(self._obs_dim,), dtype=np.float32
-        )
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self._obs_dim,), np.float32)
         self._controls_rows = [np.ascontiguousarray(c) for c in self.controls]
         self._margin = task.safety_margin
         self._d_target = _point_distance(task.target)
@@ -319,23 +333,16 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             )
         return a
 
-    def _checked_next(self, nxt: Any) -> FloatArray:
-        """The dynamics' next state as a float64 ``(d,)`` array, or a one-line ConfigError."""
-        name = type(self.dynamics).__name__
-        if not isinstance(nxt, np.ndarray):
-            raise ConfigError(
-                f"dynamics: {name}.step returned {type(nxt).__name__}, not a numpy array of "
-                f"shape ({self.task.dim},); return the next state as an array"
-            )
-        if nxt.shape != self._state.shape or not (
-            np.issubdtype(nxt.dtype, np.floating) or np.issubdtype(nxt.dtype, np.integer)
-        ):
-            raise ConfigError(
-                f"dynamics: {name}.step returned an array of shape {nxt.shape} and dtype "
-                f"{nxt.dtype}, expected real values of shape {self._state.shape}"
-            )
-        out: FloatArray = nxt.astype(np.float64)
-        return out
+    def _fault_step(self, nxt: FloatArray) -> tuple[str, float, float, float]:
+        """``(kind, d_target, d_unsafe, reward)`` of a step to a state that is not kept.
+
+        The last finite state is kept so that observations stay finite; a finite state beyond
+        the float32 range would give an inf observation (and a model that never loads).
+        """
+        kind = "state" if not np.all(np.isfinite(nxt)) else "observation"
+        dt = float(self.task.target_distance(self._state))
+        du = float(self.task.unsafe_distance(self._state))
+        return kind, dt, du, float(self.reward_fn.step(dt, du, False, False))
 
     def step(
         self, action: np.int64 | int
@@ -346,22 +353,20 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         a = action if type(action) is int else self._action_index(action)
         if not 0 <= a < len(self._controls_rows):
             a = self._action_index(action)
-        nxt = self.dynamics.step(self._state, self._controls_rows[a])
+        u = self._controls_rows[a]
+        if self._user_finite is None:
+            nxt = self.dynamics.step(self._state, u)
+        else:  # user code: copies in, errors as one line
+            nxt = user_step(self.dynamics, self._state, u, self._user_finite)
         if type(nxt) is not np.ndarray or nxt.shape != self._state.shape or nxt.dtype != np.float64:
-            nxt = self._checked_next(nxt)
+            nxt = checked_next_state(nxt, self.dynamics, self._state.shape)
         self._t += 1
         reason: str | None = None
         cost = 0.0
         non_finite: str | None = None
         vals = nxt.tolist()
         if not all(-_F32_MAX <= v <= _F32_MAX for v in vals):  # False for NaN too
-            # keep the last finite state so observations stay finite; a finite state beyond
-            # the float32 range would give an inf observation (and a model that never loads)
-            non_finite = "state" if not np.all(np.isfinite(nxt)) else "observation"
-            reason = "non_finite"
-            dt = float(self.task.target_distance(self._state))
-            du = float(self.task.unsafe_distance(self._state))
-            reward = self.reward_fn.step(dt, du, False, False)
+            reason, (non_finite, dt, du, reward) = "non_finite", self._fault_step(nxt)
         else:
             self._state = nxt
             dt = self._d_target(nxt, vals)

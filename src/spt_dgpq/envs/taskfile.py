@@ -40,7 +40,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import tomllib
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -52,7 +51,7 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_text
 from spt_dgpq.envs import _taskcode
 from spt_dgpq.envs import _taskschema as S
-from spt_dgpq.envs._taskschema import BUILTIN_DYNAMICS, TOP_KEYS
+from spt_dgpq.envs._taskschema import BUILTIN_DYNAMICS, MAX_TASK_BYTES, TOP_KEYS
 from spt_dgpq.envs._tasktrust import (
     check_source,
     needs_task_file,
@@ -65,12 +64,13 @@ from spt_dgpq.envs._toml import dumps
 from spt_dgpq.envs.dynamics import Dynamics
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.envs.registration import TASK_ENV_ID
-from spt_dgpq.rewards import Reward
+from spt_dgpq.rewards import Reward, make_reward
 from spt_dgpq.sets import set_from_dict
 from spt_dgpq.tasks import ReachAvoidTask
 
 __all__ = [
     "BUILTIN_DYNAMICS",
+    "MAX_TASK_BYTES",
     "TASK_ENV_ID",
     "TOP_KEYS",
     "TaskEnv",
@@ -214,7 +214,7 @@ class TaskSpec:
                 )
         d["actions"] = S.actions(d["actions"], int(self._dynamics.control_dim), where)
         try:
-            return ReachAvoidTask(
+            task = ReachAvoidTask(
                 initial_set=sets["initial_set"],
                 target=sets["target"],
                 unsafe=sets["unsafe"],
@@ -223,8 +223,12 @@ class TaskSpec:
                 d_max=d["d_max"],
                 state_bounds=sets.get("state_bounds"),
             )
+            make_reward(dict(d["reward"])).bind(task)  # r_max (Eq. 8) must be finite
         except ConfigError as exc:
             raise S.rekey(where, "", exc) from None
+        S.check_bounds(task, where)
+        S.check_time_step(self._dynamics, task, d["actions"], where, self._factory is None)
+        return task
 
     # -------------------------------------------------------------- accessors
     @property
@@ -408,20 +412,13 @@ def load_task(path: str | os.PathLike[str], allow_code: bool = True) -> TaskSpec
         The :class:`TaskSpec`.
 
     Raises:
-        ConfigError: ``"<file>: <key>: <what is wrong>"`` (missing file, TOML syntax, unknown
-            or missing keys, invalid values, inconsistent sets).
+        ConfigError: ``"<file>: <key>: <what is wrong>"`` (missing file, a file over
+            :data:`MAX_TASK_BYTES` (4 MiB), TOML syntax or nesting too
+            deep to read, unknown or missing keys, invalid values, inconsistent sets).
     """
     p = Path(path)
     where = str(path)
-    if not p.is_file():
-        raise ConfigError(f"{where}: no such task file; pass a .toml file (see docs/tasks.md)")
-    try:
-        raw_bytes = p.read_bytes()
-        raw = tomllib.loads(raw_bytes.decode("utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: cannot read the task file ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{where}: invalid TOML ({' '.join(str(exc).split())})") from None
+    raw, raw_bytes = S.read_file(p, where)
     sha = hashlib.sha256(raw_bytes).hexdigest()
     dyn = raw.get("dynamics")
     source = None

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from spt_dgpq.learner.common.base import BaseLearner, TrainLoop
 from spt_dgpq.learner.common.envinfo import default_obs_scale
+from spt_dgpq.learner.common.limits import CostWarning
 from spt_dgpq.learner.common.persist import CHECKPOINT_FILE
 from spt_dgpq.learner.common.stats import LearnerStats
 from spt_dgpq.learner.cpace.agent import SPTCPace
@@ -43,6 +44,7 @@ __all__ = [
     "SPTDGPQ",
     "BaseLearner",
     "CPaceConfig",
+    "CostWarning",
     "DGPQConfig",
     "LearnerSpec",
     "LearnerStats",

@@ -11,6 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from spt_dgpq._checks import BoolArray, FloatArray, as_real_array, integer, optional_integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._pool import process_pool
+from spt_dgpq.envs.dynamics import Dynamics, is_user_dynamics, user_step, user_step_batch
 from spt_dgpq.oracle._common import (
     OracleResult,
     Problem,
@@ -21,10 +22,38 @@ from spt_dgpq.oracle.search import Solver
 from spt_dgpq.tasks import ReachAvoidTask
 
 __all__ = [
+    "MAX_STARTS_BYTES",
     "brute_force_min_reach_time",
+    "check_start_count",
     "min_reach_time",
     "min_reach_times",
 ]
+
+#: Memory the starts of :func:`min_reach_times` and their results may take (4 GiB).
+MAX_STARTS_BYTES = 4 * 2**30
+
+
+def check_start_count(n: int, dim: int, field: str = "starts") -> int:
+    """``n``, if ``n`` starts of a ``dim``-dimensional task and their results fit in memory.
+
+    A start costs about ``1536 + 128 * dim`` bytes (the start as drawn and kept, its
+    :class:`OracleResult` and its ``oracle.csv`` row), which must stay within
+    :data:`MAX_STARTS_BYTES`; checked before any start is drawn.
+
+    Raises:
+        ConfigError: ``n`` is not an integer >= 1 or too large (one line naming ``field``, the
+            estimate and the largest count that fits).
+    """
+    n = integer(n, field, 1)
+    each = 1536 + 128 * max(int(dim), 1)
+    if n * each > MAX_STARTS_BYTES:
+        raise ConfigError(
+            f"{field}: {n} starts would need about {n * each / 2**30:.1f} GiB of memory "
+            f"({each} bytes each for a {dim}-dimensional state); at most "
+            f"{MAX_STARTS_BYTES // each} fit the limit of {MAX_STARTS_BYTES // 2**30} GiB, "
+            "pass fewer"
+        )
+    return n
 
 
 def _make_solver(
@@ -131,6 +160,8 @@ def min_reach_times(
     arr = as_real_array(starts, "starts")
     if arr.ndim != 2 or arr.shape[1] != problem[0].dim:
         raise ConfigError(f"starts: expected shape (n, {problem[0].dim}), got {arr.shape}")
+    if arr.shape[0]:
+        check_start_count(arr.shape[0], problem[0].dim)  # the results must fit too
     for i in range(arr.shape[0]):
         check_state(arr[i], problem[0].dim, f"starts[{i}]")
     options: dict[str, Any] = {
@@ -167,6 +198,17 @@ def _brute_status(
     if task.state_bounds is not None and not start:
         dead |= np.asarray(task.out_of_bounds(xsf), dtype=bool) & ~hit
     return hit, dead
+
+
+def _brute_step(dyn: Dynamics, xs: FloatArray, us: FloatArray) -> FloatArray:
+    """``step_batch`` of ``(n, d)`` rows, or ``step`` of one ``(d,)`` state (user code guarded)."""
+    user = is_user_dynamics(dyn)
+    if xs.ndim == 1:
+        return user_step(dyn, xs, us) if user else np.asarray(dyn.step(xs, us), dtype=np.float64)
+    if user:
+        return user_step_batch(dyn, xs, us, copy=False)
+    out: FloatArray = np.asarray(dyn.step_batch(xs, us), dtype=np.float64)
+    return out
 
 
 def brute_force_min_reach_time(
@@ -214,9 +256,7 @@ def brute_force_min_reach_time(
     for t in range(1, hz + 1):
         n = xs.shape[0]
         nodes += n
-        kids = np.asarray(
-            dyn.step_batch(np.repeat(xs, k, axis=0), np.tile(ctrl, (n, 1))), dtype=np.float64
-        )
+        kids = _brute_step(dyn, np.repeat(xs, k, axis=0), np.tile(ctrl, (n, 1)))
         hit, dead = _brute_status(task, kids)
         if hit.any():
             i = int(np.flatnonzero(hit)[0])
@@ -228,7 +268,7 @@ def brute_force_min_reach_time(
             seq.reverse()
             traj = [x]
             for a in seq:
-                traj.append(np.asarray(dyn.step(traj[-1], ctrl[a]), dtype=np.float64))
+                traj.append(_brute_step(dyn, traj[-1], ctrl[a]))
             return OracleResult(t, tuple(seq), np.array(traj), True, nodes, "brute force", t)
         alive = np.flatnonzero(~dead)
         parents.append((alive // k).astype(np.int32))

@@ -16,7 +16,7 @@ import numpy as np
 
 from spt_dgpq._checks import FloatArray, as_real_array, finite_real, integer
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.envs.dynamics import Dynamics
+from spt_dgpq.envs.dynamics import Dynamics, call_user, is_user_dynamics, user_step_batch
 from spt_dgpq.tasks import ReachAvoidTask
 
 __all__ = [
@@ -104,8 +104,17 @@ def probe_states(task: ReachAvoidTask, d: int) -> FloatArray:
     return out
 
 
-def _steps(dyn: Dynamics, xs: FloatArray, u: FloatArray) -> FloatArray:
-    out: FloatArray = np.asarray(dyn.step_batch(xs, np.tile(u, (xs.shape[0], 1))), dtype=np.float64)
+def _steps(dyn: Dynamics, xs: FloatArray, us: FloatArray) -> FloatArray:
+    """``step_batch(xs, us)`` (``us``: one control ``(m,)`` for all rows, or ``(n, m)``).
+
+    User code gets copies (the spot checks compare with ``xs`` afterwards), and its errors
+    and non-finite output are one-line ConfigErrors.
+    """
+    if us.ndim == 1:
+        us = np.tile(us, (xs.shape[0], 1))
+    if is_user_dynamics(dyn):
+        return user_step_batch(dyn, xs, us)
+    out: FloatArray = np.asarray(dyn.step_batch(xs, us), dtype=np.float64)
     return out
 
 
@@ -154,8 +163,8 @@ def _call_step_box(
     dyn: Any, lo: FloatArray, hi: FloatArray, us: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     n, d = lo.shape
+    out = call_user(dyn, "step_box", f"on a batch of {n} boxes", lo.copy(), hi.copy(), us.copy())
     try:
-        out = dyn.step_box(lo.copy(), hi.copy(), us.copy())
         b_lo, b_hi = (np.asarray(v, dtype=np.float64) for v in out)
     except (TypeError, ValueError):
         raise ConfigError(
@@ -189,7 +198,7 @@ def check_step_box(dyn: Any, ctrl: FloatArray, xs: FloatArray) -> None:
         us = np.tile(u, (n, 1))
         b_lo, b_hi = _call_step_box(dyn, lo, hi, us)
         for probe in (lo, hi, inner):
-            ys = np.asarray(dyn.step_batch(probe, us), dtype=np.float64)
+            ys = _steps(dyn, probe, us)
             out_of = (ys < b_lo) | (ys > b_hi)
             if np.any(out_of):
                 r = int(np.flatnonzero(np.any(out_of, axis=1))[0])

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from spt_dgpq._checks import BoolArray, FloatArray, IntArray
-from spt_dgpq.envs.dynamics import Dynamics
+from spt_dgpq.envs.dynamics import Dynamics, call_user
 from spt_dgpq.oracle import _declared_nb as _nb
 from spt_dgpq.oracle._common import EPS, INF_H, LowerBound, target_members
 from spt_dgpq.oracle.declarations import (
@@ -184,8 +184,13 @@ class DeclaredBound:
         """One step of the boxes: the hull over the actions, clipped by ``max_step``."""
         n, d = lo.shape
         k = self._ctrl.shape[0]
-        a_lo, a_hi = self._dyn.step_box(
-            np.repeat(lo, k, axis=0), np.repeat(hi, k, axis=0), np.tile(self._ctrl, (n, 1))
+        a_lo, a_hi = call_user(  # an exception in user code: one line
+            self._dyn,
+            "step_box",
+            f"on a batch of {n * k} boxes",
+            np.repeat(lo, k, axis=0),
+            np.repeat(hi, k, axis=0),
+            np.tile(self._ctrl, (n, 1)),
         )
         new_lo = np.asarray(a_lo, dtype=np.float64).reshape(n, k, d).min(axis=1)
         new_hi = np.asarray(a_hi, dtype=np.float64).reshape(n, k, d).max(axis=1)

@@ -27,7 +27,14 @@ from typing import Any
 import numpy as np
 
 from spt_dgpq._checks import BoolArray, FloatArray, IntArray
-from spt_dgpq.envs.dynamics import Dynamics, LinearSystem, PendulumDynamics
+from spt_dgpq.envs.dynamics import (
+    Dynamics,
+    LinearSystem,
+    PendulumDynamics,
+    is_user_dynamics,
+    user_step,
+    user_step_batch,
+)
 from spt_dgpq.oracle._common import (
     EPS,
     LowerBound,
@@ -199,6 +206,7 @@ class Solver:
         self.nodes = 0
         self._margin = task.safety_margin
         self._linear = is_linear(dyn)
+        self._user = is_user_dynamics(dyn)  # guarded calls: errors as one line, finite output
         self.dedup = auto_dedup(dyn, ctrl) if dedup is None else bool(dedup)
         self._base_bound: LowerBound = (
             NullBound() if not prune else make_bound(task, dyn, ctrl, horizon)
@@ -227,6 +235,8 @@ class Solver:
             return out
         rep = np.repeat(xs, self.k, axis=0)
         u = np.tile(self.ctrl, (n, 1))
+        if self._user:  # (rep and u are made for this call: no copies needed)
+            return user_step_batch(self.dyn, rep, u, copy=False)
         res: FloatArray = np.asarray(self.dyn.step_batch(rep, u), dtype=np.float64)
         return res
 
@@ -270,7 +280,10 @@ class Solver:
         out = [x0.copy()]
         x = x0.copy()
         for a in actions:
-            x = np.asarray(self.dyn.step(x, self.ctrl[a]), dtype=np.float64)
+            if self._user:
+                x = user_step(self.dyn, x, self.ctrl[a])
+            else:
+                x = np.asarray(self.dyn.step(x, self.ctrl[a]), dtype=np.float64)
             out.append(x)
         return np.array(out)
 

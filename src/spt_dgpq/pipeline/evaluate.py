@@ -16,7 +16,7 @@ from typing import Any
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_json, real_dir
-from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate
+from spt_dgpq.analysis.evaluation import EvaluationResult, check_episode_memory, evaluate
 from spt_dgpq.analysis.taskplots import FIGURES_DIR, draw_evaluation_figures
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.common.base import BaseLearner
@@ -79,6 +79,36 @@ def _saved_model(run_dir: Path, cfg: ExperimentConfig) -> tuple[Path, type[BaseL
     return model_path, learner_cls
 
 
+def _checked_agent(
+    run_dir: Path,
+    stored: dict[str, Any],
+    cfg: ExperimentConfig,
+    env: Any,
+    reference: BaseLearner | None,
+    model: tuple[Path, type[BaseLearner]],
+    deploy: str | None,
+) -> tuple[BaseLearner, Path]:
+    """The run's model on ``env``, checked to be this run's, and the folder to write to.
+
+    Raises:
+        ConfigError: Another run's model, an edited ``config.json``, or a ``deploy`` the
+            learner has no setting for.
+    """
+    model_path, learner_cls = model
+    agent = learner_cls.load(model_path, env=env)
+    if reference is not None:  # the model must be this run's (not one copied in)
+        reference.experiment = cfg.to_dict()
+        check_run_identity(agent, reference, stored.get("run_id"), model_path)
+    out_dir = run_dir / EVAL_DIR
+    if deploy is not None:
+        if "deploy" not in {f.name for f in fields(agent.config)}:
+            raise ConfigError(f"--deploy: {learner_cls.label} has no deploy setting")
+        agent.config = replace(agent.config, deploy=deploy)
+        out_dir = run_dir / f"{EVAL_DIR}-{deploy}"
+    real_dir(out_dir)  # never through a link planted as eval/
+    return agent, out_dir
+
+
 def evaluate_run(
     run_dir: Path,
     episodes: int = 1000,
@@ -106,31 +136,25 @@ def evaluate_run(
 
     Raises:
         ConfigError: Not a run of ours, no (or a linked) model, a peer's run, another run's
-            model, or a ``deploy`` the learner has no setting for (one line each).
+            model, a ``config.json`` edited since the model was trained, a ``deploy`` the
+            learner has no setting for, or more ``episodes`` than fit in memory
+            (:func:`~spt_dgpq.analysis.evaluation.check_episode_memory`; one line each).
     """
     stored = read_run_config(run_dir)
     cfg = config_from_record(stored)
     if check_config is not None:
         check_config(cfg)
     seed = eval_seed(cfg.seed) if seed is None else seed
-    model_path, learner_cls = _saved_model(run_dir, cfg)
-    claim_dir(run_dir, "RUN_DIR")
+    model = _saved_model(run_dir, cfg)
     env, reference = cfg.build()
     try:
-        agent = learner_cls.load(model_path, env=env)
-        if reference is not None:  # the model must be this run's (not one copied in)
-            reference.experiment = cfg.to_dict()
-            check_run_identity(agent, reference, stored.get("run_id"), model_path)
-        out_dir = run_dir / EVAL_DIR
-        if deploy is not None:
-            if "deploy" not in {f.name for f in fields(agent.config)}:
-                raise ConfigError(f"--deploy: {learner_cls.label} has no deploy setting")
-            agent.config = replace(agent.config, deploy=deploy)
-            out_dir = run_dir / f"{EVAL_DIR}-{deploy}"
-        real_dir(out_dir)  # never through a link planted as eval/
         inner = env.unwrapped
         assert isinstance(inner, ReachAvoidEnv)
-        starts = held_out_starts(inner.task, seed, episodes)
+        check_episode_memory(episodes, inner.task.dim, "--episodes")  # before anything is done
+        claim_dir(run_dir, "RUN_DIR")
+        agent, out_dir = _checked_agent(run_dir, stored, cfg, env, reference, model, deploy)
+        model_path = model[0]
+        starts = held_out_starts(inner.task, seed, episodes, "--episodes")
         with writer_lock(run_dir, "spt-dgpq evaluate", "RUN_DIR"):
             res = evaluate(agent, env, seed=seed, stability=stability, starts=starts)
             metrics: dict[str, Any] = res.summary()

@@ -30,7 +30,12 @@ from typing import Any
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._io import atomic_write_json
 from spt_dgpq._version import __version__
-from spt_dgpq.analysis.evaluation import EvaluationResult, evaluate, valid_summary
+from spt_dgpq.analysis.evaluation import (
+    EvaluationResult,
+    check_episode_memory,
+    evaluate,
+    valid_summary,
+)
 from spt_dgpq.analysis.rollouts import rollout_trajectories
 from spt_dgpq.envs.factory import env_settings, make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
@@ -44,7 +49,7 @@ from spt_dgpq.pipeline.config import (
     hash_fields,
 )
 from spt_dgpq.pipeline.curve import Curve
-from spt_dgpq.pipeline.identity import check_run_identity, difference
+from spt_dgpq.pipeline.identity import check_run_identity, checkpoint_env_error, difference
 from spt_dgpq.pipeline.lock import writer_lock
 from spt_dgpq.pipeline.rundir import (
     CHECKPOINT_FILE,
@@ -194,7 +199,8 @@ def _evaluate_run(
     try:
         inner = eval_env.unwrapped
         assert isinstance(inner, ReachAvoidEnv)
-        starts = held_out_starts(inner.task, cfg.resolved_eval_seed, cfg.eval_episodes)
+        seed = cfg.resolved_eval_seed
+        starts = held_out_starts(inner.task, seed, cfg.eval_episodes, "eval_episodes")
         policy = trained.policy
         cls = learner_spec(cfg.resolved_algo).cls
         if cls is not None:  # evaluate what was saved: the file is the product
@@ -230,7 +236,12 @@ def _make_curve(cfg: ExperimentConfig, d: Path) -> Curve | None:
     inner = env.unwrapped
     assert isinstance(inner, ReachAvoidEnv)
     seed = cfg.resolved_curve_seed
-    return Curve(env, held_out_starts(inner.task, seed, cfg.curve_episodes), seed, d / CURVE_FILE)
+    try:
+        starts = held_out_starts(inner.task, seed, cfg.curve_episodes, "curve_episodes")
+    except ConfigError:
+        env.close()
+        raise
+    return Curve(env, starts, seed, d / CURVE_FILE)
 
 
 def check_same_experiment(
@@ -248,10 +259,13 @@ def check_same_experiment(
     d = Path(run_dir)
     cfg = as_config(config)
     h = config_hash(cfg)
-    stored_hash = stored_config_hash(d)
+    record = read_json_object(d / CONFIG_FILE)  # read once: another writer may be writing it
+    if record is None and (d / CONFIG_FILE).exists():
+        record = read_json_object(d / CONFIG_FILE)  # written between the read and the check
+    stored_hash = record.get("config_hash") if record is not None else None
+    stored_hash = stored_hash if isinstance(stored_hash, str) else None
     if stored_hash == h:
         return
-    record = read_json_object(d / CONFIG_FILE)
     if stored_hash is None and record is None and not (d / CONFIG_FILE).exists():
         return  # no run here yet
     legacy = record is not None and ("experiment" in record or "overrides" in record)
@@ -338,15 +352,22 @@ def _run_locked(
     command: str,
     progress_bar: bool,
     dir_field: str,
+    redo: bool = False,
 ) -> dict[str, Any]:
-    if is_finished(d, cfg, evaluated=evaluate_policy):
+    """:func:`run_experiment` under the lock (``redo``: even if ``metrics.json`` says done)."""
+    if not redo and is_finished(d, cfg, evaluated=evaluate_policy):
         stored = read_metrics(d)
         assert stored is not None
         return stored
     check_same_experiment(d, cfg)  # re-checked under the lock
     clean_stale_tmp(d)  # what a killed writer left (we hold the lock: nobody else writes)
     env, agent = cfg.build()
-    curve = _make_curve(cfg, d)
+    try:  # the held-out evaluation must fit in memory: known before anything is trained
+        check_episode_memory(cfg.eval_episodes, env.unwrapped.task.dim, "eval_episodes")
+        curve = _make_curve(cfg, d)
+    except ConfigError:
+        env.close()
+        raise
     try:
         record = _run_record(cfg, env, agent, h, command)
         if agent is None:  # the peer (DQN)
@@ -362,7 +383,24 @@ def _run_locked(
     res, eval_s = (None, 0.0)
     if evaluate_policy:
         res, eval_s = _evaluate_run(cfg, trained, d)
-    metrics: dict[str, Any] = {
+    metrics = _metrics(cfg, h, command, res, trained, curve, eval_s, t0)
+    written: dict[str, Any] = json.loads(json.dumps(metrics))  # as the file holds it (lists)
+    atomic_write_json(d / METRICS_FILE, written)
+    return written
+
+
+def _metrics(
+    cfg: ExperimentConfig,
+    h: str,
+    command: str,
+    res: EvaluationResult | None,
+    trained: Trained,
+    curve: Curve | None,
+    eval_s: float,
+    t0: float,
+) -> dict[str, Any]:
+    """The ``metrics.json`` record of a run (``t0``: when it started, for ``total_s``)."""
+    return {
         "config_hash": h,
         "config": cfg.to_dict(),
         "command": command,
@@ -386,9 +424,6 @@ def _run_locked(
             "learner_stats": trained.stats,
         },
     }
-    written: dict[str, Any] = json.loads(json.dumps(metrics))  # as the file holds it (lists)
-    atomic_write_json(d / METRICS_FILE, written)
-    return written
 
 
 def resume_experiment(
@@ -430,14 +465,43 @@ def resume_experiment(
         return _resume_locked(d, stored, cfg, new, progress_bar)
 
 
-def _resume_start(d: Path, stored: dict[str, Any], new: ExperimentConfig) -> tuple[int | None, int]:
-    """``(steps of a complete model or None, checkpoint step or 0)`` of a run to resume.
+def _unreadable(d: Path, model_error: SaveFileError | None, exc: SaveFileError) -> SaveFileError:
+    """The one-line error of a resume whose checkpoint (and maybe model) cannot be read."""
 
-    A corrupt ``model.zip`` is ignored (the checkpoint decides); a model or checkpoint of
-    another run is refused.
+    def why(err: SaveFileError, path: Path) -> str:
+        text = str(err).removeprefix(f"{path}: ").removesuffix("; re-save the agent")
+        return text.removesuffix(" re-save the agent")
+
+    ckpt, model = d / CHECKPOINT_FILE, d / MODEL_FILE
+    what = f"{ckpt} is unreadable ({why(exc, ckpt)})"
+    if model_error is not None:
+        what = (
+            f"both {model} and {CHECKPOINT_FILE} are unreadable (model: "
+            f"{why(model_error, model)}; checkpoint: {why(exc, ckpt)})"
+        )
+    return SaveFileError(
+        f"RUN_DIR: {what}; nothing was changed. To start the run over, train it again with "
+        f"--out {d} --overwrite"
+    )
+
+
+def _resume_start(
+    d: Path, stored: dict[str, Any], new: ExperimentConfig
+) -> tuple[int | None, int, bool]:
+    """``(steps of a complete model or None, checkpoint step or 0, model unreadable)``.
+
+    A corrupt ``model.zip`` is ignored when the checkpoint is good (the checkpoint decides,
+    and the run is redone from it although ``metrics.json`` may say it is finished); nothing
+    is deleted here. A model or checkpoint of another run is refused.
+
+    Raises:
+        ConfigError: Another run's model or checkpoint, a linked checkpoint, or a checkpoint
+            past ``new.steps``.
+        SaveFileError: The checkpoint is unreadable (naming the model too when it is).
     """
     env, reference = new.build()
     assert reference is not None  # resume_experiment refuses peers' runs
+    model_error: SaveFileError | None = None
     try:
         reference.experiment = new.to_dict()
         run_id = stored.get("run_id")
@@ -445,21 +509,23 @@ def _resume_start(d: Path, stored: dict[str, Any], new: ExperimentConfig) -> tup
         if model_path.is_file() and not model_path.is_symlink():
             try:
                 done = type(reference).load(model_path, env=env)
-            except SaveFileError:
-                # a corrupt model: the checkpoint (if good) resumes the run, and the metrics
-                # of the lost model no longer mark the run finished (we hold the lock)
-                done = None
-                (d / METRICS_FILE).unlink(missing_ok=True)
+            except SaveFileError as exc:
+                done, model_error = None, exc  # the checkpoint (if good) resumes the run
             if done is not None:
                 check_run_identity(done, reference, run_id, model_path)
                 if done.num_timesteps >= new.steps:
-                    return done.num_timesteps, 0
+                    return done.num_timesteps, 0, False
         ckpt = d / CHECKPOINT_FILE
         start = 0
         if ckpt.is_symlink():
             raise ConfigError(f"RUN_DIR: {ckpt} is a symbolic link; links are never followed")
         if ckpt.is_file():
-            loaded = type(reference).load_checkpoint(ckpt, env=env)
+            try:
+                loaded = type(reference).load_checkpoint(ckpt, env=env)
+            except SaveFileError as exc:
+                if str(exc).startswith("env:"):  # readable, but not on config.json's env
+                    raise checkpoint_env_error(ckpt, reference, exc) from None
+                raise _unreadable(d, model_error, exc) from None
             check_run_identity(loaded, reference, run_id, ckpt)
             start = loaded.num_timesteps
     finally:
@@ -469,7 +535,7 @@ def _resume_start(d: Path, stored: dict[str, Any], new: ExperimentConfig) -> tup
             f"--steps: the checkpoint is at step {start}, beyond the requested total "
             f"{new.steps}; pass a larger --steps"
         )
-    return None, start
+    return None, start, model_error is not None
 
 
 def _resume_locked(
@@ -479,7 +545,7 @@ def _resume_locked(
     new: ExperimentConfig,
     progress_bar: bool,
 ) -> tuple[dict[str, Any] | None, str]:
-    complete, start = _resume_start(d, stored, new)
+    complete, start, redo = _resume_start(d, stored, new)
     if complete is not None and complete > new.steps:
         return None, (
             f"{d} is already trained for {complete} steps, more than --steps {new.steps}; "
@@ -508,12 +574,8 @@ def _resume_locked(
         if start
         else f"no checkpoint in {d}; training from the start ({new.steps} steps)"
     )
-    metrics = run_experiment(
-        new,
-        d,
-        evaluate_policy=False,
-        command="train",
-        progress_bar=progress_bar,
-        dir_field="RUN_DIR",
-    )
+    check_same_experiment(d, new, "RUN_DIR")
+    t0 = time.perf_counter()  # (we hold the lock: run_experiment's path, with `redo`)
+    h = config_hash(new)
+    metrics = _run_locked(new, d, h, t0, False, "train", progress_bar, "RUN_DIR", redo)
     return metrics, message

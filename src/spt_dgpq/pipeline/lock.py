@@ -5,8 +5,9 @@
 write. The lock is a file (:data:`LOCK_FILE`) created with ``O_CREAT | O_EXCL`` that holds the
 owner's pid and command; a second writer finds it and stops with a one-line error naming the
 owner. A lock whose owner is dead (killed, crashed) is stale: it is detected (the pid no longer
-exists) and taken over. The lock is re-entrant within one process (a sweep that also runs
-experiments in-process does not lock itself out).
+exists) and taken over. The lock is re-entrant within one *thread* (a sweep that also runs
+experiments in-process, on the same call stack, does not lock itself out); another thread of
+the same process is a second writer like another process, and is refused the same way.
 """
 
 from __future__ import annotations
@@ -14,19 +15,32 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 from spt_dgpq._errors import ConfigError
-from spt_dgpq._io import TMP_SUFFIX
+from spt_dgpq._io import TMP_SUFFIX, loads_json
 
 __all__ = ["LOCK_FILE", "lock_owner", "pid_alive", "writer_lock"]
 
 #: Name of the lock file inside a locked directory.
 LOCK_FILE = ".spt-dgpq.lock"
 
-_HELD: dict[Path, int] = {}
+
+@dataclass
+class _Hold:
+    """A lock this process holds: the thread that took it, its command and the nesting depth."""
+
+    thread: int
+    command: str
+    depth: int = 1
+
+
+_HELD: dict[Path, _Hold] = {}
+_HELD_GUARD = threading.Lock()  # taking or releasing a lock is one step for this process
 
 
 def pid_alive(pid: int) -> bool:
@@ -53,8 +67,8 @@ def lock_owner(directory: str | os.PathLike[str]) -> tuple[int, str] | None:
     except (OSError, UnicodeDecodeError):
         return None
     try:
-        data = json.loads(text or "0")
-    except json.JSONDecodeError:
+        data = loads_json(text or "0", str(path))
+    except (json.JSONDecodeError, ConfigError):
         return 0, "?"
     if isinstance(data, int) and not isinstance(data, bool):
         return data, "?"
@@ -94,11 +108,41 @@ def _try_create(lock: Path, command: str) -> bool:
     return True
 
 
+def _busy(field: str, d: Path, pid: int, command: str) -> ConfigError:
+    what = f"`{command}`" if command != "?" else "process"
+    return ConfigError(
+        f"{field}: another {what} (pid {pid}) is writing to {d}; wait for it or pass "
+        f"another {field}"
+    )
+
+
+def _acquire(d: Path, command: str, field: str) -> None:
+    """Create the lock file of ``d`` (taking over a stale one); call with ``_HELD_GUARD`` held.
+
+    A lock file with this process's pid that no thread here holds is stale too (a dead
+    process whose pid was reused).
+    """
+    lock = d / LOCK_FILE
+    for _ in range(3):
+        if _try_create(lock, command):
+            return
+        owner = lock_owner(d)
+        pid, other = owner if owner is not None else (0, "?")
+        if pid != os.getpid() and pid_alive(pid):
+            raise _busy(field, d, pid, other)
+        lock.unlink(missing_ok=True)  # stale: its owner is dead
+    raise ConfigError(  # pragma: no cover - lost a race three times
+        f"{field}: cannot lock {d}; is another process writing to it?"
+    )
+
+
 @contextmanager
 def writer_lock(
     directory: str | os.PathLike[str], command: str, field: str = "--out"
 ) -> Iterator[None]:
     """Hold the writer lock of ``directory`` for the duration of the block.
+
+    Re-entrant in the thread that holds it; another thread (like another process) is refused.
 
     Args:
         directory: An existing directory.
@@ -106,34 +150,24 @@ def writer_lock(
         field: The argument that named ``directory``, used in the error message.
 
     Raises:
-        ConfigError: Another live process holds the lock.
+        ConfigError: Another live process, or another thread of this one, holds the lock.
     """
     d = Path(directory).resolve()
-    lock = d / LOCK_FILE
-    if d in _HELD:  # re-entrant within this process
-        _HELD[d] += 1
-        try:
-            yield
-        finally:
-            _HELD[d] -= 1
-        return
-    for _ in range(3):
-        if _try_create(lock, command):
-            break
-        owner = lock_owner(d)
-        pid, other = owner if owner is not None else (0, "?")
-        if pid != os.getpid() and pid_alive(pid):
-            what = f"`{other}`" if other != "?" else "process"
-            raise ConfigError(
-                f"{field}: another {what} (pid {pid}) is writing to {d}; wait for it or pass "
-                f"another {field}"
-            )
-        lock.unlink(missing_ok=True)  # stale: its owner is dead
-    else:  # pragma: no cover - lost a race three times
-        raise ConfigError(f"{field}: cannot lock {d}; is another process writing to it?")
-    _HELD[d] = 1
+    me = threading.get_ident()
+    with _HELD_GUARD:
+        hold = _HELD.get(d)
+        if hold is not None and hold.thread != me:
+            raise _busy(field, d, os.getpid(), hold.command)
+        if hold is not None:  # re-entrant within this thread
+            hold.depth += 1
+        else:
+            _acquire(d, command, field)
+            hold = _HELD[d] = _Hold(me, command)
     try:
         yield
     finally:
-        del _HELD[d]
-        lock.unlink(missing_ok=True)
+        with _HELD_GUARD:
+            hold.depth -= 1
+            if hold.depth == 0:
+                del _HELD[d]
+                (d / LOCK_FILE).unlink(missing_ok=True)

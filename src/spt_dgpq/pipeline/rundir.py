@@ -49,13 +49,17 @@ from spt_dgpq._io import (
     TMP_SUFFIX,
     atomic_write_json,
     atomic_write_text,
+    loads_json,
     read_bytes_no_follow,
     remove_stale_tmp,
 )
 from spt_dgpq._version import __version__
+from spt_dgpq.analysis.evaluation import check_episode_memory
 from spt_dgpq.tasks import ReachAvoidTask
 
 __all__ = [
+    "CERTIFICATE_DIR",
+    "CERTIFICATE_FILES",
     "CHECKPOINT_FILE",
     "CONFIG_FILE",
     "CURVE_FILE",
@@ -68,6 +72,7 @@ __all__ = [
     "METRICS_FILE",
     "MODEL_FILE",
     "PROGRESS_FILE",
+    "QNET_FILE",
     "RUN_FILES",
     "STATS_FILE",
     "TRAJECTORIES_FILE",
@@ -98,7 +103,24 @@ EPISODES_FILE = "episodes.csv"
 METRICS_FILE = "metrics.json"
 CURVE_FILE = "curve.csv"
 TRAJECTORIES_FILE = "trajectories.json"
+#: The DQN peer's Q network as plain arrays (:class:`~spt_dgpq.learner.dqn.weights.QNetWeights`).
+QNET_FILE = "q_net.npz"
 EVAL_DIR = "eval"
+#: Where ``spt-dgpq certify RUN_DIR`` writes the run's certificate.
+CERTIFICATE_DIR = "certificate"
+#: The files of a certificate folder (with its oracle cache).
+CERTIFICATE_FILES = (
+    "certificate.md",
+    "certificate.csv",
+    "certificate.json",
+    "starts.csv",
+    "certificate.png",
+    "certificate.svg",
+    "oracle.csv",
+    "oracle.json",
+    "oracle.partial.csv",
+    "oracle.partial.json",
+)
 MARKER_FILE = ".spt-dgpq-run"
 #: Every file a run writes (what ``--overwrite`` may remove).
 RUN_FILES = (
@@ -112,6 +134,7 @@ RUN_FILES = (
     METRICS_FILE,
     CURVE_FILE,
     TRAJECTORIES_FILE,
+    QNET_FILE,
 )
 #: Largest JSON file of a run directory that is read (``config.json``, ``metrics.json``, ...).
 MAX_JSON_BYTES = 64 * 2**20
@@ -134,8 +157,14 @@ def curve_seed(train_seed: int) -> int:
     return 2 * EVAL_SEED_OFFSET + int(train_seed)
 
 
-def held_out_starts(task: ReachAvoidTask, seed: int, n: int) -> FloatArray:
-    """``n`` starts from the task's initial set drawn with ``default_rng(seed)``; ``(n, d)``."""
+def held_out_starts(task: ReachAvoidTask, seed: int, n: int, field: str = "episodes") -> FloatArray:
+    """``n`` starts from the task's initial set drawn with ``default_rng(seed)``; ``(n, d)``.
+
+    Raises:
+        ConfigError: The ``n`` episodes would not fit the evaluation's memory limit
+            (:func:`~spt_dgpq.analysis.evaluation.check_episode_memory`, naming ``field``).
+    """
+    check_episode_memory(n, task.dim, field)  # before anything is drawn
     starts = task.sample_initial(np.random.default_rng(seed), n)
     out: FloatArray = np.asarray(starts, dtype=np.float64).reshape(n, task.dim)
     return out
@@ -198,21 +227,31 @@ def claim_dir(path: str | os.PathLike[str], field: str = "--out") -> Path:
     except OSError as exc:
         raise ConfigError(f"{field}: cannot create {p} ({exc.strerror or exc})") from None
     marker = p / MARKER_FILE
-    if marker.is_file() and not marker.is_symlink():
+    if _is_ours(marker):
         return p
-    if any(not _claim_leftover(c.name) for c in p.iterdir()) and not _is_legacy_run_dir(p):
+    foreign = any(not _claim_leftover(c.name) for c in p.iterdir())
+    if foreign and not _is_ours(marker) and not _is_legacy_run_dir(p):  # (claimed meanwhile?)
         raise ConfigError(
             f"{field}: {p} is not empty and was not made by spt-dgpq (no {MARKER_FILE}); "
             "pass a new or empty directory"
         )
-    atomic_write_text(marker, f"spt-dgpq {__version__}\n")
+    try:
+        atomic_write_text(marker, f"spt-dgpq {__version__}\n")
+    except FileNotFoundError:  # a concurrent claimer, now the writer, cleaned our temporary
+        if not _is_ours(marker):
+            raise
     return p
+
+
+def _is_ours(marker: Path) -> bool:
+    return marker.is_file() and not marker.is_symlink()
 
 
 def clear_run_files(run_dir: str | os.PathLike[str]) -> None:
     """Remove the files of a previous run from one of our run directories (``--overwrite``).
 
-    Only the names in :data:`RUN_FILES` and the ``eval`` folders' files are removed; anything
+    Only the names in :data:`RUN_FILES`, the ``eval`` folders' files and the certificate's
+    (:data:`CERTIFICATE_FILES`) are removed; anything
     else (a user's file) stays. Symbolic links are removed, never followed.
     """
     d = Path(run_dir)
@@ -225,6 +264,12 @@ def clear_run_files(run_dir: str | os.PathLike[str]) -> None:
         elif e.is_dir():
             for name in (METRICS_FILE, EPISODES_FILE):
                 (e / name).unlink(missing_ok=True)
+    c = d / CERTIFICATE_DIR
+    if c.is_symlink():
+        c.unlink()
+    elif c.is_dir():
+        for name in CERTIFICATE_FILES:
+            (c / name).unlink(missing_ok=True)
 
 
 def clean_stale_tmp(run_dir: str | os.PathLike[str]) -> list[Path]:
@@ -359,7 +404,8 @@ def stored_config_hash(run_dir: Path) -> str | None:
 
 
 def _read_json(path: str | os.PathLike[str]) -> Any:
-    return json.loads(read_bytes_no_follow(path, MAX_JSON_BYTES).decode("utf-8"))
+    """The JSON in ``path``, never via a link, size- and nesting-limited (ConfigError else)."""
+    return loads_json(read_bytes_no_follow(path, MAX_JSON_BYTES).decode("utf-8"), str(path))
 
 
 def read_metrics(run_dir: str | os.PathLike[str]) -> dict[str, Any] | None:

@@ -17,6 +17,7 @@ from spt_dgpq._io import atomic_write_json
 from spt_dgpq.analysis.evaluation import Policy
 from spt_dgpq.learner.common.base import BaseLearner
 from spt_dgpq.learner.dqn.peer import train_dqn
+from spt_dgpq.learner.dqn.weights import QNetWeights
 from spt_dgpq.pipeline.config import ExperimentConfig, config_hash
 from spt_dgpq.pipeline.curve import Curve
 from spt_dgpq.pipeline.identity import check_run_identity
@@ -26,6 +27,7 @@ from spt_dgpq.pipeline.rundir import (
     CURVE_FILE,
     MODEL_FILE,
     PROGRESS_FILE,
+    QNET_FILE,
     STATS_FILE,
     read_json_object,
     stored_config_hash,
@@ -178,6 +180,8 @@ def train_peer(
         hyperparams=dict(cfg.learner) or None,
     )
     model_path = peer.save(d / MODEL_FILE)
+    policy = peer.policy
+    QNetWeights.from_model(policy.model, policy.obs_scale, policy.obs_offset).save(d / QNET_FILE)
     learner = {
         "name": "stable_baselines3.DQN",
         "hyperparams": peer.hyperparams,

@@ -30,6 +30,7 @@ from spt_dgpq._io import atomic_write_json, atomic_write_text
 from spt_dgpq.envs.factory import make_env
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.oracle import OracleResult, min_reach_times
+from spt_dgpq.oracle.api import check_start_count
 from spt_dgpq.pipeline.lock import writer_lock
 from spt_dgpq.pipeline.rundir import claim_dir, eval_seed, held_out_starts
 
@@ -149,7 +150,8 @@ def solve_starts(
         ``(starts, results, wall_seconds)``.
 
     Raises:
-        ConfigError: Unknown env, bad kwargs or settings.
+        ConfigError: Unknown env, bad kwargs or settings, or more starts than fit in memory
+            (:func:`~spt_dgpq.oracle.api.check_start_count`).
     """
     integer(n, "starts", 1)
     integer(seed, "seed", 0)
@@ -158,7 +160,8 @@ def solve_starts(
     try:
         inner = env.unwrapped
         assert isinstance(inner, ReachAvoidEnv)
-        starts = held_out_starts(inner.task, eval_seed(seed), n)
+        check_start_count(n, inner.task.dim, "starts")  # before any start is drawn
+        starts = held_out_starts(inner.task, eval_seed(seed), n, "starts")
         t0 = time.perf_counter()
         results = min_reach_times(inner, starts, jobs=jobs, max_nodes=max_nodes)
         wall = time.perf_counter() - t0

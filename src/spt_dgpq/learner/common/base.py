@@ -2,8 +2,10 @@
 
 :class:`BaseLearner` holds what does not depend on the algorithm: ``learn``'s argument checks,
 the training log, the progress bar and the checkpoint schedule (:class:`TrainLoop`), the
-seeded first reset, ``predict``'s observation checks, and the ``save`` / ``load`` /
-``save_checkpoint`` / ``load_checkpoint`` entry points. A learner subclasses it and supplies:
+env's wrappers (those that change the task's observations, rewards or actions are refused,
+:mod:`~spt_dgpq.learner.common.envinfo`), the seeded first reset, ``predict``'s observation
+checks, and the ``save`` / ``load`` / ``save_checkpoint`` / ``load_checkpoint`` entry points.
+A learner subclasses it and supplies:
 
 * ``__init__`` (which calls :meth:`BaseLearner._init_learner`),
 * :meth:`~BaseLearner._run`: the training loop over ``total`` steps, calling the loop's
@@ -12,7 +14,9 @@ seeded first reset, ``predict``'s observation checks, and the ``save`` / ``load`
 * its save format: a module with ``write`` and ``read`` named by the class attribute
   ``save_format`` (or overrides of :meth:`~BaseLearner._write` and :meth:`~BaseLearner._read`);
   the container, identity and resumption records are in :mod:`spt_dgpq.learner.common.persist`;
-* :meth:`~BaseLearner.resolved_settings` and :meth:`~BaseLearner.size_counters`.
+* :meth:`~BaseLearner.resolved_settings` and :meth:`~BaseLearner.size_counters`;
+* optionally :meth:`~BaseLearner._check_resources`: refuse a ``learn`` too large for the
+  machine before it starts.
 
 The class attributes :attr:`~BaseLearner.algo` (the registry key, e.g. ``"spt-cpace"``) and
 :attr:`~BaseLearner.label` (its display name) name the learner in logs, figures and tables.
@@ -33,7 +37,13 @@ from numpy.typing import ArrayLike
 
 from spt_dgpq._checks import FloatArray, IntArray, as_real_array, integer, optional_integer
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.learner.common.envinfo import env_id_of, only_passive_wrappers
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner.common.envinfo import (
+    check_reset_obs,
+    check_wrappers,
+    env_id_of,
+    only_passive_wrappers,
+)
 from spt_dgpq.learner.common.logger import Logger
 from spt_dgpq.learner.common.persist import CHECKPOINT_FILE, Resumption
 from spt_dgpq.learner.common.stats import LearnerStats
@@ -212,6 +222,12 @@ class BaseLearner(ABC):
         self.run_id: str | None = None
         self.experiment: dict[str, Any] | None = None
         self._step_env = step_env
+        inner = step_env.unwrapped
+        #: Wrappers stepped through whose reset observations are checked (envinfo).
+        self._reset_checks: tuple[ReachAvoidEnv, tuple[str, ...]] | None = None
+        if step_env is not inner and isinstance(inner, ReachAvoidEnv):
+            unknown = check_wrappers(step_env, self.label or type(self).__name__)
+            self._reset_checks = (inner, unknown) if unknown else None
         self._obs: FloatArray | None = None
         self._needs_reset = True
         self._episode_started = False
@@ -233,9 +249,16 @@ class BaseLearner(ABC):
             )
         return env
 
-    @staticmethod
-    def step_env_of(env: gym.Env[Any, Any]) -> gym.Env[Any, Any]:
-        """The env to step: unwrapped when ``env`` has only passive checker wrappers."""
+    @classmethod
+    def step_env_of(cls, env: gym.Env[Any, Any]) -> gym.Env[Any, Any]:
+        """The env to step: unwrapped when ``env`` has only passive checker wrappers.
+
+        Raises:
+            ConfigError: A wrapper that changes the observations, rewards or actions of the
+                reach-avoid env (:func:`~spt_dgpq.learner.common.envinfo.check_wrappers`).
+        """
+        if isinstance(env.unwrapped, ReachAvoidEnv):
+            check_wrappers(env, cls.label or cls.__name__)
         return env.unwrapped if only_passive_wrappers(env) else env
 
     # ------------------------------------------------------------------ acting
@@ -323,7 +346,8 @@ class BaseLearner(ABC):
             ``self``.
 
         Raises:
-            ConfigError: Invalid arguments (named).
+            ConfigError: Invalid arguments (named), or a run whose buffers would exceed the
+                machine's memory.
         """
         total = integer(total_timesteps, "total_timesteps", 0)
         if callback is not None and not callable(callback):
@@ -342,6 +366,7 @@ class BaseLearner(ABC):
             ckpt = Path(checkpoint_path or Path(log_dir or ".") / CHECKPOINT_FILE)
         elif checkpoint_path is not None:
             raise ConfigError("checkpoint_path: given without checkpoint_every; pass both")
+        self._check_resources(total)
         if reset_num_timesteps:
             self.num_timesteps = 0
         self.target_timesteps = self.num_timesteps + total
@@ -361,6 +386,9 @@ class BaseLearner(ABC):
             logger.close()
         return self
 
+    def _check_resources(self, total: int) -> None:  # noqa: B027 - a hook: no limit by default
+        """Hook: refuse a ``learn`` of ``total`` steps that cannot fit (one-line ConfigError)."""
+
     @abstractmethod
     def _run(self, total: int, loop: TrainLoop) -> None:
         """Train for ``total`` steps; call ``loop.episode_end()`` and ``loop.step_done(k)``."""
@@ -372,6 +400,9 @@ class BaseLearner(ABC):
         else:
             obs, _ = self._step_env.reset()
         self._episode_started = True
+        if self._reset_checks is not None:
+            inner, wrappers = self._reset_checks
+            check_reset_obs(inner, obs, wrappers, self.label or type(self).__name__)
         self._on_reset()
         return np.asarray(obs, dtype=np.float64)
 

@@ -43,12 +43,15 @@ from spt_dgpq._checks import FloatArray, IntArray, finite_real, integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.common.base import BaseLearner, SaveFormat, TrainLoop
+from spt_dgpq.learner.common.limits import check_memory
 from spt_dgpq.learner.cpace import deploy as _cpace_deploy
 from spt_dgpq.learner.cpace import persist
 from spt_dgpq.learner.cpace.config import (
     CPaceConfig,
     DerivedSettings,
+    check_size,
     derive_settings,
+    step_cost,
     unsafe_arrays,
 )
 from spt_dgpq.learner.cpace.kernels import sweep as K
@@ -121,8 +124,14 @@ class SPTCPace(BaseLearner):
         **kwargs: :class:`CPaceConfig` fields.
 
     Raises:
-        ConfigError: Not a reach-avoid env with the SPT reward, an invalid setting, or a
-            shield on an unsafe set that is not made of balls and boxes (one line, named).
+        ConfigError: Not a reach-avoid env with the SPT reward, a wrapper that changes its
+            observations, rewards or actions, a state of more than ``MAX_DIM`` (12)
+            dimensions, an invalid setting, or a shield on an unsafe set that is not made of
+            balls and boxes (one line, named).
+
+    Warns:
+        CostWarning: A large state or action set (the expected cost of a step in the
+            message, :func:`~spt_dgpq.learner.cpace.config.check_size`).
     """
 
     algo = "spt-cpace"
@@ -149,6 +158,7 @@ class SPTCPace(BaseLearner):
         self.n_actions = int(actions.n)
         self.obs_dim = int(inner.observation_space.shape[0])  # type: ignore[index]
         self.dim = int(inner.task.dim)
+        check_size(self.dim, self.n_actions)
         self.gamma = float(reward.gamma)
         self.reward_scale = float(reward.r_max)
         unsafe = unsafe_arrays(inner.task.unsafe, self.dim)
@@ -220,14 +230,25 @@ class SPTCPace(BaseLearner):
             self.levels = levels
             self._alloc(self.capacity, self.hash_slots)
 
-    def _slots_short(self) -> bool:
-        """Whether one more sample could fill the hash table past half.
+    def _make_room(self) -> None:
+        """Grow the buffers so that one more sample fits and leaves the hash table half free.
 
-        A sample adds at most ``levels + A + MOVES_PER_STEP`` keys (its grid cells, its band
-        lists, the band-list moves of its reverse search).
+        The capacity doubles when full. A sample adds at most ``levels + A +
+        MOVES_PER_STEP`` hash keys (its grid cells, its band lists, the band-list moves of its
+        reverse search); the slots grow by fours until those would leave the table at most
+        half full (one growth of four used to be all, and with more than about a thousand
+        actions a table that filled up made the probe loop forever).
         """
-        new = self.levels + self.n_actions + K.MOVES_PER_STEP
-        return 2 * (int(self.buffers["hcount"][0]) + new) > self.hash_slots
+        if self.n >= self.capacity:
+            self._alloc(2 * self.capacity, self.hash_slots)
+        need = 2 * (
+            int(self.buffers["hcount"][0]) + self.levels + self.n_actions + K.MOVES_PER_STEP
+        )
+        slots = self.hash_slots
+        while need > slots:
+            slots *= 4
+        if slots != self.hash_slots:
+            self._alloc(self.capacity, slots)
 
     @property
     def _fb(self) -> tuple[FloatArray, IntArray, np.ndarray, IntArray]:
@@ -316,6 +337,16 @@ class SPTCPace(BaseLearner):
         return np.array(acts[0], dtype=np.int64) if obs.ndim == 1 else acts
 
     # ------------------------------------------------------------------ learning
+    def _check_resources(self, total: int) -> None:
+        """Refuse a ``learn`` whose sample buffers would exceed the machine's memory."""
+        samples = self.n + self.warmup.size + total + 1
+        check_memory(
+            "total_timesteps",
+            samples * step_cost(self.dim, self.n_actions)[1],
+            f"SPT-CPACE's buffers for {samples} samples of {self.n_actions} actions",
+            "learn fewer steps or use fewer actions",
+        )
+
     def _on_reset(self) -> None:
         self._cur_q = None
         self._prev_a = -1
@@ -338,10 +369,7 @@ class SPTCPace(BaseLearner):
         assert st is not None
         if self.n >= self._level_check:
             self._recheck_levels()
-        if self.n >= self.capacity:
-            self._alloc(2 * self.capacity, self.hash_slots)
-        if self._slots_short():
-            self._alloc(self.capacity, 4 * self.hash_slots)
+        self._make_room()
         cq, xb, yb = self._scratch
         b = self.buffers
         self.stats.backups += int(
@@ -449,10 +477,7 @@ class SPTCPace(BaseLearner):
         self.buffers["umax"][:] = self.config.cap_slack * self.umax_seen
         cq = np.empty(self.n_actions)
         for k in range(S.shape[0]):
-            if self.n >= self.capacity:
-                self._alloc(2 * self.capacity, self.hash_slots)
-            if self._slots_short():
-                self._alloc(self.capacity, 4 * self.hash_slots)
+            self._make_room()
             x = (S[k] - st.offset) * st.inv_unit
             y = (S2[k] - st.offset) * st.inv_unit
             self.stats.backups += int(

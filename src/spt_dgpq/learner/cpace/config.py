@@ -9,7 +9,9 @@ one unit"), the Lipschitz constants ``L = lipschitz_factor * (-ln gamma)`` and `
 lower_factor * L`` per feature unit (an SPT value ``~ gamma^t`` drops by ``-ln gamma`` per
 step of reach time), the neighbour radius ``R`` and the target's boxes in features.
 The defaults are the prototype's best configuration ("C1" of the issue-11 study), measured on
-seven tasks nobody tuned it for (``docs/learner.md``).
+seven tasks nobody tuned it for (``docs/learner.md``). :func:`check_size` states the limits
+up front: a state of more than :data:`MAX_DIM` dimensions is refused, and a task whose
+training step :func:`step_cost` estimates as slow or large is warned about.
 """
 
 from __future__ import annotations
@@ -21,10 +23,33 @@ import numpy as np
 
 from spt_dgpq._checks import FloatArray, finite_real, integer, is_real
 from spt_dgpq._errors import ConfigError
+from spt_dgpq.learner.common.limits import (
+    LARGE_BYTES,
+    REFERENCE_STEPS,
+    SLOW_STEP_SECONDS,
+    format_bytes,
+    format_seconds,
+    warn_cost,
+)
 from spt_dgpq.sets import Ball, Box, StateSet
 from spt_dgpq.tasks import ReachAvoidTask
 
-__all__ = ["CPaceConfig", "DerivedSettings", "derive_settings", "target_boxes", "unsafe_arrays"]
+__all__ = [
+    "MAX_DIM",
+    "CPaceConfig",
+    "DerivedSettings",
+    "check_size",
+    "derive_settings",
+    "step_cost",
+    "target_boxes",
+    "unsafe_arrays",
+]
+
+#: Largest state dimension: a neighbour search scans the ``3^d`` grid cells around a state,
+#: and a training step took 0.41-0.45 s at 12-D (531,441 cells, 2 and 4 actions) and 0.86 s
+#: at 13-D, about three times more per dimension (the cell offsets alone are ``3^d d``
+#: int64 words, 0.5 GB at 14-D; past 39-D ``3^d`` leaves int64).
+MAX_DIM = 12
 
 #: Real fields: (name, lower bound, lower bound strict, upper bound inclusive or None).
 _REAL_FIELDS: tuple[tuple[str, float | None, bool, float | None], ...] = (
@@ -386,3 +411,44 @@ def derive_settings(
         R=float(cfg.nbr_radius_steps * step_l1),
         warmup_samples=int(S.shape[0]),
     )
+
+
+def step_cost(d: int, n_actions: int) -> tuple[float, float]:
+    """``(seconds, bytes)`` one training step costs early in training, about.
+
+    Fitted within about 2x to steps measured on linear tasks (2-13-D, 2-10,000 actions, one
+    core): the neighbour searches scan ``3^d`` cells of ``d`` coordinates, per action and
+    for the reverse searches; every stored step keeps per-action arrays (56 bytes an action)
+    and up to one hash key per action. Both grow slowly as the samples accumulate.
+    """
+    seconds = 8e-9 * 3.0**d * d * (n_actions + 4) + 3e-6 * n_actions + 5e-5
+    nbytes = n_actions * (80.0 + 10.0 * d) + 48.0 * d + 200.0
+    return seconds, nbytes
+
+
+def check_size(d: int, n_actions: int) -> None:
+    """Refuse a state of more than :data:`MAX_DIM` dimensions; warn where training is costly.
+
+    The warning (a :class:`~spt_dgpq.learner.common.limits.CostWarning`) states the
+    :func:`step_cost` estimate when a step would take more than ``SLOW_STEP_SECONDS`` or
+    ``learn(REFERENCE_STEPS)`` more than ``LARGE_BYTES``.
+
+    Raises:
+        ConfigError: ``d > MAX_DIM``.
+    """
+    if d > MAX_DIM:
+        raise ConfigError(
+            f"env: SPT-CPACE supports states of at most {MAX_DIM} dimensions (got {d}): its "
+            f"neighbour search scans the 3^d grid cells around a state, {3.0**d:.3g} at {d}-D "
+            f"(0.5 s per training step at {MAX_DIM}-D, 3x more per dimension); use SPT-DGPQ"
+        )
+    seconds, nbytes = step_cost(d, n_actions)
+    if seconds > SLOW_STEP_SECONDS or nbytes * REFERENCE_STEPS > LARGE_BYTES:
+        warn_cost(
+            f"SPT-CPACE: a {d}-D state with {n_actions} actions costs about "
+            f"{format_seconds(seconds)} and {format_bytes(nbytes)} per training step "
+            f"(learn({REFERENCE_STEPS:_}): about {format_seconds(seconds * REFERENCE_STEPS)} "
+            f"and {format_bytes(nbytes * REFERENCE_STEPS)}); fewer state dimensions or actions "
+            "cost less",
+            stacklevel=3,
+        )

@@ -45,7 +45,7 @@ from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.common.base import BaseLearner, SaveFormat, TrainLoop
 from spt_dgpq.learner.common.envinfo import default_obs_scale, env_id_of
 from spt_dgpq.learner.dgpq import persist
-from spt_dgpq.learner.dgpq.config import DGPQConfig, benchmark_defaults, tie_gamma
+from spt_dgpq.learner.dgpq.config import DGPQConfig, benchmark_defaults, check_size, tie_gamma
 from spt_dgpq.learner.dgpq.gp import RBFKernel, SparseOnlineGP
 from spt_dgpq.learner.dgpq.lower import LipschitzLowerTable
 from spt_dgpq.learner.dgpq.qtable import LipschitzQTable
@@ -70,6 +70,15 @@ class SPTDGPQ(BaseLearner):
         seed: Seeds the learner's generator (tie-breaking) and the env's first reset.
         verbose: 0 silent, 1 prints a line per ``log_interval``.
         tensorboard_log: Directory for TensorBoard scalars (needs ``tensorboardX``).
+
+    Raises:
+        ConfigError: Not Discrete actions or not a 1-D Box observation, a wrapper that
+            changes a reach-avoid env's observations, rewards or actions, GPs (one per
+            action) larger than the machine's memory, or an invalid setting (one line, named).
+
+    Warns:
+        CostWarning: Many actions or observation components (the expected cost of a step
+            and of the GPs in the message, :func:`~spt_dgpq.learner.dgpq.config.check_size`).
     """
 
     algo = "spt-dgpq"
@@ -92,6 +101,11 @@ class SPTDGPQ(BaseLearner):
         **kwargs: Any,
     ) -> None:
         env = self.as_env(env)
+        inner = env.unwrapped
+        self._ra_env: ReachAvoidEnv | None = inner if isinstance(inner, ReachAvoidEnv) else None
+        # fast path: skip the checker/order wrappers of gym.make (they only validate); wrappers
+        # that change what the learner reads of a reach-avoid env are refused
+        step_env = env if self._ra_env is None else self.step_env_of(env)
         if not isinstance(env.action_space, gym.spaces.Discrete):
             raise ConfigError(
                 f"env: SPT-DGPQ needs a Discrete action space (got {env.action_space}); "
@@ -121,10 +135,6 @@ class SPTDGPQ(BaseLearner):
         cfg.update(kwargs)
         tie_gamma(cfg, env, config is not None or gamma is not None or "gamma" in kwargs)
         self.config = DGPQConfig.from_dict(cfg)
-        inner = env.unwrapped
-        self._ra_env: ReachAvoidEnv | None = inner if isinstance(inner, ReachAvoidEnv) else None
-        # fast path: skip the checker/order wrappers of gym.make (they only validate)
-        step_env = env if self._ra_env is None else self.step_env_of(env)
         self._init_learner(env, step_env, seed, verbose, tensorboard_log)
         self._setup()
 
@@ -136,6 +146,7 @@ class SPTDGPQ(BaseLearner):
         assert isinstance(space, gym.spaces.Discrete)
         self.n_actions = int(space.n)
         self.obs_dim = int(env.observation_space.shape[0])  # type: ignore[index]
+        check_size(self.obs_dim, self.n_actions, cfg.budget)
         self.obs_scale, self.obs_offset = self._feature_scales()
         reward_fn = self._ra_env.reward_fn if self._ra_env is not None else None
         is_spt = isinstance(reward_fn, SPTReward)

@@ -6,6 +6,9 @@ benchmark (``docs/learner.md``); :class:`~spt_dgpq.learner.dgpq.agent.SPTDGPQ` a
 id or by benchmark class, and explicit arguments override them; :func:`tie_gamma` ties the
 discount to the SPT reward's. The feature scale used when the config sets none is
 :func:`~spt_dgpq.learner.common.envinfo.default_obs_scale` (shared with the DQN peer).
+:func:`check_size` states the limits up front: GPs (one per action) beyond the machine's
+memory are refused, and a training step :func:`step_cost` estimates as slow or large is
+warned about.
 """
 
 from __future__ import annotations
@@ -19,9 +22,25 @@ import numpy as np
 
 from spt_dgpq._checks import as_real_array, finite_real, integer, is_real, positive_real
 from spt_dgpq._errors import ConfigError
+from spt_dgpq.learner.common.limits import (
+    LARGE_BYTES,
+    REFERENCE_STEPS,
+    SLOW_STEP_SECONDS,
+    check_memory,
+    format_bytes,
+    format_seconds,
+    warn_cost,
+)
 from spt_dgpq.rewards import SPTReward
 
-__all__ = ["BENCHMARK_DEFAULTS", "DGPQConfig", "benchmark_defaults", "tie_gamma"]
+__all__ = [
+    "BENCHMARK_DEFAULTS",
+    "DGPQConfig",
+    "benchmark_defaults",
+    "check_size",
+    "step_cost",
+    "tie_gamma",
+]
 
 #: The real-valued fields, in checking order: (name, lower bound, strict, upper bound).
 _REAL_FIELDS: tuple[tuple[str, float | None, bool, float | None], ...] = (
@@ -290,4 +309,45 @@ def tie_gamma(cfg: dict[str, Any], env: gym.Env[Any, Any], given: bool) -> None:
             f"gamma: {g} differs from gamma = {reward.gamma} of the env's SPT reward, whose "
             f"r_max (Eq. 8) is derived with it; make the env with reward_kwargs={{'gamma': {g}}} "
             "(as `spt-dgpq train --set gamma=...` does) or leave gamma unset to use the reward's"
+        )
+
+
+def step_cost(obs_dim: int, n_actions: int, budget: int) -> tuple[float, float]:
+    """``(seconds per training step early in training, bytes at construction)``, about.
+
+    Memory: every action has a GP of ``budget + 1`` basis vectors (five ``(b + 1)^2`` matrix
+    buffers and two of the basis) and a slot block in each of the two tables. Time: fitted
+    within about 2x to steps measured on linear tasks (2-1000-D, 4-10,000 actions, one core;
+    each step evaluates the table for every action); it grows as the table does.
+    """
+    c = budget + 1
+    per_action = 8.0 * (5 * c * c + 2 * c * obs_dim + 7 * c) + 2 * 8.0 * 64 * (2 * obs_dim + 3)
+    seconds = 1e-4 + 7e-7 * n_actions * (1.0 + obs_dim / 100.0) + 1e-8 * obs_dim**2
+    return seconds, n_actions * per_action
+
+
+def check_size(obs_dim: int, n_actions: int, budget: int) -> None:
+    """Refuse GPs that exceed the machine's memory; warn where training is costly.
+
+    The warning (a :class:`~spt_dgpq.learner.common.limits.CostWarning`) states the
+    :func:`step_cost` estimate when a step would take more than ``SLOW_STEP_SECONDS`` or the
+    GPs more than ``LARGE_BYTES``.
+
+    Raises:
+        ConfigError: The GPs and tables would need more than the physical memory.
+    """
+    seconds, nbytes = step_cost(obs_dim, n_actions, budget)
+    gps = f"{n_actions} GPs (one per action, budget {budget})"
+    field = "budget" if budget > DGPQConfig.budget else "env"  # what is out of the ordinary
+    check_memory(
+        field, nbytes, f"SPT-DGPQ's {gps} and tables", "use fewer actions or a smaller budget"
+    )
+    if seconds > SLOW_STEP_SECONDS or nbytes > LARGE_BYTES:
+        warn_cost(
+            f"SPT-DGPQ: a {obs_dim}-D observation with {n_actions} actions costs about "
+            f"{format_seconds(seconds)} per training step (learn({REFERENCE_STEPS:_}): about "
+            f"{format_seconds(seconds * REFERENCE_STEPS)}) and its {gps} take "
+            f"{format_bytes(nbytes)}; fewer actions or observation components, or a smaller "
+            "budget, cost less",
+            stacklevel=4,
         )

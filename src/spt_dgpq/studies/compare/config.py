@@ -108,6 +108,8 @@ class CompareConfig:
             tuned ``lipschitz`` for your task) to every SPT-DGPQ method (under each method's
             own settings), a field of both (``deploy``, ``lower_floor``) to both. DQN is not
             affected. A key that no method run takes is an error.
+        certify: Certify every run on this many i.i.d. starts (``0``: no certificates;
+            :mod:`spt_dgpq.studies.compare.certified`).
     """
 
     env_id: str
@@ -122,6 +124,7 @@ class CompareConfig:
     methods: tuple[str, ...] | None = None
     figures: bool = True
     learner: dict[str, Any] = field(default_factory=dict)
+    certify: int = 0
 
     def __post_init__(self) -> None:
         """Validate the settings (one-line :class:`ConfigError` naming the field)."""
@@ -131,6 +134,7 @@ class CompareConfig:
         integer(self.starts, "starts", 1)
         integer(self.jobs, "jobs", 1)
         integer(self.max_nodes, "max_nodes", 1)
+        integer(self.certify, "certify", 0)
         if self.methods is not None:
             by_key = _by_key()
             if not self.methods:

@@ -65,6 +65,7 @@ from spt_dgpq.pipeline.rundir import (
     read_json_object,
     read_metrics,
 )
+from spt_dgpq.studies.compare.certified import certify_runs
 from spt_dgpq.studies.compare.config import (
     CompareConfig,
     CompareMethod,
@@ -434,7 +435,8 @@ def run_compare(
 
     Returns:
         ``out_dir``, ``rows`` (per seed and mean, methods then the optimum), ``table_md``,
-        ``warnings``, ``trained`` and ``reused`` (task names), ``files`` and ``wall_time_s``.
+        ``warnings``, ``trained`` and ``reused`` (task names), ``files`` and ``wall_time_s``;
+        with ``cfg.certify``, also ``certificate_rows`` and ``certificate_md``.
 
     Raises:
         ConfigError: Bad settings, a locked or inconsistent output directory, a failed run.
@@ -451,4 +453,9 @@ def run_compare(
             failed = execute_tasks(plan.tasks, cfg.jobs, on_done)
         if failed:
             raise ConfigError(f"{failed[0].key}: {failed[0].errors[-1]}")
-        return finish_compare(plan, say)
+        res = finish_compare(plan, say)
+        if cfg.certify:
+            rows, table, files = certify_runs(cfg, plan.out, plan.runs, say)
+            res.update(certificate_rows=rows, certificate_md=table)
+            res["files"] += files
+        return res

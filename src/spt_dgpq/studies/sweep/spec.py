@@ -65,6 +65,7 @@ from pathlib import Path
 from typing import Any
 
 from spt_dgpq._errors import ConfigError
+from spt_dgpq._io import check_nesting, loads_json, parse_nested
 from spt_dgpq._pool import one_line
 from spt_dgpq.envs.factory import DEFAULT_ENV
 from spt_dgpq.envs.taskfile import TASK_ENV_ID, load_task, refuse_task_path
@@ -447,6 +448,7 @@ def parse_spec(
         ConfigError: ``<source>: <field>: <what is wrong>``.
     """
     try:
+        check_nesting(data, source)  # (no RecursionError from data nested thousands deep)
         return _parse(data, source, validate, base_dir)
     except ConfigError as exc:
         msg = str(exc)
@@ -458,7 +460,7 @@ def parse_spec(
 
 def _read_toml(text: str, src: str) -> Any:
     try:
-        return tomllib.loads(text)
+        return parse_nested(tomllib.loads, text, src)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{src}: invalid TOML ({exc})") from None
 
@@ -471,14 +473,14 @@ def _read_yaml(text: str, src: str) -> Any:
             f"{src}: reading YAML needs PyYAML (pip install pyyaml); or use TOML"
         ) from None
     try:
-        return yaml.safe_load(text)
+        return parse_nested(yaml.safe_load, text, src)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{src}: invalid YAML ({one_line(exc)})") from None
 
 
 def _read_json(text: str, src: str) -> Any:
     try:
-        return json.loads(text)
+        return loads_json(text, src)
     except json.JSONDecodeError as exc:
         raise ConfigError(f"{src}: invalid JSON ({exc})") from None
 

@@ -1,0 +1,122 @@
+"""Exact optima of given starts, cached on disk: :func:`solve_cached`, :func:`cached_rows`.
+
+``<stem>.csv`` holds one row per start (as :func:`~spt_dgpq.studies.oracle_run.oracle_rows`
+writes them) and ``<stem>.json`` the key they were computed under and their summary; an
+interrupted solve continues from ``<stem>.partial.csv`` (saved after every chunk). Rows read
+back are checked: a row no solve can have written (an optimum below its lower bound, ...)
+makes the cache a miss, so the starts are solved again.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from spt_dgpq._checks import FloatArray
+from spt_dgpq._io import atomic_write_json, atomic_write_text
+from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.oracle import min_reach_times
+from spt_dgpq.pipeline.rundir import read_json_object
+from spt_dgpq.studies.oracle_run import csv_text, oracle_rows, summarize_rows
+
+__all__ = ["cached_rows", "read_oracle_csv", "solve_cached"]
+
+
+def _oracle_row(k: int, r: dict[str, str]) -> dict[str, Any]:
+    """One cached row, checked (``ValueError`` for anything a solve cannot have written)."""
+    row: dict[str, Any] = {
+        **r,
+        "start": int(r["start"]),
+        "optimal": None if r["optimal"] == "" else int(r["optimal"]),
+        "proved": {"True": True, "False": False}[r["proved"]],
+        "lower_bound": int(r["lower_bound"]),
+        "nodes": int(r["nodes"]),
+    }
+    opt, lower = row["optimal"], row["lower_bound"]
+    if row["start"] != k or row["nodes"] < 0 or lower < 0:
+        raise ValueError(f"row {k}")
+    if opt is not None and (opt < max(lower, 0) or (row["proved"] and opt != lower)):
+        raise ValueError(f"row {k}: optimum {opt} against lower bound {lower}")
+    return row
+
+
+def read_oracle_csv(path: Path) -> list[dict[str, Any]] | None:
+    """The cached rows of a seed, or ``None`` (missing, or not what a solve writes: redone)."""
+    try:
+        rows = list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
+        return [_oracle_row(k, r) for k, r in enumerate(rows)]
+    except (OSError, UnicodeDecodeError, KeyError, ValueError):
+        return None
+
+
+def cached_rows(stem: Path, key: dict[str, Any], n: int) -> dict[str, Any] | None:
+    """The rows and summary cached at ``<stem>.csv|json`` under ``key``, or ``None``."""
+    meta = read_json_object(stem.with_name(stem.name + ".json"))
+    if meta is None or meta.get("key") != json.loads(json.dumps(key)):
+        return None
+    rows = read_oracle_csv(stem.with_name(stem.name + ".csv"))
+    if rows is None or len(rows) != n or not isinstance(meta.get("summary"), dict):
+        return None
+    return {"rows": rows, "summary": meta["summary"]}
+
+
+_ORACLE_CHUNK = 50  # starts solved between two saves of a seed's partial oracle results
+
+
+def _read_partial(stem: Path, key: dict[str, Any], n: int) -> tuple[list[dict[str, Any]], float]:
+    """The saved first starts of an interrupted solve (same key) and their wall seconds."""
+    meta = read_json_object(stem.with_name(stem.name + ".partial.json"))
+    if meta is None or meta.get("key") != json.loads(json.dumps(key)):
+        return [], 0.0
+    rows = read_oracle_csv(stem.with_name(stem.name + ".partial.csv"))
+    if rows is None or len(rows) != meta.get("done") or len(rows) > n:
+        return [], 0.0
+    wall = meta.get("wall_s", 0.0)
+    return rows, float(wall) if isinstance(wall, (int, float)) else 0.0
+
+
+def solve_cached(
+    inner: ReachAvoidEnv,
+    starts: FloatArray,
+    key: dict[str, Any],
+    stem: Path,
+    max_nodes: int,
+    jobs: int = 1,
+) -> dict[str, Any]:
+    """Exact optima of ``starts`` ``(n, d)``, cached at ``<stem>.csv|json`` under ``key``.
+
+    The starts are solved in chunks (50 per job); after each chunk the rows so far are saved
+    (``<stem>.partial.csv``), so a killed solve continues where it stopped. ``key`` must
+    determine the starts (a cache under another key is ignored and overwritten).
+
+    Returns:
+        ``{"rows": [...], "summary": {...}}`` (rows as :func:`oracle_rows` writes them).
+    """
+    n = int(starts.shape[0])
+    hit = cached_rows(stem, key, n)
+    if hit is not None:
+        return hit
+    part_csv = stem.with_name(stem.name + ".partial.csv")
+    part_json = stem.with_name(stem.name + ".partial.json")
+    rows, wall = _read_partial(stem, key, n)
+    done = [" ".join(repr(float(v)) for v in x) for x in starts[: len(rows)]]
+    if [r["x0"] for r in rows] != done:  # other starts (cannot happen with the same key)
+        rows, wall = [], 0.0
+    while len(rows) < n:
+        lo, hi = len(rows), min(n, len(rows) + _ORACLE_CHUNK * jobs)
+        t0 = time.perf_counter()
+        results = min_reach_times(inner, starts[lo:hi], jobs=jobs, max_nodes=max_nodes)
+        wall += time.perf_counter() - t0
+        rows += [{**r, "start": lo + i} for i, r in enumerate(oracle_rows(starts[lo:hi], results))]
+        if len(rows) < n:
+            atomic_write_text(part_csv, csv_text(rows))
+            atomic_write_json(part_json, {"key": key, "done": len(rows), "wall_s": wall})
+    summary = {**summarize_rows(rows), "wall_s": round(wall, 3), "jobs": jobs}
+    atomic_write_text(stem.with_name(stem.name + ".csv"), csv_text(rows))
+    atomic_write_json(stem.with_name(stem.name + ".json"), {"key": key, "summary": summary})
+    part_csv.unlink(missing_ok=True)
+    part_json.unlink(missing_ok=True)
+    return {"rows": rows, "summary": summary}
