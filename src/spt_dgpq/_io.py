@@ -286,13 +286,19 @@ def parse_nested(parse: Callable[[Any], Any], text: Any, where: str) -> Any:
     gives up first (a ``RecursionError`` never escapes) or :func:`check_nesting` finds it.
 
     Raises:
-        ConfigError: Nested too deep (one line naming ``where``).
+        ConfigError: Nested too deep, or a value the parser refuses outright (an integer of
+            more than 4300 digits); one line naming ``where``.
         Exception: Whatever ``parse`` raises for malformed text (the caller words it).
     """
     try:
         data = parse(text)
     except RecursionError:
         raise _too_deep(where, MAX_NESTING) from None
+    except ValueError as exc:
+        if type(exc) is not ValueError:  # the parser's own decode error: the caller words it
+            raise
+        # e.g. an integer beyond Python's 4300-digit conversion limit
+        raise ConfigError(f"{where}: cannot be read ({exc})") from None
     check_nesting(data, where)
     return data
 

@@ -194,3 +194,30 @@ def test_a_lock_is_never_seen_empty(tmp_path: Path, monkeypatch: pytest.MonkeyPa
         assert lock_owner(tmp_path) == (os.getpid(), "spt-dgpq test")
     assert seen and json.loads(seen[0])["pid"] == os.getpid()
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no temporary file left
+
+
+def test_a_summary_with_a_rate_beyond_the_floats_is_corrupt_not_a_crash() -> None:
+    from spt_dgpq.analysis.evaluation import valid_summary
+
+    good = {
+        "n_episodes": 5,
+        "horizon": 10,
+        "success_rate": 1.0,
+        "collision_rate": 0.0,
+        "mean_reach_time": 3.0,
+        "success_reach_time_mean": 3.0,
+    }
+    assert valid_summary(good)
+    for key in ("success_rate", "mean_reach_time", "success_reach_time_mean"):
+        assert not valid_summary({**good, key: 10**400})  # float() raised OverflowError
+
+
+@pytest.mark.parametrize(
+    "run_info", [None, {}, {"train_s": "x"}, {"train_s": -1.0}, {"train_s": 1.0, "train_cpu_s": []}]
+)
+def test_metrics_whose_timings_no_run_writes_are_corrupt(run_info: Any) -> None:
+    from spt_dgpq.pipeline.rundir import valid_counters
+
+    metrics = {"train": {"timesteps": 5}, "run_info": {"train_s": 1.5, "train_cpu_s": None}}
+    assert valid_counters(metrics)
+    assert not valid_counters({**metrics, "run_info": run_info})

@@ -5,7 +5,9 @@ whose ``config.json`` or task file was edited after training (evaluated or resum
 what the model was trained on); a resume whose model and checkpoint are both unreadable
 (nothing deleted); records nested thousands of levels deep (one-line errors, never a
 ``RecursionError``); episode and start counts that cannot fit in memory (refused before
-anything is allocated).
+anything is allocated); records read back with values no run writes (a metrics.json's
+training counters: the run is redone; a checkpoint's stats, saved settings that differ from
+the identity's record: one-line errors, nothing changed).
 """
 
 from __future__ import annotations
@@ -23,17 +25,20 @@ from click.testing import CliRunner, Result
 
 import spt_dgpq.envs  # noqa: F401  (registers the benchmark ids)
 from spt_dgpq import _io
-from spt_dgpq._errors import ConfigError
+from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq.analysis.evaluation import MAX_EVAL_BYTES, episode_bytes, evaluate
 from spt_dgpq.cli import main
-from spt_dgpq.learner import SPTDGPQ
+from spt_dgpq.learner import SPTDGPQ, SPTCPace
 from spt_dgpq.oracle import api as oracle_api
 from spt_dgpq.pipeline import ExperimentConfig, run_experiment
 from spt_dgpq.pipeline import experiment as experiment_mod
 from spt_dgpq.pipeline.evaluate import evaluate_run
+from spt_dgpq.pipeline.experiment import is_finished
 from spt_dgpq.pipeline.lock import LOCK_FILE, lock_owner, writer_lock
+from spt_dgpq.pipeline.rundir import valid_counters
 from spt_dgpq.studies.oracle_run import run_oracle
-from spt_dgpq.studies.sweep import parse_spec
+from spt_dgpq.studies.sweep import parse_spec, run_sweep
+from tests.integration.savefiles import rewrite_meta
 
 PITCH = "spt_dgpq/AircraftPitch-v0"
 MOTOR = "spt_dgpq/DCMotor-v0"
@@ -384,3 +389,122 @@ def test_oracle_refuses_more_starts_than_fit_in_memory(
     monkeypatch.setattr(oracle_api, "MAX_STARTS_BYTES", 4000)  # the library call checks too
     with pytest.raises(ConfigError, match=r"^starts: 3 starts would need"):
         oracle_api.min_reach_times(gym.make(MOTOR), np.zeros((3, 3)))
+
+
+# =========================================================================== 5. records read back
+
+
+def test_a_sweep_redoes_a_run_whose_training_counters_no_run_writes(tmp_path: Path) -> None:
+    """metrics.json's train counters and sizes are checked at the reuse gate (is_finished):
+    garbage there makes the run unfinished (redone, like garbage in eval), never a TypeError
+    in the sweep's tables."""
+    spec = {"name": "counters", "algo": "spt-dgpq", "seeds": [0], "steps": 100}
+    spec.update(eval_episodes=3, log_interval=100, fixed={"env": MOTOR})
+    out = tmp_path / "sweep"
+    assert run_sweep(spec, out, jobs=1).ok
+    tables = {n: (out / n).read_bytes() for n in ("results.csv", "summary.csv")}
+    (run,) = (out / "runs").iterdir()
+    cfg = ExperimentConfig.from_record(json.loads((run / "config.json").read_text())["experiment"])
+    good = json.loads((run / "metrics.json").read_text())
+    dqn_like = {"train": {}, "run_info": {"train_s": 1.0, "train_cpu_s": None}}
+    assert is_finished(run, cfg) and valid_counters(good) and valid_counters(dqn_like)
+    edits: list[tuple[str, Any]] = [
+        ("train.non_finite", [1, "x", None]),
+        ("train.episodes", True),
+        ("train.episodes", 2.5),
+        ("train.gp_updates", float("nan")),
+        ("train.resets", -1),
+        ("train", [1]),
+        ("table_size", "12"),
+        ("table_size", -3),
+        ("gp_basis_total", 1.5),
+        ("gp_basis_total", 10**30),
+    ]
+    for where, value in edits:
+        metrics = json.loads(json.dumps(good))
+        if "." in where:
+            metrics["train"][where.split(".")[1]] = value
+        else:
+            metrics[where] = value
+        (run / "metrics.json").write_text(json.dumps(metrics))
+        assert not is_finished(run, cfg), where
+    metrics = json.loads(json.dumps(good))
+    metrics["train"]["non_finite"] = [1, "x", None]
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    res = run_sweep(spec, out, jobs=1)  # the edited run is redone: the same tables
+    assert res.ok and (res.n_skipped, res.n_ran) == (0, 1)
+    assert {n: (out / n).read_bytes() for n in tables} == tables
+    assert json.loads((run / "metrics.json").read_text())["train"] == good["train"]
+
+
+@pytest.mark.parametrize("algo", ["spt-cpace", "spt-dgpq"])
+def test_resume_refuses_checkpoint_stats_no_run_writes_and_changes_nothing(
+    algo: str, tmp_path: Path
+) -> None:
+    """A checkpoint's stats are checked on load: one line naming the field, before
+    progress.csv (or anything else in the run directory) is rewritten."""
+    args = ("--algo", algo, "--env", MOTOR, "--steps", "300", "--log-interval", "100")
+    run = tmp_path / "r"
+    ok(cli("train", *args, "--checkpoint-every", "100", "--out", str(run)))
+    (run / "model.zip").unlink()  # killed after the last checkpoint
+    ckpt = run / "checkpoint.zip"
+    original = ckpt.read_bytes()
+    cls = SPTCPace if algo == "spt-cpace" else SPTDGPQ
+    edits = [("timesteps", {"a": 1}), ("wall_time", "spt_dgpq:__version__"), ("episodes", -1)]
+    for key, value in [*edits, ("recent_reach_times", [3, "x"]), ("no_such_counter", 1)]:
+        ckpt.write_bytes(original)
+        rewrite_meta(ckpt, lambda m, k=key, v=value: m["stats"].__setitem__(k, v))
+        before = snapshot(run)
+        line = one_line_error(
+            cli("train", "--resume", str(run)),
+            "checkpoint.zip is unreadable",
+            f"stats.{key}",
+            "nothing was changed",
+        )
+        assert "Traceback" not in line
+        assert snapshot(run) == before  # progress.csv included
+        with pytest.raises(SaveFileError, match=rf"metadata\.json stats\.{key}") as exc:
+            cls.load_checkpoint(ckpt, env=gym.make(MOTOR))
+        assert "\n" not in str(exc.value)
+    ckpt.write_bytes(original)
+    ok(cli("train", "--resume", str(run)))  # the unedited checkpoint resumes
+    assert cls.load(run / "model.zip").num_timesteps == 300
+
+
+def test_load_refuses_saved_settings_that_differ_from_the_recorded_identity(
+    tmp_path: Path,
+) -> None:
+    """SPT-CPACE's settings (and SPT-DGPQ's scales) must be the values identity.resolved
+    records; a file without that record (an older one) still loads, unchanged."""
+    obs = np.stack([gym.make(MOTOR).reset(seed=k)[0] for k in range(8)])
+    cases = [
+        (SPTCPace, lambda m: m["settings"]["offset"].__setitem__(0, -1), "settings.offset"),
+        (SPTCPace, lambda m: m["settings"].update(R=m["settings"]["R"] * 2), "settings.R"),
+        (SPTDGPQ, lambda m: m["obs_offset"].__setitem__(0, -1.0), "obs_offset"),
+        (SPTDGPQ, lambda m: m.update(v_max=m["v_max"] + 1), "v_max"),
+    ]
+    saved: dict[type, Path] = {}
+    for cls in (SPTCPace, SPTDGPQ):
+        agent = cls(gym.make(MOTOR), seed=0)
+        agent.learn(300)
+        saved[cls] = agent.save(tmp_path / f"{cls.__name__}.zip")
+    for k, (cls, edit, needle) in enumerate(cases):
+        path = tmp_path / f"edited{k}.zip"
+        shutil.copy(saved[cls], path)
+        rewrite_meta(path, edit)
+        for env in (gym.make(MOTOR), None):
+            with pytest.raises(SaveFileError, match=r"identity\.resolved") as exc:
+                cls.load(path, env=env)
+            assert needle in str(exc.value) and "\n" not in str(exc.value)
+    for cls, path in saved.items():  # older files: no resolved record, not checked
+        actions = cls.load(path, env=gym.make(MOTOR)).predict(obs, deterministic=True)[0]
+        older = tmp_path / f"older-{cls.__name__}.zip"
+        shutil.copy(path, older)
+        rewrite_meta(older, lambda m: m["identity"].pop("resolved"))
+        again = cls.load(older, env=gym.make(MOTOR)).predict(obs, deterministic=True)[0]
+        assert np.array_equal(actions, again)
+    bad = tmp_path / "bad-resolved.zip"
+    shutil.copy(saved[SPTCPace], bad)
+    rewrite_meta(bad, lambda m: m["identity"].update(resolved=[1, 2]))
+    with pytest.raises(SaveFileError, match=r"identity\.resolved is not an object"):
+        SPTCPace.load(bad, env=gym.make(MOTOR))

@@ -42,10 +42,12 @@ def planted(tmp_path: Path) -> Path:
     head = "from __future__ import annotations\n"
     assert head in code
     (tmp_path / "dubins_car.py").write_text(code.replace(head, head + marker, 1))
+    before = {m: sys.modules[m] for m in sys.modules if m.startswith("dubins_car")}
     yield tmp_path
     _taskcode.forget_trusted()
     for name in [m for m in sys.modules if m.startswith("dubins_car") or "spt_task" in m]:
         sys.modules.pop(name, None)
+    sys.modules.update(before)  # other tests' modules back (a class they hold must pickle)
 
 
 def _point_at(task: Path) -> Any:

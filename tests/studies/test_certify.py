@@ -283,3 +283,80 @@ def test_compare_certify_certifies_every_run_on_one_oracle(tmp_path: Path) -> No
     second = tmp_path / "cmp" / "runs" / "dgpq-paper" / "seed0" / "certificate"
     assert not (second / "oracle.csv").exists()  # the first run's oracle answers were reused
     assert (second / "certificate.json").is_file()
+
+
+@pytest.mark.parametrize("where", ["missing", "nested/missing", "empty"])
+def test_certify_touches_nothing_that_is_not_a_run(tmp_path: Path, where: str) -> None:
+    (tmp_path / "empty").mkdir()
+    target = tmp_path / where
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    res = CliRunner().invoke(main, ["certify", str(target), "--n", "3", "--jobs", "1"])
+    assert res.exit_code == 2 and len(res.stderr.strip().splitlines()) == 1, res.output
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before
+
+
+def test_certify_refuses_too_many_starts_before_writing(tmp_path: Path) -> None:
+    d = _run(tmp_path, "spt-cpace")
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match=r"^n: 99999999999 starts would need"):
+        certify_run(d, CertifyConfig(n=99_999_999_999, jobs=1), out=out)
+    assert not out.exists() and not (d / "certificate").exists()
+
+
+def test_a_plan_beyond_the_largest_n_is_refused_at_once() -> None:
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match="too close to target"):
+        plan_certificate(0.5, 0.5000000001)
+    assert time.perf_counter() - t0 < 20.0  # it scanned 10**7 N (90 s) before
+
+
+@pytest.mark.parametrize(
+    ("column", "value"),
+    [("status", "proved-ish"), ("status", "infeasible"), ("x0", "not numbers"), ("x0", "nan 1")],
+)
+def test_a_cached_oracle_row_no_solve_writes_is_solved_again(
+    tmp_path: Path, column: str, value: str
+) -> None:
+    import csv
+
+    d = _run(tmp_path, "spt-cpace")
+    first = certify_run(d, CertifyConfig(n=6, jobs=1))
+    path = d / "certificate" / "oracle.csv"
+    rows = list(csv.DictReader(path.read_text().splitlines()))
+    rows[2][column] = value
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    again = certify_run(d, CertifyConfig(n=6, jobs=1))
+    assert not again.oracle_reused
+    assert again.certificate.rows == first.certificate.rows
+
+
+def test_a_cached_oracle_summary_is_recounted_from_its_rows(tmp_path: Path) -> None:
+    from spt_dgpq.studies.oracle_cache import cached_rows
+
+    d = _run(tmp_path, "spt-cpace")
+    certify_run(d, CertifyConfig(n=6, jobs=1))
+    meta_path = d / "certificate" / "oracle.json"
+    meta = json.loads(meta_path.read_text())
+    true = dict(meta["summary"])
+    meta["summary"].update(proved="x", mean_optimal={}, wall_s=-3)
+    meta_path.write_text(json.dumps(meta))
+    hit = cached_rows(d / "certificate" / "oracle", meta["key"], 6)
+    assert hit is not None
+    assert hit["summary"]["proved"] == true["proved"]
+    assert hit["summary"]["mean_optimal"] == true["mean_optimal"]
+    assert hit["summary"]["wall_s"] == 0.0
+
+
+def test_a_5000_digit_integer_in_config_json_is_one_line(tmp_path: Path) -> None:
+    d = _run(tmp_path, "spt-cpace")
+    text = (d / "config.json").read_text()
+    (d / "config.json").write_text(text.replace('"seed": 0', '"seed": ' + "1" * 5000, 1))
+    res = CliRunner().invoke(main, ["certify", str(d), "--n", "3", "--jobs", "1"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "config.json: cannot be read" in lines[0], res.stderr

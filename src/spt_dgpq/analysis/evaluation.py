@@ -20,7 +20,7 @@ import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, cast
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -169,8 +169,19 @@ class EvaluationResult:
         return atomic_write_text(path, self.records_csv())
 
 
+def _as_float(value: Any) -> float:
+    """``float(value)`` of a real, ``nan`` for anything else (an integer beyond the floats too)."""
+    if not is_real(value):
+        return math.nan
+    try:
+        return float(value)
+    except OverflowError:
+        return math.nan
+
+
 def _rate(value: Any) -> bool:
-    return is_real(value) and math.isfinite(float(value)) and 0.0 <= float(value) <= 1.0
+    v = _as_float(value)
+    return math.isfinite(v) and 0.0 <= v <= 1.0
 
 
 def valid_summary(summary: Any) -> bool:
@@ -195,7 +206,7 @@ def valid_summary(summary: Any) -> bool:
     for k, v in enumerate(times):
         if v is None and k == 1:  # no success: no mean over successes
             continue
-        if not is_real(v) or not 0.0 <= float(cast(float, v)) <= horizon + 1:
+        if not 0.0 <= _as_float(v) <= horizon + 1:
             return False  # (NaN fails the comparison)
     return True
 

@@ -69,6 +69,7 @@ from spt_dgpq.pipeline.rundir import (
     read_run_config,
     stored_config_hash,
     trim_progress,
+    valid_counters,
     write_run_metadata,
 )
 from spt_dgpq.pipeline.training import Trained, train_learner, train_peer
@@ -96,6 +97,10 @@ def is_finished(
 ) -> bool:
     """Whether ``run_dir`` holds the finished run of ``config`` (metrics with its hash).
 
+    Metrics whose evaluation summary or training counters are not ones a run writes
+    (:func:`~spt_dgpq.analysis.evaluation.valid_summary`,
+    :func:`~spt_dgpq.pipeline.rundir.valid_counters`) are corrupt: the run is unfinished.
+
     Args:
         run_dir: The run directory.
         config: The experiment.
@@ -107,6 +112,8 @@ def is_finished(
     if metrics is None or metrics.get("config_hash") != h:
         return False
     if stored_config_hash(d) not in (None, h):  # config.json was replaced since (another run)
+        return False
+    if not valid_counters(metrics):  # training counters no run writes: corrupt, redone
         return False
     if evaluated and not (valid_summary(metrics.get("eval")) and (d / EPISODES_FILE).is_file()):
         return False  # a summary that is not one a run writes is corrupt: the run is redone

@@ -33,6 +33,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import platform
 import sys
@@ -90,6 +91,7 @@ __all__ = [
     "read_run_config",
     "stored_config_hash",
     "trim_progress",
+    "valid_counters",
     "write_run_metadata",
 ]
 
@@ -411,6 +413,53 @@ def _read_json(path: str | os.PathLike[str]) -> Any:
 def read_metrics(run_dir: str | os.PathLike[str]) -> dict[str, Any] | None:
     """The ``metrics.json`` of a run directory, or ``None`` if missing or unreadable."""
     return read_json_object(Path(run_dir) / METRICS_FILE)
+
+
+#: The counters of ``metrics.json`` ``train`` that every learner's stats have: integers.
+_SHARED_COUNTERS = (
+    "timesteps",
+    "episodes",
+    "successes",
+    "collisions",
+    "non_finite",
+    "out_of_bounds",
+)
+#: The size counters a learner adds to ``metrics.json`` (``size_counters()``): integers or null.
+_SIZE_COUNTERS = ("table_size", "gp_basis_total", "samples")
+_MAX_COUNT = 2**63  # no run counts this far (and a float of any smaller count is finite)
+
+
+def _count(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < _MAX_COUNT
+
+
+def _amount(value: object) -> bool:
+    """A count, or a finite float >= 0 (what JSON reads back: ``int`` or ``float``)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return _count(value)
+    return isinstance(value, float) and math.isfinite(value) and value >= 0
+
+
+def valid_counters(metrics: dict[str, Any]) -> bool:
+    """Whether the training counters of a ``metrics.json`` record are ones a run writes.
+
+    ``train`` is an object of numbers >= 0 (finite; the counters every learner has are
+    integers; ``{}`` for the DQN peer) and the size counters (``table_size``,
+    ``gp_basis_total``, ``samples``) are null or integers >= 0 where present; ``run_info``'s
+    ``train_s`` (and ``train_cpu_s`` if not null) are numbers >= 0. A record that is not is
+    corrupt: the readers redo the run, never tabulate it.
+    """
+    train = metrics.get("train")
+    if not isinstance(train, dict) or not all(_amount(v) for v in train.values()):
+        return False
+    if not all(_count(train[k]) for k in _SHARED_COUNTERS if k in train):
+        return False
+    if not all(metrics.get(k) is None or _count(metrics[k]) for k in _SIZE_COUNTERS):
+        return False
+    info = metrics.get("run_info")  # the timings the tables show
+    if not isinstance(info, dict) or not _amount(info.get("train_s")):
+        return False
+    return info.get("train_cpu_s") is None or _amount(info["train_cpu_s"])
 
 
 def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:

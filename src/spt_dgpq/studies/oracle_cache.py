@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -25,21 +26,38 @@ from spt_dgpq.studies.oracle_run import csv_text, oracle_rows, summarize_rows
 __all__ = ["cached_rows", "read_oracle_csv", "solve_cached"]
 
 
+_STATUSES = ("proved", "unproved", "infeasible")
+
+
+def _x0(text: str, k: int) -> str:
+    """The start as written (space-separated finite floats), checked."""
+    xs = [float(v) for v in str(text).split()]
+    if not xs or not all(math.isfinite(v) for v in xs):
+        raise ValueError(f"row {k}: x0")
+    return str(text)
+
+
 def _oracle_row(k: int, r: dict[str, str]) -> dict[str, Any]:
     """One cached row, checked (``ValueError`` for anything a solve cannot have written)."""
     row: dict[str, Any] = {
-        **r,
         "start": int(r["start"]),
+        "x0": _x0(r["x0"], k),
+        "status": r["status"],
         "optimal": None if r["optimal"] == "" else int(r["optimal"]),
         "proved": {"True": True, "False": False}[r["proved"]],
         "lower_bound": int(r["lower_bound"]),
         "nodes": int(r["nodes"]),
+        "method": str(r["method"]),
     }
-    opt, lower = row["optimal"], row["lower_bound"]
+    opt, lower, proved = row["optimal"], row["lower_bound"], row["proved"]
     if row["start"] != k or row["nodes"] < 0 or lower < 0:
         raise ValueError(f"row {k}")
-    if opt is not None and (opt < max(lower, 0) or (row["proved"] and opt != lower)):
+    if opt is not None and (opt < max(lower, 0) or (proved and opt != lower)):
         raise ValueError(f"row {k}: optimum {opt} against lower bound {lower}")
+    # the status is a function of (proved, optimal), as oracle_run writes it
+    status = "unproved" if not proved else ("infeasible" if opt is None else "proved")
+    if row["status"] != status:
+        raise ValueError(f"row {k}: status {row['status']!r}")
     return row
 
 
@@ -48,19 +66,33 @@ def read_oracle_csv(path: Path) -> list[dict[str, Any]] | None:
     try:
         rows = list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
         return [_oracle_row(k, r) for k, r in enumerate(rows)]
-    except (OSError, UnicodeDecodeError, KeyError, ValueError):
+    except (OSError, UnicodeDecodeError, KeyError, TypeError, ValueError):
         return None
 
 
+def _seconds(value: Any) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return float(value) if ok and math.isfinite(value) and value >= 0 else 0.0
+
+
 def cached_rows(stem: Path, key: dict[str, Any], n: int) -> dict[str, Any] | None:
-    """The rows and summary cached at ``<stem>.csv|json`` under ``key``, or ``None``."""
+    """The rows and summary cached at ``<stem>.csv|json`` under ``key``, or ``None``.
+
+    The summary's counts and optima are computed again from the checked rows (a stored
+    summary is never shown as it is); its wall time is kept if it is a number >= 0.
+    """
     meta = read_json_object(stem.with_name(stem.name + ".json"))
     if meta is None or meta.get("key") != json.loads(json.dumps(key)):
         return None
     rows = read_oracle_csv(stem.with_name(stem.name + ".csv"))
-    if rows is None or len(rows) != n or not isinstance(meta.get("summary"), dict):
+    stored = meta.get("summary")
+    if rows is None or len(rows) != n or not isinstance(stored, dict):
         return None
-    return {"rows": rows, "summary": meta["summary"]}
+    summary = {**summarize_rows(rows), "wall_s": _seconds(stored.get("wall_s"))}
+    jobs = stored.get("jobs")
+    if isinstance(jobs, int) and not isinstance(jobs, bool) and jobs >= 1:
+        summary["jobs"] = jobs
+    return {"rows": rows, "summary": summary}
 
 
 _ORACLE_CHUNK = 50  # starts solved between two saves of a seed's partial oracle results

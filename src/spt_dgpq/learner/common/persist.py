@@ -49,6 +49,7 @@ __all__ = [
     "SavedLearner",
     "agent_identity",
     "check_env_identity",
+    "check_recorded",
     "checkpoint_record",
     "checkpoint_state",
     "common_metadata",
@@ -177,6 +178,47 @@ def restore_identity(
         raise SaveFileError(f"{path}: metadata.json identity.experiment must be an object")
     agent.run_id = run_id
     agent.experiment = experiment
+
+
+def check_recorded(
+    meta: dict[str, Any], path: str | os.PathLike[str], key: str, used: Any, field: str
+) -> None:
+    """Refuse a file whose ``field`` differs from ``identity.resolved[key]``, its record.
+
+    ``identity.resolved`` is the agent's ``resolved_settings()`` when it was saved: the
+    values a format also stores in its own fields (SPT-CPACE's ``settings``, SPT-DGPQ's
+    scales), which a loaded agent must use unchanged. Files without the record (no
+    ``identity``, no ``resolved`` or no ``key`` in it: older versions) are not checked.
+
+    Args:
+        meta: The file's metadata.
+        path: The file (for messages).
+        key: The entry of ``identity.resolved``.
+        used: What the loaded agent uses, JSON-friendly (as ``resolved_settings()`` has it).
+        field: The metadata field it was read from (for messages).
+
+    Raises:
+        SaveFileError: ``identity.resolved`` is not an object, or the values differ (one
+            line naming the first differing entry).
+    """
+    identity = meta.get("identity")
+    if not isinstance(identity, dict) or "resolved" not in identity:
+        return
+    resolved = identity["resolved"]
+    if not isinstance(resolved, dict):
+        raise SaveFileError(
+            f"{path}: metadata.json identity.resolved is not an object; re-save the agent"
+        )
+    if key not in resolved or resolved[key] == used:
+        return
+    recorded, sub = resolved[key], ""
+    if isinstance(recorded, dict) and isinstance(used, dict):
+        names = sorted(set(recorded) | set(used), key=str)
+        sub = "." + next(str(k) for k in names if recorded.get(k) != used.get(k))
+    raise SaveFileError(
+        f"{path}: metadata.json {field}{sub} differs from identity.resolved.{key}{sub}, the "
+        "value the agent was saved with (an edited file?); re-save the agent"
+    )
 
 
 # ---------------------------------------------------------------------- the env

@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Self
 
 import numpy as np
+
+from spt_dgpq._errors import SaveFileError
 
 __all__ = ["LearnerStats"]
 
 #: Reach times kept for the rolling success rate (trimmed to the last 100 past 1000).
 _KEEP, _TRIM_AT = 100, 1000
+_MAX_COUNT = 2**63  # no run counts this far
+
+
+def _count(value: Any, low: int = 0) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value < _MAX_COUNT
 
 
 @dataclass
@@ -31,6 +39,45 @@ class LearnerStats:
     out_of_bounds: int = 0
     wall_time: float = 0.0
     recent_reach_times: list[int] = field(default_factory=list)
+
+    @classmethod
+    def from_record(cls, record: Any, where: str) -> Self:
+        """The counters of a saved ``stats`` record (``asdict`` of one), checked.
+
+        A counter the record lacks starts at its default (files of older versions).
+
+        Args:
+            record: The record read back.
+            where: What it is, for messages (``"PATH: metadata.json stats"``).
+
+        Raises:
+            SaveFileError: Not an object, a key that is no counter of ``cls``, or a value no
+                run writes: a counter that is not an integer >= 0, a wall time that is not a
+                finite number >= 0, reach times that are not integers >= -1 (one line,
+                naming the field).
+        """
+        if not isinstance(record, dict):
+            raise SaveFileError(f"{where} is not an object; re-save the agent")
+        defaults = {f.name: getattr(cls(), f.name) for f in fields(cls)}
+        values: dict[str, Any] = {}
+        for key, value in record.items():
+            if key not in defaults:
+                raise SaveFileError(
+                    f"{where}.{key}: not a counter of {cls.__name__}; re-save the agent"
+                )
+            if isinstance(defaults[key], float):
+                ok = _count(value) or (isinstance(value, float) and 0 <= value < math.inf)
+                what, values[key] = "a finite number >= 0", float(value) if ok else None
+            elif isinstance(defaults[key], list):
+                ok = isinstance(value, list) and all(_count(t, -1) for t in value)
+                what, values[key] = "a list of integers >= -1", list(value) if ok else None
+            else:
+                ok, what, values[key] = _count(value), "an integer >= 0", value
+            if not ok:
+                raise SaveFileError(
+                    f"{where}.{key} must be {what} (got {_short(value)}); re-save the agent"
+                )
+        return cls(**values)
 
     def record_episode(self, info: dict[str, Any]) -> None:
         """Count one finished episode from the env's last ``info``."""
@@ -75,3 +122,11 @@ class LearnerStats:
             "safety/out_of_bounds": self.out_of_bounds,
             "rollout/successes": self.successes,
         }
+
+
+def _short(value: Any) -> str:
+    """``value`` for a message: a scalar's repr (cut at 60 characters), else its type."""
+    if value is not None and not isinstance(value, str | int | float):
+        return f"a {type(value).__name__}"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."

@@ -33,6 +33,7 @@ from spt_dgpq.learner.common.persist import (
     Resumption,
     SavedLearner,
     check_env_identity,
+    check_recorded,
     common_metadata,
     load_file,
     restore_identity,
@@ -204,6 +205,8 @@ def _restore(
             )
     restore_identity(agent, meta, path, legacy=False)
     _restore_state(agent, meta, arrays, path)
+    derived = None if agent.settings is None else agent.settings.to_dict()
+    check_recorded(meta, path, "derived", derived, "settings")
     return agent
 
 
@@ -213,7 +216,7 @@ def _restore_state(
     d, A = agent.dim, agent.n_actions
     agent.rng.bit_generator.state = meta["rng_state"]
     agent.num_timesteps = integer(meta["num_timesteps"], "metadata.json num_timesteps", 0)
-    agent.stats = CPaceStats(**dict(meta["stats"]))
+    agent.stats = CPaceStats.from_record(meta["stats"], f"{path}: metadata.json stats")
     agent._prev_a = int(meta.get("prev_a", -1))
     umax_seen = np.asarray(meta["umax_seen"], np.float64)
     if umax_seen.shape != (d,) or not np.all(np.isfinite(umax_seen)):

@@ -49,6 +49,7 @@ from spt_dgpq.learner.common.persist import (
     Resumption,
     SavedLearner,
     check_env_identity,
+    check_recorded,
     common_metadata,
     load_file,
     restore_identity,
@@ -198,6 +199,10 @@ def _restore_scales(agent: DGPQState, meta: dict[str, Any], path: str | os.PathL
         raise SaveFileError(f"{path}: metadata.json reward_scale must be finite and > 0")
     if not math.isfinite(agent.v_max):
         raise SaveFileError(f"{path}: metadata.json v_max must be finite")
+    used = {"obs_scale": agent.obs_scale.tolist(), "obs_offset": agent.obs_offset.tolist()}
+    used.update(reward_scale=agent.reward_scale, v_max=agent.v_max)
+    for key, value in used.items():  # the values the identity records (format 3)
+        check_recorded(meta, path, key, value, key)
 
 
 def _restore(
@@ -239,7 +244,7 @@ def _restore(
             gp.load_state_dict(join_state(f"gp{i}/", arrays, scalars))
         agent.rng.bit_generator.state = meta["rng_state"]
         agent.num_timesteps = integer(meta.get("num_timesteps", 0), "num_timesteps", 0)
-        agent.stats = TrainingStats(**dict(meta.get("stats", {})))
     except (ConfigError, KeyError, TypeError, ValueError) as exc:
         raise SaveFileError(f"{path}: corrupt agent state ({exc})") from None
+    agent.stats = TrainingStats.from_record(meta.get("stats", {}), f"{path}: metadata.json stats")
     return agent

@@ -147,6 +147,20 @@ def _exact_min_successes(n: int, k: int, target: float, delta: float) -> int:
     return k
 
 
+def _reachable(target: float, rate: float, delta: float, power: float) -> None:
+    """Refuse at once a plan that :data:`MAX_PLAN_N` starts cannot meet (no long scan)."""
+    from scipy.stats import binom
+
+    ns = np.arange(MAX_PLAN_N - _CHUNK + 1, MAX_PLAN_N + 1, dtype=np.int64)
+    kmin = _min_successes(ns, target, delta)
+    best = float(np.max(np.where(kmin <= ns, binom.sf(kmin - 1, ns, rate), 0.0)))
+    if best < power - 1e-6:
+        raise ConfigError(
+            f"rate: {rate} is too close to target {target}: more than {MAX_PLAN_N} starts "
+            f"would be needed (power {best:.3g} at {MAX_PLAN_N})"
+        )
+
+
 def plan_certificate(
     target: float, rate: float, delta: float = 0.05, power: float = 0.5
 ) -> CertificatePlan:
@@ -173,6 +187,7 @@ def plan_certificate(
     if not t < r <= 1.0:
         raise ConfigError(f"rate: must lie in (target, 1] = ({t}, 1] (got {rate!r})")
     n0 = zero_failure_n(t, d)
+    _reachable(t, r, d, pw)
     for lo in range(n0, MAX_PLAN_N + 1, _CHUNK):
         ns = np.arange(lo, min(lo + _CHUNK, MAX_PLAN_N + 1), dtype=np.int64)
         kmin = _min_successes(ns, t, d)

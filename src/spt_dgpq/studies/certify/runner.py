@@ -22,10 +22,11 @@ from typing import Any
 from spt_dgpq._checks import FloatArray
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import real_dir
-from spt_dgpq.analysis.evaluation import Policy
+from spt_dgpq.analysis.evaluation import Policy, check_episode_memory
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.dqn.weights import QNetWeights
 from spt_dgpq.learner.registry import learner_spec
+from spt_dgpq.oracle.api import check_start_count
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.experiment import config_from_record
 from spt_dgpq.pipeline.identity import check_run_identity
@@ -180,10 +181,19 @@ def certify_run(
     """
     c = cfg or CertifyConfig()
     d = Path(run_dir)
-    claim_dir(d, "RUN_DIR")
-    policy, env, ecfg, label = load_run_policy(d, check_config)
-    target = d / CERTIFICATE_DIR if out is None else Path(out)
-    lock_dir = d if out is None else claim_dir(target, "--out")
+    if d.is_symlink() or not d.is_dir():
+        raise ConfigError(f"RUN_DIR: {d} is not a run directory (no such directory)")
+    policy, env, ecfg, label = load_run_policy(d, check_config)  # reads; writes nothing
+    try:
+        inner = env.unwrapped
+        check_start_count(c.n, inner.task.dim, "n")  # refused before any directory is touched
+        check_episode_memory(c.n, inner.task.dim, "n")
+        claim_dir(d, "RUN_DIR")
+        target = d / CERTIFICATE_DIR if out is None else Path(out)
+        lock_dir = d if out is None else claim_dir(target, "--out")
+    except BaseException:
+        env.close()
+        raise
     try:
         with writer_lock(lock_dir, "spt-dgpq certify", "RUN_DIR" if out is None else "--out"):
             real_dir(target)  # never through a link planted as certificate/

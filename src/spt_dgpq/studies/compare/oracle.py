@@ -52,7 +52,11 @@ def _oracle_key(cfg: OracleSettings, seed: int) -> dict[str, Any]:
 
 def cached_oracle(cfg: OracleSettings, seed: int, out: Path) -> dict[str, Any] | None:
     """The cached oracle result of ``seed`` if it was computed with these settings."""
-    return cached_rows(out / "oracle" / f"seed{seed}", _oracle_key(cfg, seed), cfg.starts)
+    hit = cached_rows(out / "oracle" / f"seed{seed}", _oracle_key(cfg, seed), cfg.starts)
+    if hit is not None:
+        hit["summary"].pop("jobs", None)
+        hit["summary"]["eval_seed"] = eval_seed(seed)
+    return hit
 
 
 def oracle_one(cfg: OracleSettings, seed: int, out: Path) -> dict[str, Any]:
