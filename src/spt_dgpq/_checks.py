@@ -120,6 +120,8 @@ def optional_integer(
 def as_real_array(value: Any, field: str) -> FloatArray:
     """``np.asarray(value, float64)`` that rejects non-numeric, ragged and complex input.
 
+    Text (``"0.5"``) and booleans are refused, never converted.
+
     Args:
         value: Array-like input.
         field: Name used in the error message.
@@ -132,9 +134,19 @@ def as_real_array(value: Any, field: str) -> FloatArray:
     """
     try:
         raw = np.asarray(value)
+    except (TypeError, ValueError, OverflowError):
+        raw = None
+    if raw is not None and raw.dtype.kind in "USb":  # text and booleans are never converted
+        what = "booleans" if raw.dtype.kind == "b" else "text"
+        raise ConfigError(f"{field}: must be numbers, not {what} (got {value!r})")
+    try:
+        if raw is None:
+            raise ValueError(field)
         if raw.dtype.kind == "c":
             raise ConfigError(f"{field}: must be real-valued (got a complex array)")
         arr = np.asarray(raw, dtype=np.float64)
+    except ConfigError:
+        raise
     except (TypeError, ValueError, OverflowError):
         raise ConfigError(
             f"{field}: must be an array of numbers (got {type(value).__name__})"

@@ -27,7 +27,7 @@ from typing import Any, ClassVar, Protocol, cast, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from spt_dgpq._checks import FloatArray, as_real_array, finite_vector
+from spt_dgpq._checks import FloatArray, as_real_array, finite_vector, is_real
 from spt_dgpq._errors import ConfigError
 
 __all__ = [
@@ -214,10 +214,9 @@ class Ball(SetBase):
     def __init__(self, center: ArrayLike, radius: float) -> None:
         self.center = finite_vector(center, "center")
         self._dim = int(self.center.shape[0])
-        try:
-            r = float(radius)
-        except (TypeError, ValueError):
-            raise ConfigError(f"radius: must be a number (got {radius!r})") from None
+        if not is_real(radius):  # text and booleans are refused, never converted
+            raise ConfigError(f"radius: must be a number (got {radius!r})")
+        r = float(radius)
         if not math.isfinite(r) or r <= 0.0:
             raise ConfigError(f"radius: must be > 0 and finite (got {radius}); pass e.g. 0.5")
         self.radius = r

@@ -10,6 +10,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
+from spt_dgpq import ConfigError
 from spt_dgpq.envs.benchmarks import aircraft_pitch_system, dc_motor_system
 from spt_dgpq.envs.dynamics import Dynamics, LinearSystem, PendulumDynamics, as_control
 
@@ -280,9 +281,21 @@ def test_dc_motor_parameter_validation(config_error: Any, kwargs, field):
         dc_motor_system(**kwargs)
 
 
+def test_a_flat_action_list_for_several_inputs_is_refused():
+    """[1.0, 2.0] for a 2-input plant: one action or two? Refused (it became one action)."""
+    with pytest.raises(ConfigError, match=r"^actions: the plant has 2 inputs, so pass a \(k, 2\)"):
+        as_control([1.0, 2.0], 2)
+
+
+@pytest.mark.parametrize("actions", [["1", "2"], [True, False], "1"])
+def test_actions_of_text_or_booleans_are_refused(actions: object) -> None:
+    with pytest.raises(ConfigError, match=r"^actions: must be numbers, not"):
+        as_control(actions, 1)
+
+
 def test_as_control_normalises_shapes():
     np.testing.assert_array_equal(as_control([-1.0, 1.0], 1), [[-1.0], [1.0]])
-    np.testing.assert_array_equal(as_control([1.0, 2.0], 2), [[1.0, 2.0]])
+    np.testing.assert_array_equal(as_control([[1.0, 2.0]], 2), [[1.0, 2.0]])
     out = as_control([[1.0, 2.0], [3.0, 4.0]], 2)
     assert out.shape == (2, 2) and out.dtype == np.float64
     np.testing.assert_array_equal(as_control((5,), 1), [[5.0]])

@@ -284,11 +284,12 @@ def test_truncated_at_horizon():
 
 
 class NaNDynamics:
-    """A tiny user-defined system that blows up on the second step."""
+    """A tiny user-defined system that blows up on the second step (a plant failure)."""
 
     state_dim = 2
     control_dim = 1
     dt = 0.1
+    non_finite_ends_episode = True  # without it, its NaN would be a ConfigError
 
     def __init__(self):
         self.calls = 0

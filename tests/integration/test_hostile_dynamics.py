@@ -417,3 +417,48 @@ def test_a_step_batch_of_the_wrong_shape_in_the_max_step_check(tmp_path: Path) -
     assert one_line(info).startswith(
         "dynamics: Car.step_batch returned shape (32,); expected (n_states, state_dim) = (32, 2)"
     )
+
+
+class _PythonNaN:
+    """A user system passed from Python (not a task file) that returns NaN past x = 0.15."""
+
+    state_dim = 2
+    control_dim = 1
+    dt = 0.1
+
+    def step(self, x: Any, u: Any) -> Any:
+        nxt = np.asarray(x, dtype=float) + np.array([0.1 * float(u[0]), 0.0])
+        return np.array([np.nan, 0.0]) if nxt[0] > 0.15 else nxt
+
+    def step_batch(self, x: Any, u: Any) -> Any:
+        return np.stack([self.step(a, b) for a, b in zip(x, u, strict=True)])
+
+
+class _PythonNaNFailure(_PythonNaN):
+    non_finite_ends_episode = True
+
+
+def _python_env(dyn: Any) -> ReachAvoidEnv:
+    task = ReachAvoidTask(
+        initial_set=Box([0.0, -0.1], [0.1, 0.1]),
+        target=Box([0.9, -0.5], [1.0, 0.5]),
+        unsafe=Box([0.4, 0.8], [0.5, 0.9]),
+        horizon=10,
+    )
+    return ReachAvoidEnv(dyn, task, [1.0, -1.0])
+
+
+def test_a_non_finite_step_of_a_python_system_is_an_error_in_the_env() -> None:
+    """Non-finite output is an error for user code wherever it comes from (it ended the
+    episode for a class passed from Python, as if the plant had failed)."""
+    env = _python_env(_PythonNaN())
+    env.reset(options={"initial_state": [0.1, 0.0]})
+    with pytest.raises(ConfigError, match=r"^dynamics: _PythonNaN.step returned a next state"):
+        env.step(0)
+
+
+def test_a_python_system_may_declare_its_blow_up_a_failure_of_the_plant() -> None:
+    env = _python_env(_PythonNaNFailure())
+    env.reset(options={"initial_state": [0.1, 0.0]})
+    _obs, _r, terminated, _trunc, info = env.step(0)
+    assert terminated and info["termination_reason"] == "non_finite"

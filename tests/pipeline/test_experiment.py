@@ -315,6 +315,7 @@ class BlowUp:
     state_dim = 1
     control_dim = 1
     dt = 0.1
+    non_finite_ends_episode = True  # its blow-up is a failure of the plant, not an error
 
     def step(self, x: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
         nxt = x + u

@@ -19,9 +19,11 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
+from spt_dgpq._checks import as_real_array
 from spt_dgpq._errors import ConfigError
 
 __all__ = [
+    "NON_FINITE_ENDS_EPISODE",
     "Dynamics",
     "LinearSystem",
     "MaxStepDynamics",
@@ -30,8 +32,8 @@ __all__ = [
     "as_control",
     "call_user",
     "checked_next_state",
-    "is_task_file_dynamics",
     "is_user_dynamics",
+    "user_finite_mode",
     "user_step",
     "user_step_batch",
 ]
@@ -148,11 +150,16 @@ def as_control(actions: ArrayLike, control_dim: int) -> FloatArray:
         ConfigError: Empty, non-finite or wrongly shaped action sets.
     """
     try:
-        arr = np.asarray(actions, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ConfigError(f"actions: must be a list of control values (got {actions!r})") from None
+        arr = as_real_array(actions, "actions")
+    except ConfigError as exc:
+        raise ConfigError(f"{exc}; pass a list of control values") from None
+    if arr.ndim == 1 and control_dim > 1:
+        raise ConfigError(
+            f"actions: the plant has {control_dim} inputs, so pass a (k, {control_dim}) array, "
+            f"one row per action (got a flat list of {arr.size} numbers)"
+        )
     if arr.ndim == 1:
-        arr = arr[:, None] if control_dim == 1 else arr[None, :]
+        arr = arr[:, None]
     if arr.ndim != 2:
         raise ConfigError(f"actions: expected shape (k,) or (k, m), got {arr.shape}")
     if arr.shape[0] == 0:
@@ -328,17 +335,25 @@ class PendulumDynamics:
 # directly (the env step and the oracle are hot paths).
 
 
+#: A user system's class attribute: ``True`` declares its NaN/inf states a failure of the
+#: plant (the episode ends, ``termination_reason = "non_finite"``) instead of an error.
+NON_FINITE_ENDS_EPISODE = "non_finite_ends_episode"
+
+
 def is_user_dynamics(dyn: object) -> bool:
     """Whether ``dyn``'s class is user code (defined outside ``spt_dgpq``), so calls are guarded."""
     return not str(getattr(type(dyn), "__module__", "")).startswith("spt_dgpq.")
 
 
-def is_task_file_dynamics(dyn: object) -> bool:
-    """Whether ``dyn`` was built from a task file's ``code`` (its non-finite steps are errors)."""
-    module = str(getattr(type(dyn), "__module__", ""))
-    return getattr(dyn, "_spt_dgpq_origin", None) is not None or module.startswith(
-        "_spt_dgpq_user_"
-    )
+def user_finite_mode(dyn: object) -> bool | None:
+    """How the env calls ``dyn`` (``None``: directly, a library system).
+
+    User code goes through :func:`user_step` (copies in, one-line errors): ``True`` if its
+    states must be finite (the default), ``False`` if it sets :data:`NON_FINITE_ENDS_EPISODE`.
+    """
+    if not is_user_dynamics(dyn):
+        return None
+    return not bool(getattr(dyn, NON_FINITE_ENDS_EPISODE, False))
 
 
 def _shown(arr: ArrayLike) -> str:

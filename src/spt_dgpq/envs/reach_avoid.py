@@ -20,8 +20,7 @@ from spt_dgpq.envs.dynamics import (
     Dynamics,
     as_control,
     checked_next_state,
-    is_task_file_dynamics,
-    is_user_dynamics,
+    user_finite_mode,
     user_step,
 )
 from spt_dgpq.rewards import Reward, make_reward
@@ -85,8 +84,11 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
       ``terminate_on_target=False``), comes within ``safety_margin`` of the unsafe set
       (``cost = 1.0``), becomes NaN/inf or so large that its float32 observation is not
       finite (``termination_reason = "non_finite"``; the last finite state is kept, so the
-      observation stays finite; a system from a task file's ``code`` that returns NaN/inf is
-      a ``ConfigError`` instead, see Inputs), or leaves the task's ``state_bounds``;
+      observation stays finite), or leaves the task's ``state_bounds``. A user system
+      (a class defined outside ``spt_dgpq``, from a task file's ``code`` or passed from Python)
+      that returns NaN/inf is a ``ConfigError`` instead, naming the class, method, state and
+      action, unless the class sets ``non_finite_ends_episode = True`` (its blow-up is a
+      failure of the plant, which then ends the episode as for the library's systems);
     * ``truncated``: ``T`` steps were taken (the learner bootstraps on truncation only).
 
     ## Info
@@ -181,9 +183,7 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
                 f"render_mode: must be None, 'rgb_array' or 'human' (got {render_mode!r})"
             )
         self.dynamics = dynamics
-        # None: a library system (called directly); user code goes through dynamics.user_step
-        # (copies in, errors as one line; True: a task file's, whose states must be finite)
-        self._user_finite = is_task_file_dynamics(dynamics) if is_user_dynamics(dynamics) else None
+        self._user_finite = user_finite_mode(dynamics)
         self.task = task
         self.controls = as_control(actions, dynamics.control_dim)
         if reward_kwargs is not None and not isinstance(reward_kwargs, dict):
