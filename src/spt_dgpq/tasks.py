@@ -92,6 +92,13 @@ class ReachAvoidTask:
                     f"{name}: dimension {s.dim} differs from the target's {d}; "
                     "all sets of a task must share one state space"
                 )
+        b, i = self.state_bounds, self.initial_set
+        if isinstance(b, Box) and isinstance(i, Box):  # exact for boxes (the usual case)
+            if np.any(i.high < b.low) or np.any(i.low > b.high):
+                raise ConfigError(
+                    "state_bounds: do not meet the initial set (every episode would end at its "
+                    "first step); enlarge state_bounds or move the initial set inside them"
+                )
 
     def _check_numbers(self) -> None:
         """Check ``horizon``, ``safety_margin`` and ``max_sample_tries``; store them normalised."""

@@ -193,6 +193,9 @@ def test_state_bounds_must_contain_the_initial_set(
 ) -> None:
     bounds = f'\n[state_bounds]\ntype = "box"\nlow = {low}\nhigh = {high}\n'
     msg = refused(tmp_path, TEXT + bounds)
+    if low[0] > 5.0:  # disjoint boxes: the task itself refuses them (the Python API too)
+        assert msg.startswith("state_bounds: do not meet the initial set"), msg
+        return
     assert re.match(
         r"state_bounds: do not contain the initial set \(its point \[.*\] lies outside them, "
         r"so episodes could start out of bounds\); enlarge state_bounds or move the initial "
@@ -287,3 +290,20 @@ def test_a_horizon_whose_r_max_overflows_is_refused(tmp_path: Path) -> None:
     long = ReachAvoidTask(task.initial_set, task.target, task.unsafe, horizon=20000)
     with pytest.raises(ConfigError, match=r"^horizon: T = 20000 makes r_max of the SPT reward"):
         ReachAvoidEnv(spec.dynamics, long, spec.actions)  # the Python API refuses it too
+
+
+def test_python_state_bounds_that_miss_the_initial_box_are_refused() -> None:
+    """The Python API too (task files check containment; a box may still bound one start)."""
+    from spt_dgpq import ConfigError
+    from spt_dgpq.sets import Box
+    from spt_dgpq.tasks import ReachAvoidTask
+
+    kw = {
+        "initial_set": Box([0.0, 0.0], [1.0, 1.0]),
+        "target": Box([4.0, 4.0], [5.0, 5.0]),
+        "unsafe": Box([2.0, 8.0], [3.0, 9.0]),
+        "horizon": 10,
+    }
+    with pytest.raises(ConfigError, match=r"^state_bounds: do not meet the initial set"):
+        ReachAvoidTask(**kw, state_bounds=Box([2.0, 2.0], [6.0, 6.0]))
+    ReachAvoidTask(**kw, state_bounds=Box([0.5, 0.5], [0.501, 0.501]))  # meets it: accepted
