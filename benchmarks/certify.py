@@ -28,7 +28,7 @@ from spt_dgpq.envs import TASK_ENV_ID, load_task
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.experiment import run_experiment
 from spt_dgpq.studies.certify import CertifyConfig, certify_run
-from spt_dgpq.studies.compare.certified import certificate_table
+from spt_dgpq.studies.compare.certified import certificate_row, certificate_table
 
 _HERE = Path(__file__).resolve().parent
 _EXAMPLES = _HERE.parent / "examples" / "tasks"
@@ -74,18 +74,8 @@ def main(argv: list[str] | None = None) -> int:
         t1 = time.perf_counter()
         rep = certify_run(d, ccfg)
         t2 = time.perf_counter()
-        cert = rep.certificate
         row = {
-            "method": "spt-cpace",
-            "label": name,
-            "seed": a.seed,
-            "starts": cert.n_starts,
-            "infeasible": cert.n_infeasible,
-            "unproved": cert.n_unproved,
-            **{f"lower[{r['slack']}]": r["lower"] for r in cert.rows},
-            **{f"estimate[{r['slack']}]": r["estimate"] for r in cert.rows},
-            "collisions": cert.collision["count"],
-            "collision_upper": cert.collision["upper"],
+            **certificate_row("spt-cpace", name, a.seed, rep),
             "held_out_success": metrics["eval"]["success_rate"],
             "train_s": round(t1 - t0, 1),
             "certify_s": round(t2 - t1, 1),

@@ -36,7 +36,7 @@ from spt_dgpq.pipeline.rundir import (
     read_run_config,
 )
 
-__all__ = ["RunEvaluation", "evaluate_run"]
+__all__ = ["RunEvaluation", "evaluate_run", "load_run_model"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +79,26 @@ def _saved_model(run_dir: Path, cfg: ExperimentConfig) -> tuple[Path, type[BaseL
     return model_path, learner_cls
 
 
+def load_run_model(
+    path: Path,
+    learner_cls: type[BaseLearner],
+    env: Any,
+    reference: BaseLearner | None,
+    cfg: ExperimentConfig,
+    run_id: Any,
+) -> BaseLearner:
+    """The model at ``path`` on ``env``, checked to be this run's (not one copied in).
+
+    Raises:
+        ConfigError: Another run's model, or a ``config.json`` edited since it was saved.
+    """
+    agent = learner_cls.load(path, env=env)
+    if reference is not None:
+        reference.experiment = cfg.to_dict()
+        check_run_identity(agent, reference, run_id, path)
+    return agent
+
+
 def _checked_agent(
     run_dir: Path,
     stored: dict[str, Any],
@@ -95,10 +115,7 @@ def _checked_agent(
             learner has no setting for.
     """
     model_path, learner_cls = model
-    agent = learner_cls.load(model_path, env=env)
-    if reference is not None:  # the model must be this run's (not one copied in)
-        reference.experiment = cfg.to_dict()
-        check_run_identity(agent, reference, stored.get("run_id"), model_path)
+    agent = load_run_model(model_path, learner_cls, env, reference, cfg, stored.get("run_id"))
     out_dir = run_dir / EVAL_DIR
     if deploy is not None:
         if "deploy" not in {f.name for f in fields(agent.config)}:

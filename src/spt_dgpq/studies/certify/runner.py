@@ -28,8 +28,8 @@ from spt_dgpq.learner.dqn.weights import QNetWeights
 from spt_dgpq.learner.registry import learner_spec
 from spt_dgpq.oracle.api import check_start_count
 from spt_dgpq.pipeline.config import ExperimentConfig
+from spt_dgpq.pipeline.evaluate import load_run_model
 from spt_dgpq.pipeline.experiment import config_from_record
-from spt_dgpq.pipeline.identity import check_run_identity
 from spt_dgpq.pipeline.lock import writer_lock
 from spt_dgpq.pipeline.rundir import (
     CERTIFICATE_DIR,
@@ -116,10 +116,7 @@ def load_run_policy(
     try:
         if spec.cls is None:
             return QNetWeights.load(path), env, cfg, run_label(cfg)
-        agent = spec.cls.load(path, env=env)
-        if reference is not None:  # the model must be this run's (not one copied in)
-            reference.experiment = cfg.to_dict()
-            check_run_identity(agent, reference, stored.get("run_id"), path)
+        agent = load_run_model(path, spec.cls, env, reference, cfg, stored.get("run_id"))
     except BaseException:
         env.close()
         raise

@@ -19,15 +19,16 @@ from spt_dgpq._io import atomic_write_json, atomic_write_text
 from spt_dgpq.studies.certify import CertifyConfig, CertifyReport, certify_run
 from spt_dgpq.studies.compare.config import CompareConfig, CompareRun
 
-__all__ = ["certificate_table", "certify_runs"]
+__all__ = ["certificate_row", "certificate_table", "certify_runs"]
 
 
-def _row(run: CompareRun, rep: CertifyReport) -> dict[str, Any]:
+def certificate_row(method: str, label: str, seed: int, rep: CertifyReport) -> dict[str, Any]:
+    """One row of :func:`certificate_table`: the counts, bounds and estimates of ``rep``."""
     cert = rep.certificate
     return {
-        "method": run.method,
-        "label": rep.label,
-        "seed": run.seed,
+        "method": method,
+        "label": label,
+        "seed": seed,
         "starts": cert.n_starts,
         "infeasible": cert.n_infeasible,
         "unproved": cert.n_unproved,
@@ -94,7 +95,7 @@ def certify_runs(
     for run in runs:
         rep = certify_run(run.run_dir, ccfg, oracle_from=done)
         done.append(rep.out_dir)
-        rows.append(_row(run, rep))
+        rows.append(certificate_row(run.method, rep.label, run.seed, rep))
         say(
             f"certified {run.name}: {rep.certificate.rows[-1]['label']} lower bound "
             f"{_pct(rep.certificate.rows[-1]['lower'])} %"
