@@ -1,6 +1,7 @@
 # Two commands on a fresh machine with Python >= 3.11 and pip:
 #   make demo   set up .venv and run the main job on a small default
-#   make test   set up .venv (with the dev/test extras) and run lint, format check, mypy, tests
+#   make test   set up .venv (with the dev/test extras) and run lint, format check, mypy, the
+#               import contracts, the strict docs build and the tests
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -18,7 +19,7 @@ $(CORE): pyproject.toml | $(BIN)/python
 	touch $(CORE)
 
 $(DEV): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[dev,stl,ray,peers]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,stl,ray,peers,video,docs]"
 	touch $(DEV) $(CORE)
 
 setup: $(DEV)
@@ -31,6 +32,7 @@ test: $(DEV)
 	$(BIN)/ruff format --check src tests benchmarks tools
 	$(BIN)/mypy src
 	$(BIN)/lint-imports
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 	$(BIN)/pytest -q -n 2
 
 clean:

@@ -11,11 +11,15 @@ is active.
 Compiled kernels are cached on disk (numba ``cache=True``); when no cache location is writable
 (read-only install, unwritable ``HOME`` and ``NUMBA_CACHE_DIR``) they are compiled without a
 cache, with one ``RuntimeWarning``, and everything else is the same.
+
+:func:`compile_seconds` is the wall time this process has spent compiling kernels or loading
+them from that cache, so that a run can report it apart from its training time.
 """
 
 from __future__ import annotations
 
 import os
+import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping
 from functools import wraps
@@ -23,7 +27,15 @@ from typing import Any, TypeVar, cast
 
 import numpy as np
 
-__all__ = ["NUMBA_ENABLED", "compile_kernels", "kernel", "njit_kernel", "quiet"]
+__all__ = [
+    "NUMBA_ENABLED",
+    "compile_cpu_seconds",
+    "compile_kernels",
+    "compile_seconds",
+    "kernel",
+    "njit_kernel",
+    "quiet",
+]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 _CACHE = [True]  # on-disk cache until a decoration finds no usable cache location
@@ -41,6 +53,76 @@ def _numba_available() -> bool:
 
 #: Whether kernels are compiled (numba importable and not switched off by ``SPT_DGPQ_NUMBA=0``).
 NUMBA_ENABLED = _numba_available()
+
+
+class _CompileClock:
+    """Wall seconds spent holding numba's compiler lock (compiling or loading cached kernels).
+
+    A listener of numba's ``numba:compiler_lock`` event; nested acquisitions (a kernel compiling
+    its callees) count once. The event is process-wide: a thread compiling while another one
+    trains is counted too.
+    """
+
+    def __init__(self) -> None:
+        self.total = 0.0
+        self.total_cpu = 0.0
+        self._depth = 0
+        self._since = 0.0
+        self._since_cpu = 0.0
+
+    def on_start(self, event: Any) -> None:
+        if self._depth == 0:
+            self._since, self._since_cpu = time.perf_counter(), time.process_time()
+        self._depth += 1
+
+    def on_end(self, event: Any) -> None:
+        self._depth -= 1
+        if self._depth == 0:
+            self.total += time.perf_counter() - self._since
+            self.total_cpu += time.process_time() - self._since_cpu
+
+    def now(self) -> tuple[float, float]:
+        """Wall and CPU seconds so far, including a compilation under way."""
+        if self._depth > 0:
+            return (
+                self.total + time.perf_counter() - self._since,
+                self.total_cpu + time.process_time() - self._since_cpu,
+            )
+        return self.total, self.total_cpu
+
+
+_CLOCK = _CompileClock()
+
+
+def _install_clock() -> None:
+    import numba.core.event as ev
+
+    class _Listener(ev.Listener):
+        def on_start(self, event: Any) -> None:
+            _CLOCK.on_start(event)
+
+        def on_end(self, event: Any) -> None:
+            _CLOCK.on_end(event)
+
+    ev.register("numba:compiler_lock", _Listener())  # type: ignore[no-untyped-call]
+
+
+if NUMBA_ENABLED:
+    _install_clock()
+
+
+def compile_seconds() -> float:
+    """Wall seconds this process has spent compiling kernels or loading them from the cache.
+
+    ``0.0`` without numba. Training loops subtract its growth from their wall time
+    (``time/compile_s`` apart from ``time/wall_s``).
+    """
+    return _CLOCK.now()[0]
+
+
+def compile_cpu_seconds() -> float:
+    """The CPU seconds (``time.process_time``) of :func:`compile_seconds`."""
+    return _CLOCK.now()[1]
 
 
 def njit_kernel(fn: _F, inline: bool = False) -> _F:

@@ -2,12 +2,16 @@ r"""Reach-avoid tasks: initial set, target set, unsafe set (+ safety margin) and
 
 This is the problem data of Definition 2 of the paper: start in ``S_safe \\ S_target``, reach
 ``S_target`` within ``T`` steps, never come within ``safety_margin`` (``d_safe``) of
-``S_unsafe``. All sets live in one state space of dimension ``d``.
+``S_unsafe``. All sets live in one state space of dimension ``d``, whose coordinates may be
+named (``state_names``, ``state_units``: figure axes read ``"name [unit]"``, error messages
+name the coordinate; :func:`axis_labels`).
 """
 
 from __future__ import annotations
 
 import math
+import unicodedata
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,11 +29,74 @@ from spt_dgpq.sets import (
     set_from_dict,
 )
 
-__all__ = ["ReachAvoidTask"]
+__all__ = [
+    "MAX_STATE_NAME_CHARS",
+    "MAX_STATE_UNIT_CHARS",
+    "ReachAvoidTask",
+    "axis_labels",
+    "coordinate_text",
+]
 
 FloatArray = NDArray[np.float64]
 
 _VALIDATION_SAMPLES = 4096
+#: The longest state name (characters): it labels a figure axis.
+MAX_STATE_NAME_CHARS = 40
+#: The longest state unit (characters).
+MAX_STATE_UNIT_CHARS = 16
+
+
+def axis_labels(
+    names: Sequence[str] | None, units: Sequence[str] | None, dim: int
+) -> tuple[str, ...]:
+    """Axis labels of the ``dim`` state coordinates: ``"name [unit]"``, ``"name"`` (no unit).
+
+    Without names: ``x0, x1, ...`` (with the units, if any, in brackets).
+    """
+    base = list(names) if names is not None else [f"x{i}" for i in range(dim)]
+    units_ = list(units) if units is not None else [""] * dim
+    return tuple(f"{n} [{u}]" if u else n for n, u in zip(base, units_, strict=True))
+
+
+def coordinate_text(i: int, names: Sequence[str] | None) -> str:
+    """State coordinate ``i`` in a message: ``"x1"``, or ``"x1 (velocity)"`` when named."""
+    return f"x{i}" if names is None else f"x{i} ({names[i]})"
+
+
+def _checked_labels(
+    value: Any, field_name: str, dim: int, max_chars: int, allow_empty: bool
+) -> tuple[str, ...]:
+    """``value`` as ``dim`` strings, one per state coordinate (see :class:`ReachAvoidTask`).
+
+    Raises:
+        ConfigError: Not a list of ``dim`` strings, or an entry that is empty (unless
+            ``allow_empty``), too long, not on one line or with surrounding spaces.
+    """
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise ConfigError(
+            f"{field_name}: expected a list of {dim} strings, one per state coordinate "
+            f"(got {type(value).__name__} {value!r:.60})"
+        )
+    if len(value) != dim:
+        raise ConfigError(
+            f"{field_name}: expected {dim} entries, one per state coordinate (got {len(value)}); "
+            f"the state has dimension {dim}"
+        )
+    for i, v in enumerate(value):
+        key = f"{field_name}[{i}]"
+        if not isinstance(v, str):
+            raise ConfigError(f"{key}: must be a string (got {type(v).__name__} {v!r:.40})")
+        if not v and not allow_empty:
+            raise ConfigError(f"{key}: must be a non-empty string; name the state coordinate")
+        if len(v) > max_chars:
+            raise ConfigError(
+                f"{key}: {len(v)} characters, more than the limit of {max_chars}; shorten it"
+            )
+        if any(unicodedata.category(c) == "Cc" for c in v):
+            raise ConfigError(f"{key}: holds a control character (a newline or tab); use one line")
+        if v != v.strip():
+            raise ConfigError(f"{key}: {v!r} has leading or trailing spaces; remove them")
+    return tuple(value)
 
 
 @dataclass(frozen=True)
@@ -50,6 +117,12 @@ class ReachAvoidTask:
         state_bounds: Optional box the state must stay in; leaving it ends the episode with
             the reason ``"out_of_bounds"`` (counted as a failure, not a collision).
         max_sample_tries: Bound on rejection-sampling rounds in :meth:`sample_initial`.
+        state_names: Optional names of the ``d`` state coordinates (distinct non-empty
+            strings of at most :data:`MAX_STATE_NAME_CHARS` characters), e.g.
+            ``("position", "velocity")``; figure axes and error messages use them.
+        state_units: Optional units of the named coordinates (``d`` strings of at most
+            :data:`MAX_STATE_UNIT_CHARS` characters, ``""`` for none), e.g. ``("m", "m/s")``;
+            needs ``state_names``. An axis then reads ``"velocity [m/s]"``.
 
     Raises:
         ConfigError: One-line message naming the offending field.
@@ -63,11 +136,15 @@ class ReachAvoidTask:
     d_max: float | None = None
     state_bounds: StateSet | None = None
     max_sample_tries: int = 1000
+    state_names: tuple[str, ...] | None = None
+    state_units: tuple[str, ...] | None = None
     _d_max: float = field(init=False, repr=False, compare=False)
     _start_check: Any = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
         self._check_sets()
+        self._check_names()
+        self._check_bounds_meet()
         self._check_numbers()
         self._check_geometry()
 
@@ -92,13 +169,43 @@ class ReachAvoidTask:
                     f"{name}: dimension {s.dim} differs from the target's {d}; "
                     "all sets of a task must share one state space"
                 )
+
+    def _check_bounds_meet(self) -> None:
+        """Box ``state_bounds`` meet a box initial set (exact for boxes, the usual case)."""
         b, i = self.state_bounds, self.initial_set
-        if isinstance(b, Box) and isinstance(i, Box):  # exact for boxes (the usual case)
-            if np.any(i.high < b.low) or np.any(i.low > b.high):
+        if isinstance(b, Box) and isinstance(i, Box):
+            apart = (i.high < b.low) | (i.low > b.high)
+            if np.any(apart):
+                k = int(np.argmax(apart))
                 raise ConfigError(
-                    "state_bounds: do not meet the initial set (every episode would end at its "
+                    f"state_bounds: do not meet the initial set in "
+                    f"{coordinate_text(k, self.state_names)} (every episode would end at its "
                     "first step); enlarge state_bounds or move the initial set inside them"
                 )
+
+    def _check_names(self) -> None:
+        """``state_names`` and ``state_units``: one string per coordinate; names distinct."""
+        d = self.target.dim
+        names, units = self.state_names, self.state_units
+        if names is not None:
+            names = _checked_labels(names, "state_names", d, MAX_STATE_NAME_CHARS, False)
+            seen: dict[str, int] = {}
+            for k, n in enumerate(names):
+                if n in seen:
+                    raise ConfigError(
+                        f"state_names: {n!r} is given twice (entries {seen[n]} and {k}); give "
+                        "each state coordinate its own name"
+                    )
+                seen[n] = k
+            object.__setattr__(self, "state_names", names)
+        if units is not None:
+            if names is None:
+                raise ConfigError(
+                    "state_units: needs state_names too (units belong to named coordinates); "
+                    "add state_names or drop state_units"
+                )
+            units = _checked_labels(units, "state_units", d, MAX_STATE_UNIT_CHARS, True)
+            object.__setattr__(self, "state_units", units)
 
     def _check_numbers(self) -> None:
         """Check ``horizon``, ``safety_margin`` and ``max_sample_tries``; store them normalised."""
@@ -160,6 +267,15 @@ class ReachAvoidTask:
     def dim(self) -> int:
         """State dimension ``d``."""
         return self.target.dim
+
+    @property
+    def state_labels(self) -> tuple[str, ...]:
+        """Axis labels of the state coordinates (:func:`axis_labels`: ``"name [unit]"``)."""
+        return axis_labels(self.state_names, self.state_units, self.dim)
+
+    def coordinate_text(self, i: int) -> str:
+        """State coordinate ``i`` in a message: ``"x1"``, or ``"x1 (velocity)"`` when named."""
+        return coordinate_text(i, self.state_names)
 
     @property
     def distance_bound(self) -> float:
@@ -268,8 +384,12 @@ class ReachAvoidTask:
 
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable description (inverse of :meth:`from_dict`)."""
-        return {
+        """JSON-serialisable description (inverse of :meth:`from_dict`).
+
+        ``state_names`` and ``state_units`` are included only when given (a task without
+        them keeps the description it always had).
+        """
+        out: dict[str, Any] = {
             "initial_set": self.initial_set.to_dict(),
             "target": self.target.to_dict(),
             "unsafe": self.unsafe.to_dict(),
@@ -279,13 +399,18 @@ class ReachAvoidTask:
             "state_bounds": None if self.state_bounds is None else self.state_bounds.to_dict(),
             "max_sample_tries": self.max_sample_tries,
         }
+        for key in ("state_names", "state_units"):
+            value = getattr(self, key)
+            if value is not None:
+                out[key] = list(value)
+        return out
 
     @classmethod
     def from_dict(cls, spec: dict[str, Any]) -> ReachAvoidTask:
         """Rebuild a task from :meth:`to_dict` output."""
         known = {"initial_set", "target", "unsafe", "horizon", "safety_margin", "d_max"}
         known |= {"state_bounds"}
-        known |= {"max_sample_tries"}
+        known |= {"max_sample_tries", "state_names", "state_units"}
         unknown = set(spec) - known
         if unknown:
             raise ConfigError(f"task: unknown keys {sorted(unknown)}; allowed: {sorted(known)}")
@@ -302,6 +427,8 @@ class ReachAvoidTask:
             d_max=spec.get("d_max"),
             state_bounds=None if bounds is None else set_from_dict(bounds),
             max_sample_tries=spec.get("max_sample_tries", 1000),
+            state_names=spec.get("state_names"),
+            state_units=spec.get("state_units"),
         )
 
 

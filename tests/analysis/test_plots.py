@@ -74,16 +74,33 @@ def test_learning_curves(tmp_path: Path) -> None:
 def test_trajectories(tmp_path: Path) -> None:
     rng = np.random.default_rng(1)
     trajs = [_trajectory(rng, 30, reach) for reach in (3, None, 12, 30)]
-    labels = plots.state_labels("DCMotorEnv", 3)
-    assert labels[0].startswith("angle")
+    labels = ("angle θ [rad]", "angular velocity θ̇ [rad/s]", "current i [A]")
     paths = plots.plot_trajectories(trajs, tmp_path / "traj", labels, title="t", horizon=30)
     _check_files(paths)
 
 
-def test_state_labels_fallback() -> None:
-    assert plots.state_labels("Unknown", 2) == ("x0", "x1")
-    assert plots.state_labels("DCMotorEnv", 4) == ("x0", "x1", "x2", "x3")
-    assert len(plots.state_labels("InvertedPendulumEnv", 3)) == 3
+def test_trajectories_of_several_methods_one_row_each(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    rows = {
+        "SPT-CPACE (default)": [_trajectory(rng, 20, r) for r in (3, 5)],
+        "SPT-DGPQ": [_trajectory(rng, 20, r) for r in (None, 7)],
+    }
+    labels = ("p [m]", "v [m/s]", "i [A]")
+    fig = plots.figure_trajectories(rows, labels, title="Task (seed 0)", horizon=20)
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(axes) == 2 * 4  # one row per method: the distance, then each coordinate
+    titles = [ax.get_title() for ax in axes]
+    assert titles[0] == "SPT-CPACE (default): distance to target (dots: first reach)"
+    assert titles[1:4] == [f"SPT-CPACE (default): {label}" for label in labels]
+    assert titles[4].startswith("SPT-DGPQ: ") and titles[5] == "SPT-DGPQ: p [m]"
+    assert [ax.get_ylabel() for ax in axes[1:4]] == list(labels)
+    head = fig.get_suptitle()
+    assert head.startswith("Task (seed 0)\n") and "SPT-CPACE (default) 2 of 2" in head
+    assert "SPT-DGPQ 1 of 2" in head
+    # every row of a column has the same limits
+    assert axes[1].get_ylim() == axes[5].get_ylim()
+    paths = plots.plot_method_trajectories(rows, tmp_path / "both", labels)
+    _check_files(paths)
 
 
 def test_svg_is_reproducible(tmp_path: Path) -> None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_rgb
 
+from spt_dgpq._errors import ConfigError
 from spt_dgpq.analysis import taskplots
 from spt_dgpq.analysis.evaluation import evaluate
 from spt_dgpq.analysis.rollouts import rollout_trajectories
@@ -198,7 +199,7 @@ def test_state_space_of_a_3d_task_on_several_projections() -> None:
         )
         circles = [p for p in ax.patches if type(p).__name__ == "Circle"]
         assert circles[0].center == pytest.approx(np.array([np.pi / 2, 0.0, 0.0])[list(pair)])
-    assert fig.axes[0].get_xlabel() == "angle θ (rad)"
+    assert fig.axes[0].get_xlabel() == "angle θ [rad]"
 
 
 def test_optimal_vs_learned_draws_the_oracle_witness_beside_the_policy() -> None:
@@ -312,26 +313,62 @@ def test_slug_and_axes_pairs(config_error: Any) -> None:
         taskplots.axes_pairs(2, (0, 2))
 
 
-def test_cli_evaluate_plots(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("algo", "label"), [("spt-cpace", "SPT-CPACE"), ("spt-dgpq", "SPT-DGPQ")])
+def test_cli_evaluate_plots_name_the_runs_learner(
+    algo: str, label: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from click.testing import CliRunner
 
     from spt_dgpq.cli import main
 
+    saved: dict[str, Any] = {}  # file stem -> the figure, read back before it is saved
+    real_save = taskplots.save_figure
+
+    def spy(fig: Any, stem: Any) -> list[Path]:
+        saved[Path(stem).name] = fig
+        return real_save(fig, stem)
+
+    monkeypatch.setattr(taskplots, "save_figure", spy)
     out = tmp_path / "run"
     runner = CliRunner()
     train = ["train", "--env", "spt_dgpq/AircraftPitch-v0", "--steps", "200", "--out", str(out)]
-    res = runner.invoke(main, [*train, "--no-progress"])
+    res = runner.invoke(main, [*train, "--algo", algo, "--no-progress"])
     assert res.exit_code == 0, res.output
     res = runner.invoke(main, ["evaluate", str(out), "--episodes", "3", "--plots"])
     assert res.exit_code == 0, res.output
     figs = out / "eval" / "figures"
     assert sorted(p.name for p in figs.iterdir()) == [
         "optimal_vs_learned.png", "optimal_vs_learned.svg",
-        "state_space_spt-dgpq.png", "state_space_spt-dgpq.svg",
+        f"state_space_{algo}.png", f"state_space_{algo}.svg",
     ]  # fmt: skip
     assert f"wrote 4 figures (PNG + SVG) to {figs}" in res.output
+    state = saved[f"state_space_{algo}"].get_suptitle()
+    assert state.startswith(f"spt_dgpq/AircraftPitch-v0 · {label}\n"), state
+    other = "SPT-DGPQ" if label == "SPT-CPACE" else "SPT-CPACE"
+    optimal = saved["optimal_vs_learned"]
+    legend = [t.get_text() for t in optimal.legends[0].get_texts()]
+    assert label in legend and other not in legend
+    assert all(label in ax.get_title() for ax in optimal.axes if ax.get_visible())
+    assert all(other not in ax.get_title() for ax in optimal.axes)
+    assert optimal.axes[0].get_xlabel() == "angle of attack α [rad]"
     res = runner.invoke(main, ["evaluate", str(out), "--episodes", "3"])
     assert res.exit_code == 0 and "figures" not in res.output
+
+
+def test_evaluation_figures_take_the_policys_label(tmp_path: Path) -> None:
+    from spt_dgpq.analysis._figures import policy_label
+
+    class Named(Push):
+        label = "My Learner"
+
+    assert policy_label(Named()) == "My Learner" and policy_label(Push()) == "Push"
+    env = small_env()
+    starts = env.task.sample_initial(np.random.default_rng(0), 3)
+    kw: dict[str, Any] = {"n_optimal": 0, "gap_map": False}
+    paths = taskplots.draw_evaluation_figures(env, Named(), starts, tmp_path / "a", **kw)
+    assert {p.name for p in paths} == {"state_space_my-learner.png", "state_space_my-learner.svg"}
+    paths = taskplots.draw_evaluation_figures(env, Push(), starts, tmp_path / "b", label="X", **kw)
+    assert {p.name for p in paths} == {"state_space_x.png", "state_space_x.svg"}
 
 
 def test_env_name_for_titles() -> None:
@@ -356,3 +393,73 @@ def test_view_shows_paths_up_to_the_first_reach_not_the_tail_after_it() -> None:
     assert 3.0 < x1 < 50.0 and x0 < -1.0
     tail = [ln for ln in ax.lines if ln.get_alpha() == 0.25]
     assert len(tail) == 1 and tail[0].get_xdata()[-1] == 50.0  # drawn, clipped by the view
+
+
+def test_a_task_files_state_names_label_every_figure(tmp_path: Path) -> None:
+    import gymnasium as gym
+
+    from spt_dgpq.envs import load_task
+
+    path = Path(__file__).parents[2] / "examples" / "tasks" / "double_integrator.toml"
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("state_")]
+    text = "\n".join(lines).replace(
+        'name = "double-integrator"',
+        'name = "double-integrator"\nstate_names = ["position x", "velocity v"]\n'
+        'state_units = ["m", "m/s"]',
+    )
+    named = tmp_path / "named.toml"
+    named.write_text(text + "\n")
+    env = gym.make("spt_dgpq/Task-v0", task=str(named))
+    inner = env.unwrapped
+    assert isinstance(inner, ReachAvoidEnv)
+    starts = inner.task.sample_initial(np.random.default_rng(0), 2)
+    recs = rollout_trajectories(Still(), env, starts)
+    want = ("position x [m]", "velocity v [m/s]")
+    figs = [
+        taskplots.figure_state_space(env, recs),
+        taskplots.figure_methods_state_space(env, {"A": recs, "B": recs}),
+        taskplots.figure_optimal_vs_learned(env, [None, None], {"A": recs}),
+    ]
+    grid = taskplots.compute_gap_grids(env, {"A": Still()}, resolution=2, max_nodes=2000)["A"]
+    figs.append(taskplots.figure_gap_map(grid, env))
+    for fig in figs:
+        for ax in (a for a in fig.axes if a.get_visible() and a.get_xlabel()):
+            assert (ax.get_xlabel(), ax.get_ylabel()) == want
+    # a task (records only) carries its own names
+    fig = taskplots.figure_state_space(load_task(named).task, recs)
+    assert fig.axes[0].get_xlabel() == "position x [m]"
+
+
+def test_methods_state_space_one_row_per_method_with_its_label() -> None:
+    env = small_env()
+    starts = env.task.sample_initial(np.random.default_rng(1), 4)
+    rows = {
+        "SPT-CPACE (default)": rollout_trajectories(Push(), env, starts),
+        "SPT-DGPQ": rollout_trajectories(Still(), env, starts),
+    }
+    fig = taskplots.figure_methods_state_space(env, rows, axes=[(0, 1), (1, 0)], title="T")
+    assert len(fig.axes) == 4
+    first, _, second, _ = fig.axes
+    assert first.get_title().startswith("SPT-CPACE (default): ")
+    assert second.get_title() == "SPT-DGPQ: 4 timed out"
+    assert fig.axes[0].get_xlim() == fig.axes[2].get_xlim()  # the same region in every row
+    assert fig.get_suptitle().startswith("T\n4 greedy trajectories per method")
+    with pytest.raises(ConfigError, match=r"^methods: "):
+        taskplots.figure_methods_state_space(env, {})
+
+
+def test_each_panel_has_its_own_view_and_flat_ones_are_marked() -> None:
+    from spt_dgpq.analysis._figures import TO_SCALE_RATIOS
+
+    env = small_env()
+    # a path far to the left: the first projection is flat, its transpose tall
+    recs = [{"states": [[-0.8, 0.0], [-30.0, 0.1]], "reach_time": None, "end": "horizon"}]
+    fig = taskplots.figure_state_space(env, recs, axes=[(0, 1), (1, 0)])
+    flat, tall = fig.axes
+    for ax in (flat, tall):
+        notes = [t.get_text() for t in ax.texts]
+        assert notes == ["axes not to scale"] and ax.get_aspect() == "auto"
+    (x0, x1), (y0, y1) = flat.get_xlim(), flat.get_ylim()
+    assert x0 < -30.0 and (y1 - y0) / (x1 - x0) < TO_SCALE_RATIOS[0]
+    near = taskplots.figure_state_space(env, [{**recs[0], "states": [[-0.8, 0.0]]}])
+    assert near.axes[0].get_aspect() == 1.0 and not near.axes[0].texts

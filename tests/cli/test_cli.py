@@ -121,7 +121,7 @@ def test_usage_errors_exit_2(args: list[str], needle: str) -> None:
 
 def test_standalone_mode_false_propagates() -> None:
     with pytest.raises(ConfigError, match="nope"):
-        main.main(args=["train", "--set", "nope=1"], standalone_mode=False)
+        main.main(args=["train", "--env", PITCH, "--set", "nope=1"], standalone_mode=False)
 
 
 def test_keyboard_interrupt_is_one_line(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
@@ -146,7 +146,7 @@ def _script_cmd() -> list[list[str]]:
 @pytest.mark.parametrize("cmd", _script_cmd(), ids=lambda c: Path(c[-1]).name)
 def test_real_process_exit_code_and_one_line(cmd: list[str]) -> None:
     proc = subprocess.run(
-        [*cmd, "train", "--steps", "5", "--set", "not_a_setting=1"],
+        [*cmd, "train", "--env", PITCH, "--steps", "5", "--set", "not_a_setting=1"],
         capture_output=True,
         text=True,
         timeout=60,
@@ -330,7 +330,8 @@ def test_train_with_progress_bar(tmp_path: Path) -> None:
 
 def test_train_unknown_set_key(tmp_path: Path) -> None:
     out = tmp_path / "never"
-    res = run("train", "--steps", "10", "--set", "learning_rate=0.1", "--out", str(out))
+    args = ["--env", PITCH, "--steps", "10", "--set", "learning_rate=0.1"]
+    res = run("train", *args, "--out", str(out))
     line = assert_user_error(res, "learning_rate", "--set")
     assert "gamma" in line  # lists the allowed keys
     assert not out.exists()  # nothing is written on a user error
@@ -352,6 +353,13 @@ def test_train_bad_set_value(tmp_path: Path, setting: str, needle: str) -> None:
     args = ["--algo", "spt-dgpq", "--env", PITCH, "--steps", "10", "--set", setting]
     res = run("train", *args, "--out", str(tmp_path))
     assert_user_error(res, needle)
+
+
+@pytest.mark.parametrize("extra", [[], ["--steps", "10", "--set", "gamma=0.9"]])
+def test_train_without_env_or_task_is_a_usage_error(tmp_path: Path, extra: list[str]) -> None:
+    res = run("train", *extra, "--out", str(tmp_path / "x"))
+    assert_user_error(res, "--env", "--task FILE", "no default env")
+    assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("env_id", ["spt_dgpq/Nope-v0", "NoSuchEnv-v3", "bad id !!", "CartPole-v1"])

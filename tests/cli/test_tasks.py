@@ -408,7 +408,10 @@ def test_compare_oracle_continues_a_killed_seed(
 # --------------------------------------------------------------------------- train / evaluate
 
 
-def test_train_and_evaluate_a_builtin_task(tiny: Path, tmp_path: Path) -> None:
+def test_train_and_evaluate_a_builtin_task(
+    tiny: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # the automatic run directory goes under ./runs
     out = tmp_path / "run"
     ok(run("train", "--task", tiny, "--steps", 120, "--out", out, "--no-progress"))
     cfg = read_run_config(out)
@@ -424,6 +427,7 @@ def test_train_and_evaluate_a_builtin_task(tiny: Path, tmp_path: Path) -> None:
     # the automatic run name comes from the task
     auto = ok(run("train", "--task", tiny, "--steps", 0, "--no-progress"))
     assert "task-tiny-di" in auto.stdout
+    assert [p.name.startswith("task-tiny-di") for p in (tmp_path / "runs").iterdir()] == [True]
 
 
 def test_train_evaluate_and_resume_a_user_code_task(car: Path, tmp_path: Path) -> None:

@@ -202,6 +202,59 @@ def test_reset_option_errors(config_error: Any):
     env.reset(options={})
 
 
+def test_builtin_and_task_state_names_are_exposed_the_same_way():
+    motor = make(DCMOTOR)
+    assert motor.state_names == ("angle θ", "angular velocity θ̇", "current i")
+    assert motor.state_units == ("rad", "rad/s", "A")
+    assert motor.state_labels == ("angle θ [rad]", "angular velocity θ̇ [rad/s]", "current i [A]")
+    assert make(AIRCRAFT).state_labels[1] == "pitch rate q"  # no unit: no brackets
+    assert make(PENDULUM).state_labels == ("cos θ", "sin θ", "angular velocity θ̇ [rad/s]")
+    assert motor.task.state_names is None  # the benchmarks' tasks (and their records) unchanged
+    task = ReachAvoidTask(
+        initial_set=Box([-1.0, -0.1], [-0.8, 0.1]),
+        target=Ball([0.5, 0.0], 0.3),
+        unsafe=Ball([0.0, 2.0], 0.2),
+        horizon=20,
+        state_names=("p", "v"),
+        state_units=("m", "m/s"),
+    )
+    dyn = LinearSystem([[0.0, 1.0], [0.0, 0.0]], [0.0, 1.0], 0.1)
+    env = ReachAvoidEnv(dyn, task, [-1.0, 1.0])
+    assert env.state_names == ("p", "v") and env.state_labels == ("p [m]", "v [m/s]")
+    assert DCMotorEnv().coordinate_text(2) == "x2 (current i)"
+    unnamed = ReachAvoidTask(task.initial_set, task.target, task.unsafe, 20)
+    plain = ReactiveUnnamed(dyn, unnamed, [-1.0, 1.0])
+    assert plain.state_names is None and plain.state_labels == ("x0", "x1")
+    assert plain.coordinate_text(1) == "x1"
+
+
+class ReactiveUnnamed(ReachAvoidEnv):
+    """A user subclass without names (its class name must not matter)."""
+
+
+class NamedByClass(ReachAvoidEnv):
+    """A user subclass that names its coordinates."""
+
+    default_state_names = ("p", "v")
+    default_state_units = ("m", "")
+
+
+def test_a_subclass_names_its_coordinates():
+    task = ReachAvoidTask(
+        Box([-1.0, -0.1], [-0.8, 0.1]), Ball([0.5, 0.0], 0.3), Ball([0, 2], 0.2), 9
+    )
+    env = NamedByClass(LinearSystem([[0.0, 1.0], [0.0, 0.0]], [0.0, 1.0], 0.1), task, [-1.0, 1.0])
+    assert env.state_labels == ("p [m]", "v")
+
+
+def test_initial_state_errors_name_the_coordinate(config_error: Any):
+    env = make(DCMOTOR)
+    with config_error(r"initial_state: x1 \(angular velocity θ̇\) is nan; pass a finite state"):
+        env.reset(options={"initial_state": [0.0, math.nan, 0.0]})
+    with config_error(r"initial_state: x2 \(current i\) = 1e\+39 exceeds the float32 range"):
+        env.reset(options={"initial_state": [0.0, 0.0, 1e39]})
+
+
 def test_reset_in_target_is_refused(config_error):
     env = make(AIRCRAFT)
     with config_error("initial_state: .* inside the target"):

@@ -213,6 +213,37 @@ window = 5
     assert not env.unwrapped.terminate_on_target  # type: ignore[attr-defined]
 
 
+def test_state_names_and_units(tmp_path: Path) -> None:
+    named = GOOD.replace(
+        'name = "tiny"',
+        'name = "tiny"\nstate_names = ["position", "velocity"]\nstate_units = ["m", "m/s"]',
+    )
+    spec = load_task(write(tmp_path, named))
+    assert spec.task.state_names == ("position", "velocity")
+    assert spec.task.state_units == ("m", "m/s")
+    assert spec.to_dict()["state_names"] == ["position", "velocity"]
+    env = spec.make_env().unwrapped
+    assert env.state_labels == ("position [m]", "velocity [m/s]")  # type: ignore[attr-defined]
+    save_task(spec, tmp_path / "again.toml")
+    assert load_task(tmp_path / "again.toml") == spec
+    assert 'state_names = ["position", "velocity"]' in (tmp_path / "again.toml").read_text()
+    # names only; overrides through Task-v0; no names: the canonical form has no such keys
+    only = load_task(write(tmp_path, named.replace('state_units = ["m", "m/s"]\n', ""), "o.toml"))
+    assert only.task.state_labels == ("position", "velocity") and only.task.state_units is None
+    other = gym.make(TASK_ENV_ID, task=spec, state_names=["p", "v"], state_units=None)
+    assert other.unwrapped.state_labels == ("p", "v")  # type: ignore[attr-defined]
+    plain = load_task(write(tmp_path, GOOD, "plain.toml"))
+    assert "state_names" not in plain.to_dict() and "state_units" not in plain.to_dict()
+    assert plain.task.state_labels == ("x0", "x1") and plain != spec
+
+
+def test_task_file_errors_name_the_coordinate(tmp_path: Path) -> None:
+    named = GOOD.replace('name = "tiny"', 'name = "tiny"\nstate_names = ["position", "velocity"]')
+    bounds = '\n[state_bounds]\ntype = "box"\nlow = [-2.0, -0.05]\nhigh = [2.0, 1.0]\n'
+    with pytest.raises(ConfigError, match=r"lies outside them in x1 \(velocity\), so episodes"):
+        load_task(write(tmp_path, named + bounds))
+
+
 def test_union_and_registered_set_types(tmp_path: Path) -> None:
     text = GOOD.replace(
         '[unsafe]\ntype = "ball"\ncenter = [0.0, 2.0]\nradius = 0.2',
@@ -256,6 +287,49 @@ BAD_CASES: list[tuple[str, Callable[[str], str], str]] = [
         "safety_margin: must be >= 0",
     ),
     ("name type", lambda t: t.replace('name = "tiny"', "name = 3"), "name: must be a string"),
+    (
+        "state names length",
+        lambda t: t.replace('name = "tiny"', 'name = "tiny"\nstate_names = ["p"]'),
+        r"state_names: expected 2 entries, one per state coordinate \(got 1\); the state has "
+        "dimension 2$",
+    ),
+    (
+        "state names type",
+        lambda t: t.replace('name = "tiny"', 'name = "tiny"\nstate_names = "p, v"'),
+        r"state_names: expected a list of 2 strings",
+    ),
+    (
+        "state name not a string",
+        lambda t: t.replace('name = "tiny"', 'name = "tiny"\nstate_names = ["p", 1.5]'),
+        r"state_names\[1\]: must be a string \(got float 1.5\)$",
+    ),
+    (
+        "state names twice",
+        lambda t: t.replace('name = "tiny"', 'name = "tiny"\nstate_names = ["p", "p"]'),
+        r"state_names: 'p' is given twice \(entries 0 and 1\)",
+    ),
+    (
+        "state name empty",
+        lambda t: t.replace('name = "tiny"', 'name = "tiny"\nstate_names = ["p", ""]'),
+        r"state_names\[1\]: must be a non-empty string",
+    ),
+    (
+        "state name too long",
+        lambda t: t.replace('name = "tiny"', f'name = "tiny"\nstate_names = ["p", "{"v" * 50}"]'),
+        r"state_names\[1\]: 50 characters, more than the limit of 40; shorten it$",
+    ),
+    (
+        "state units alone",
+        lambda t: t.replace('name = "tiny"', 'name = "tiny"\nstate_units = ["m", "m/s"]'),
+        r"state_units: needs state_names too",
+    ),
+    (
+        "state units length",
+        lambda t: t.replace(
+            'name = "tiny"', 'name = "tiny"\nstate_names = ["p", "v"]\nstate_units = ["m"]'
+        ),
+        r"state_units: expected 2 entries",
+    ),
     (
         "A not square",
         lambda t: t.replace(

@@ -572,7 +572,9 @@ def test_cli(
     d = tmp_path_factory.mktemp("cli")
     flat = [x for pair in opts for x in pair]
     if command == "train":
-        args = ["train", *flat, "--steps", "5", "--out", str(d / "run")]
+        # a fuzzed --env or --task comes later and wins
+        args = ["train", "--env", "spt_dgpq/DCMotor-v0", *flat, "--steps", "5"]
+        args += ["--out", str(d / "run")]
     elif command == "resume":
         (d / "run").mkdir()
         (d / "run" / "config.json").write_text(json.dumps(blob, default=repr))

@@ -178,7 +178,7 @@ def test_wrappers_that_only_watch_train_as_the_bare_env_does(
 ) -> None:
     bare = cls(gym.make(MOTOR), seed=3).learn(400)
     wrapped = cls(wrap(gym.make(MOTOR)), seed=3).learn(400)
-    clock = ("time/wall_s", "time/steps_per_s")
+    clock = ("time/wall_s", "time/compile_s", "time/steps_per_s")
     stats = [{k: v for k, v in a.get_stats().items() if k not in clock} for a in (bare, wrapped)]
     assert stats[0] == stats[1]
     probes = np.random.default_rng(1).uniform(-1.0, 1.0, (20, bare.obs_dim))

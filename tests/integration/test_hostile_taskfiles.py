@@ -197,9 +197,9 @@ def test_state_bounds_must_contain_the_initial_set(
         assert msg.startswith("state_bounds: do not meet the initial set"), msg
         return
     assert re.match(
-        r"state_bounds: do not contain the initial set \(its point \[.*\] lies outside them, "
-        r"so episodes could start out of bounds\); enlarge state_bounds or move the initial "
-        r"set inside$",
+        r"state_bounds: do not contain the initial set \(its point \[.*\] lies outside them "
+        r"in x\d( \([^)]*\))?, so episodes could start out of bounds\); enlarge state_bounds "
+        r"or move the initial set inside$",
         msg,
     ), msg
     ok = '\n[state_bounds]\ntype = "box"\nlow = [-2.5, -0.3]\nhigh = [3.0, 2.0]\n'

@@ -49,13 +49,14 @@ TABLES = ("results.csv", "summary.csv", "summary.md")
 
 
 def saved_state(model: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The arrays of a model file and its metadata without the wall time."""
+    """The arrays of a model file and its metadata without the wall and compile times."""
     agent = SPTDGPQ.load(model)
     arrays = {f"table/{k}": np.asarray(v) for k, v in agent.table.state_dict().items()}
     for i, g in enumerate(agent.gps):
         arrays.update({f"gp{i}/{k}": np.asarray(v) for k, v in g.state_dict().items()})
     meta = json.loads(zipfile.ZipFile(model).read("metadata.json"))
     meta["stats"].pop("wall_time")
+    meta["stats"].pop("compile_time")
     return arrays, meta
 
 

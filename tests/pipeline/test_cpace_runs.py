@@ -33,7 +33,7 @@ from spt_dgpq.pipeline.rundir import CHECKPOINT_FILE, EPISODES_FILE, METRICS_FIL
 
 MOTOR = "spt_dgpq/DCMotor-v0"
 TINY = {"env_id": MOTOR, "algo": "spt-cpace", "steps": 1200, "eval_episodes": 10}
-_WALL = {"time/wall_s", "time/steps_per_s"}
+_WALL = {"time/wall_s", "time/compile_s", "time/steps_per_s"}
 
 
 def deterministic(metrics: dict[str, Any]) -> dict[str, Any]:
@@ -44,7 +44,9 @@ def model_state(path: Path) -> dict[str, Any]:
     agent = SPTCPace.load(path)
     out: dict[str, Any] = {f"s/{k}": v for k, v in compact_state(agent.buffers, agent.n).items()}
     out["rng"] = agent.rng.bit_generator.state
-    out["stats"] = {k: v for k, v in vars(agent.stats).items() if k != "wall_time"}
+    out["stats"] = {
+        k: v for k, v in vars(agent.stats).items() if k not in ("wall_time", "compile_time")
+    }
     out["n"] = agent.n
     return out
 

@@ -12,7 +12,7 @@ import pytest
 
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.sets import Ball, Box, Union
-from spt_dgpq.tasks import ReachAvoidTask
+from spt_dgpq.tasks import ReachAvoidTask, axis_labels
 
 
 def make_task(**overrides):
@@ -348,3 +348,65 @@ def test_one_start_is_drawn_as_the_batch_rule_draws_it() -> None:
                 assert one.dtype == np.float64 and one.shape == (task.dim,)
                 np.testing.assert_array_equal(one, ref)
             assert r1.bit_generator.state == r2.bit_generator.state
+
+
+# --------------------------------------------------------------------------- state names
+
+
+def test_state_names_and_units_label_the_coordinates():
+    task = make_task(state_names=["position", "velocity"], state_units=("m", ""))
+    assert task.state_names == ("position", "velocity") and task.state_units == ("m", "")
+    assert task.state_labels == ("position [m]", "velocity")
+    assert task.coordinate_text(1) == "x1 (velocity)"
+    assert make_task(state_names=("p", "v")).state_labels == ("p", "v")
+    plain = make_task()
+    assert plain.state_names is None and plain.state_labels == ("x0", "x1")
+    assert plain.coordinate_text(0) == "x0"
+    assert axis_labels(None, None, 3) == ("x0", "x1", "x2")
+
+
+def test_state_names_round_trip_and_stay_out_of_unnamed_descriptions():
+    task = make_task(state_names=("p", "v"), state_units=("m", "m/s"))
+    spec = json.loads(json.dumps(task.to_dict()))
+    assert spec["state_names"] == ["p", "v"] and spec["state_units"] == ["m", "m/s"]
+    again = ReachAvoidTask.from_dict(spec)
+    assert again.to_dict() == task.to_dict() and again.state_labels == ("p [m]", "v [m/s]")
+    assert "state_names" not in make_task().to_dict()  # unnamed tasks: the description as before
+    assert "state_units" not in make_task(state_names=("p", "v")).to_dict()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"state_names": "pv"}, r"^state_names: expected a list of 2 strings, one per state"),
+        ({"state_names": ["p"]}, r"^state_names: expected 2 entries, one per state coordinate "),
+        ({"state_names": ["p", "v", "a"]}, r"the state has dimension 2$"),
+        ({"state_names": ["p", 3]}, r"^state_names\[1\]: must be a string \(got int 3\)$"),
+        ({"state_names": ["p", ""]}, r"^state_names\[1\]: must be a non-empty string"),
+        ({"state_names": ["p", "x" * 41]}, r"^state_names\[1\]: 41 characters, more than the "),
+        ({"state_names": ["p", "a\nb"]}, r"^state_names\[1\]: holds a control character"),
+        ({"state_names": [" p", "v"]}, r"^state_names\[0\]: ' p' has leading or trailing spaces"),
+        ({"state_names": ["p", "p"]}, r"^state_names: 'p' is given twice \(entries 0 and 1\)"),
+        ({"state_units": ["m", "m/s"]}, r"^state_units: needs state_names too"),
+        (
+            {"state_names": ["p", "v"], "state_units": ["m"]},
+            r"^state_units: expected 2 entries, one per state coordinate",
+        ),
+        (
+            {"state_names": ["p", "v"], "state_units": ["m", "u" * 17]},
+            r"^state_units\[1\]: 17 characters, more than the limit of 16; shorten it$",
+        ),
+    ],
+)
+def test_bad_state_names_are_one_line_errors(overrides: dict[str, Any], message: str):
+    with pytest.raises(ConfigError, match=message) as info:
+        make_task(**overrides)
+    assert "\n" not in str(info.value)
+
+
+def test_errors_that_name_a_coordinate_use_its_name():
+    kw = {"initial_set": Box([-2.0, -2.0], [2.0, 2.0]), "state_bounds": Box([-3, 5], [3, 6])}
+    with pytest.raises(ConfigError, match=r"^state_bounds: do not meet the initial set in x1 "):
+        make_task(**kw)
+    with pytest.raises(ConfigError, match=r"initial set in x1 \(velocity\) \(every episode"):
+        make_task(**kw, state_names=("position", "velocity"))

@@ -51,7 +51,7 @@ RUN_FILES = {
     "episodes.csv",
     "trajectories.json",
 }
-TIME_KEYS = {"train_time_s", "train_cpu_s", "eval_time_s", "learner_stats"}
+TIME_KEYS = {"train_time_s", "train_cpu_s", "eval_time_s", "compile_time_s", "learner_stats"}
 
 
 def tiny(**kw: Any) -> ReproduceConfig:
@@ -473,3 +473,35 @@ def test_cli_dqn_without_the_extra(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert result.stderr.strip().splitlines()[-1] == (
         "error: dqn: needs stable-baselines3 and torch; pip install 'spt-dgpq[peers]'"
     )
+
+
+def test_trajectory_figures_show_the_default_learner_first_then_spt_dgpq(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from spt_dgpq.analysis import plots, taskplots
+
+    saved: dict[str, Any] = {}  # file stem -> figure, read back before it is saved
+    for module in (plots, taskplots):
+        real = module.save_figure
+
+        def spy(fig: Any, stem: Any, real: Any = real) -> list[Path]:
+            saved[Path(stem).name] = fig
+            return real(fig, stem)
+
+        monkeypatch.setattr(module, "save_figure", spy)
+    # listed SPT-DGPQ first: the figures still put the default learner first
+    cfg = tiny(benchmarks=("pitch",), methods=("spt-dgpq", "spt-cpace"), seeds=1, jobs=1)
+    run_reproduction(cfg, tmp_path / "out", progress=False)
+    state = saved["state_space_AircraftPitch-v0"]
+    titles = [ax.get_title() for ax in state.axes if ax.get_title()]
+    assert len(titles) == 2, titles  # one row per method, titled on its first panel
+    assert titles[0].startswith("SPT-CPACE (default): ") and titles[1].startswith("SPT-DGPQ: ")
+    assert state.get_suptitle().startswith("Aircraft Pitch (seed 0)\n")
+    assert state.axes[0].get_xlabel() == "angle of attack α [rad]"
+    assert len(state.axes) == 2 * 3  # every pair of the 3 coordinates
+    traj = saved["trajectories_AircraftPitch-v0"]
+    assert traj.axes[0].get_title().startswith("SPT-CPACE (default): distance to target")
+    assert traj.axes[4].get_title().startswith("SPT-DGPQ: distance to target")
+    assert traj.axes[1].get_ylabel() == "angle of attack α [rad]"
+    head = traj.get_suptitle()
+    assert head.index("SPT-CPACE (default) ") < head.index("SPT-DGPQ ")

@@ -7,7 +7,11 @@ figure is saved as PNG and SVG, each written atomically (:func:`save_figure`); S
 date and a fixed hash salt, so they are reproducible.
 
 Inputs are plain JSON-like data (the ``curve`` and ``trajectories`` records that
-:mod:`spt_dgpq.reproduce` writes), so figures can be redrawn from a finished run directory.
+:mod:`spt_dgpq.studies.reproduce` writes), so figures can be redrawn from a finished run
+directory. :func:`plot_trajectories` draws one method's trajectories,
+:func:`plot_method_trajectories` several methods', one row each (the reproduction's Fig. 2:
+the default learner first, the paper's SPT-DGPQ beside it). The axis labels are the env's
+``state_labels`` (:class:`~spt_dgpq.envs.ReachAvoidEnv`: ``"name [unit]"``).
 """
 
 from __future__ import annotations
@@ -22,16 +26,16 @@ from typing import Any
 import numpy as np
 
 from spt_dgpq._checks import FloatArray
+from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_bytes
-from spt_dgpq.drawing import STATE_LABELS, state_labels
 
 __all__ = [
     "FIGURE_FORMATS",
-    "STATE_LABELS",
+    "figure_trajectories",
     "plot_learning_curves",
+    "plot_method_trajectories",
     "plot_trajectories",
     "save_figure",
-    "state_labels",
 ]
 
 #: Formats every figure is saved in.
@@ -173,53 +177,124 @@ def plot_trajectories(
             ``d_target`` (signed distance per state, ``<= 0`` inside the target) and
             ``reach_time`` (first step in the target or ``None``).
         stem: Output path without suffix.
-        labels: Names of the ``d`` state components.
-        title: Figure title.
+        labels: Axis labels of the ``d`` state components (an env's ``state_labels``).
+        title: Figure title (e.g. which learner on which task).
         horizon: ``T`` (a vertical line marks it).
 
     Returns:
         The written PNG and SVG paths.
+    """
+    fig = figure_trajectories({"": trajectories}, labels, title=title, horizon=horizon)
+    return save_figure(fig, stem)
+
+
+def plot_method_trajectories(
+    by_method: Mapping[str, Sequence[Mapping[str, Any]]],
+    stem: str | os.PathLike[str],
+    labels: Sequence[str],
+    title: str = "",
+    horizon: int | None = None,
+) -> list[Path]:
+    """:func:`plot_trajectories` of several methods: one row per method, in the given order.
+
+    Each column (the distance, then each state component) has the same limits in every row,
+    so that the methods compare at a glance.
+
+    Args:
+        by_method: Trajectory records per method label (as :func:`plot_trajectories` takes).
+        stem: Output path without suffix.
+        labels: Axis labels of the ``d`` state components.
+        title: Figure title.
+        horizon: ``T``.
+
+    Returns:
+        The written PNG and SVG paths.
+
+    Raises:
+        ConfigError: No method.
+    """
+    if not by_method:
+        raise ConfigError("by_method: pass the trajectories of at least one method")
+    fig = figure_trajectories(by_method, labels, title=title, horizon=horizon)
+    return save_figure(fig, stem)
+
+
+def _trajectory_grid(fig: Any, n_methods: int, panels: int) -> list[list[Any]]:
+    """The panels of :func:`figure_trajectories`: one list per method (one row each)."""
+    if n_methods == 1:  # one method: the panels wrap to at most 3 columns
+        ncols = panels if panels <= 3 else math.ceil(panels / 2)
+        grid = fig.subplots(math.ceil(panels / ncols), ncols, squeeze=False)
+        for extra in grid.flat[panels:]:
+            extra.set_visible(False)
+        return [list(grid.flat[:panels])]
+    grid = fig.subplots(n_methods, panels, squeeze=False)
+    return [list(row) for row in grid]
+
+
+def _label_trajectory_panels(
+    axes: Sequence[Any], labels: Sequence[str], head: str, horizon: int | None
+) -> None:
+    """Titles, axis labels, grid and the ``T`` line of one row of :func:`figure_trajectories`."""
+    axes[0].axhline(0.0, color="k", lw=0.8, ls=":")
+    axes[0].set_ylabel("signed distance to target")
+    axes[0].set_title(f"{head}distance to target (dots: first reach)", fontsize=10)
+    for c, label in enumerate(labels):
+        axes[1 + c].set_ylabel(label)
+        axes[1 + c].set_title(f"{head}{label}", fontsize=10)
+    for ax in axes:
+        ax.set_xlabel("time step")
+        ax.grid(True, alpha=0.3)
+        if horizon is not None:
+            ax.axvline(horizon, color="0.5", lw=0.8, ls=":")
+
+
+def figure_trajectories(
+    by_method: Mapping[str, Sequence[Mapping[str, Any]]],
+    labels: Sequence[str],
+    title: str = "",
+    horizon: int | None = None,
+) -> Any:
+    """The figure of :func:`plot_method_trajectories` (not saved).
+
+    A single method labelled ``""`` is :func:`plot_trajectories`'s figure (no row label).
     """
     # matplotlib (about a second to import) loads only when a figure is drawn, not with the library
     from matplotlib.figure import Figure
 
     d = len(labels)
     panels = 1 + d
-    ncols = panels if panels <= 3 else math.ceil(panels / 2)
-    nrows = math.ceil(panels / ncols)
+    methods = list(by_method)
+    ncols = panels if len(methods) > 1 or panels <= 3 else math.ceil(panels / 2)
+    nrows = len(methods) if len(methods) > 1 else math.ceil(panels / ncols)
     fig = Figure(figsize=(4.6 * ncols, 3.4 * nrows + 0.4), layout="constrained")
-    grid = fig.subplots(nrows, ncols, squeeze=False)
-    for extra in grid.flat[panels:]:
-        extra.set_visible(False)
-    axes = list(grid.flat[:panels])
+    rows = _trajectory_grid(fig, len(methods), panels)
     lows = np.full(panels, np.inf)
     highs = np.full(panels, -np.inf)
-    reached = 0
-    for i, traj in enumerate(trajectories):
-        if _draw_trajectory(axes, traj, d, f"C{i % 10}", lows, highs):
-            reached += 1
-    for k, ax in enumerate(axes):
-        if np.isfinite(lows[k]) and np.isfinite(highs[k]):
-            pad = 0.08 * max(highs[k] - lows[k], 1e-6)
-            ax.set_ylim(lows[k] - pad, highs[k] + pad)
-    axes[0].axhline(0.0, color="k", lw=0.8, ls=":")
-    axes[0].set_ylabel("signed distance to target")
-    axes[0].set_title("distance to target (dots: first reach)")
-    for c in range(d):
-        axes[1 + c].set_ylabel(labels[c])
-        axes[1 + c].set_title(labels[c])
-    for ax in axes:
-        ax.set_xlabel("time step")
-        ax.grid(True, alpha=0.3)
-        if horizon is not None:
-            ax.axvline(horizon, color="0.5", lw=0.8, ls=":")
+    reached = []
+    for method, axes in zip(methods, rows, strict=True):
+        drawn = [
+            _draw_trajectory(axes, t, d, f"C{i % 10}", lows, highs)
+            for i, t in enumerate(by_method[method])
+        ]
+        reached.append(sum(drawn))
+        _label_trajectory_panels(axes, labels, f"{method}: " if method else "", horizon)
+    for axes in rows:
+        for k, ax in enumerate(axes):
+            if np.isfinite(lows[k]) and np.isfinite(highs[k]):
+                pad = 0.08 * max(highs[k] - lows[k], 1e-6)
+                ax.set_ylim(lows[k] - pad, highs[k] + pad)
+    if methods == [""]:
+        n = len(by_method[""])
+        what = f"{n} greedy trajectories from held-out starts, {reached[0]} reach the target"
+    else:
+        parts = [f"{m} {r} of {len(by_method[m])}" for m, r in zip(methods, reached, strict=True)]
+        what = f"Greedy trajectories from the same held-out starts, reaching: {'; '.join(parts)}"
     head = f"{title}\n" if title else ""
     fig.suptitle(
-        f"{head}{len(trajectories)} greedy trajectories from held-out starts, {reached} reach "
-        "the target (solid to the first reach, faint after; dashed: never reached)",
+        f"{head}{what} (solid to the first reach, faint after; dashed: never reached)",
         fontsize=10,
     )
-    return save_figure(fig, stem)
+    return fig
 
 
 def _draw_trajectory(

@@ -6,6 +6,7 @@ scale, default the first two state coordinates) saved as PNG and SVG by
 
 * :func:`plot_state_space`: greedy trajectories from held-out starts, coloured by outcome
   (reached / collided / timed out / left the bounds), each start marked;
+  :func:`plot_methods_state_space` the same for several methods, one row each;
 * :func:`plot_optimal_vs_learned`: for a few starts, the exact optimal trajectory (the
   oracle's witness, :class:`~spt_dgpq.oracle.OracleResult`) beside the learned ones;
 * :func:`plot_gap_map` (2-D tasks): over a grid of starts, the learned reach time minus the
@@ -14,9 +15,13 @@ scale, default the first two state coordinates) saved as PNG and SVG by
   distinctly.
 
 :func:`draw_compare_figures` draws all of them for several methods (``spt-dgpq compare``),
-:func:`draw_evaluation_figures` for one policy (``spt-dgpq evaluate --plots``). The
-``figure_*`` functions return the :class:`matplotlib.figure.Figure` without saving it. The
-gap maps live in :mod:`~spt_dgpq.analysis.gapmap` (re-exported here).
+:func:`draw_evaluation_figures` for one policy (``spt-dgpq evaluate --plots``), each
+figure's file name and title naming the method (a learner's ``label``: ``SPT-CPACE`` gives
+``state_space_spt-cpace``). The axes read the env's ``state_labels`` (``"name [unit]"``).
+Each panel has its own view (:func:`~spt_dgpq.analysis._figures.panel_view`): to scale
+unless its region is much flatter or taller than wide. The ``figure_*`` functions return the
+:class:`matplotlib.figure.Figure` without saving it. The gap maps live in
+:mod:`~spt_dgpq.analysis.gapmap` (re-exported here).
 """
 
 from __future__ import annotations
@@ -35,14 +40,19 @@ from spt_dgpq._checks import FloatArray, as_real_array, integer
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.analysis._figures import (
     AxesArg,
+    PanelView,
     Record,
+    apply_view,
     axes_pairs,
     component_labels,
     env_name,
     figure_legend,
     line_handle,
-    new_figure,
-    panel_height,
+    outcome_summary,
+    panel_figure,
+    panel_view,
+    policy_label,
+    shown_points,
     slug,
     suptitle,
     trajectory_states,
@@ -79,12 +89,15 @@ __all__ = [
     "draw_compare_figures",
     "draw_evaluation_figures",
     "figure_gap_map",
+    "figure_methods_state_space",
     "figure_optimal_vs_learned",
     "figure_state_space",
     "gap_grid",
     "plot_gap_map",
+    "plot_methods_state_space",
     "plot_optimal_vs_learned",
     "plot_state_space",
+    "policy_label",
     "slug",
 ]
 
@@ -93,23 +106,58 @@ FIGURES_DIR = "figures"
 _OPTIMAL_COLOR = "black"
 
 
-def _shown_points(
-    paths: Sequence[FloatArray], records: Sequence[Record], pair: AxesPair
-) -> FloatArray | None:
-    """The projected points the view must show: each path up to its first reach.
-
-    What a policy does after reaching (rollouts run the full horizon; the faint tail) may
-    leave the view, as in the time-series figures.
-    """
-    parts = []
-    for states, rec in zip(paths, records, strict=True):
-        reach = rec.get("reach_time")
-        cut = states.shape[0] if reach is None else min(int(reach) + 1, states.shape[0])
-        parts.append(states[:cut, list(pair)])
-    return np.concatenate(parts) if parts else None
-
-
 # ---------------------------------------------------------------------- trajectories by outcome
+def _state_space_figure(
+    task: Any,
+    names: Sequence[str],
+    rows: Mapping[str, Sequence[Record]],
+    pairs: Sequence[AxesPair],
+    title: str,
+) -> Any:
+    """Trajectories by outcome, one row per method and one column per projection.
+
+    The method ``""`` is one unlabelled row; every row of a column shows the same region.
+    """
+    paths = {m: [trajectory_states(r, task.dim) for r in recs] for m, recs in rows.items()}
+    views = []
+    for pair in pairs:
+        parts = [shown_points(paths[m], rows[m], pair) for m in rows]
+        shown = [p for p in parts if p is not None]
+        views.append(panel_view(task, pair, np.concatenate(shown) if shown else None))
+    fig, grid, ratios = panel_figure([views] * len(rows), 5.4 if len(pairs) == 1 else 4.6)
+    every: list[str] = []
+    for panels, (method, recs) in zip(grid, rows.items(), strict=True):
+        outcomes = [outcome_of(r) for r in recs]
+        every += outcomes
+        for ax, view, ratio in zip(panels, views, ratios, strict=True):
+            draw_task(ax, task, view.pair, names, limits=False, equal_aspect=False)
+            apply_view(ax, task, view, ratio)
+            for states, rec, outcome in zip(paths[method], recs, outcomes, strict=True):
+                color = OUTCOME_COLORS[outcome]
+                reach = rec.get("reach_time")
+                draw_trajectory(ax, states, view.pair, color=color, reach_time=reach, lw=1.0)
+            ax.grid(True, alpha=0.25)
+        if method:
+            panels[0].set_title(f"{method}: {outcome_summary(outcomes)[1]}", fontsize=9)
+    single = list(rows) == [""]
+    counts, summary = outcome_summary(every)
+    handles = [
+        line_handle(OUTCOME_COLORS[o], OUTCOME_LABELS[o] + (f" ({n})" if single else ""))
+        for o, n in counts.items()
+    ]
+    handles.append(line_handle("0.3", "start", marker="o", mfc="white", linestyle="None", ms=5))
+    figure_legend(fig, grid[0][0], handles)
+    head = f"{title}\n" if title else ""
+    n = len(next(iter(rows.values())))
+    what = (
+        f"{n} greedy trajectories from held-out starts: {summary}"
+        if single
+        else f"{n} greedy trajectories per method from the same held-out starts"
+    )
+    suptitle(fig, f"{head}{what} (solid to the first reach, faint after)")
+    return fig
+
+
 def figure_state_space(
     env_or_task: Any,
     trajectories: Sequence[Record],
@@ -121,35 +169,57 @@ def figure_state_space(
     """The figure of :func:`plot_state_space` (not saved)."""
     task, env = unwrap_task(env_or_task)
     names = component_labels(task, env, labels)
-    pairs = axes_pairs(task.dim, axes)
-    paths = [trajectory_states(r, task.dim) for r in trajectories]
-    outcomes = [outcome_of(r) for r in trajectories]
-    width = 5.4 if len(pairs) == 1 else 4.6
-    fig = new_figure(len(pairs), 1, width, panel_height(task, pairs, width))
-    panels = fig.subplots(1, len(pairs), squeeze=False)[0]
-    for ax, pair in zip(panels, pairs, strict=True):
-        pts = _shown_points(paths, trajectories, pair)
-        draw_task(ax, task, pair, names, points=pts)
-        for states, rec, outcome in zip(paths, trajectories, outcomes, strict=True):
-            reach = rec.get("reach_time")
-            draw_trajectory(
-                ax, states, pair, color=OUTCOME_COLORS[outcome], reach_time=reach, lw=1.0
-            )
-        ax.grid(True, alpha=0.25)
-    counts = {o: outcomes.count(o) for o in OUTCOME_COLORS if o in outcomes}
-    handles = [
-        line_handle(OUTCOME_COLORS[o], f"{OUTCOME_LABELS[o]} ({n})") for o, n in counts.items()
-    ]
-    handles.append(line_handle("0.3", "start", marker="o", mfc="white", linestyle="None", ms=5))
-    figure_legend(fig, panels[0], handles)
-    summary = ", ".join(f"{n} {OUTCOME_LABELS[o]}" for o, n in counts.items()) or "none"
-    head = f"{title}\n" if title else ""
-    suptitle(
-        fig,
-        f"{head}{len(paths)} greedy trajectories from held-out starts: {summary} "
-        "(solid to the first reach, faint after)",
-    )
-    return fig
+    return _state_space_figure(task, names, {"": trajectories}, axes_pairs(task.dim, axes), title)
+
+
+def figure_methods_state_space(
+    env_or_task: Any,
+    methods: Mapping[str, Sequence[Record]],
+    *,
+    axes: AxesArg = None,
+    labels: Sequence[str] | None = None,
+    title: str = "",
+) -> Any:
+    """The figure of :func:`plot_methods_state_space` (not saved).
+
+    Raises:
+        ConfigError: No method, or a method label that is empty.
+    """
+    if not methods or any(not str(m) for m in methods):
+        raise ConfigError("methods: pass the trajectory records of each method by its label")
+    task, env = unwrap_task(env_or_task)
+    names = component_labels(task, env, labels)
+    return _state_space_figure(task, names, methods, axes_pairs(task.dim, axes), title)
+
+
+def plot_methods_state_space(
+    env_or_task: Any,
+    methods: Mapping[str, Sequence[Record]],
+    stem: str | os.PathLike[str],
+    *,
+    axes: AxesArg = None,
+    labels: Sequence[str] | None = None,
+    title: str = "",
+) -> list[Path]:
+    """:func:`plot_state_space` of several methods: one row per method (in the given order).
+
+    Each row's first panel is titled with the method's label and its outcomes; every row of
+    a column shows the same region, so the methods compare at a glance.
+
+    Args:
+        env_or_task: The env (possibly wrapped) or the task.
+        methods: Trajectory records per method label (e.g. ``{"SPT-CPACE": [...],
+            "SPT-DGPQ": [...]}``), from the same starts.
+        stem: Output path without suffix.
+        axes: A projection ``(i, j)`` or several (one column each).
+        labels: Axis labels of the ``d`` state coordinates (default: the env's).
+        title: Figure title.
+
+    Returns:
+        The written PNG and SVG paths.
+    """
+    fig = figure_methods_state_space(env_or_task, methods, axes=axes, labels=labels, title=title)
+    return save_figure(fig, stem)
 
 
 def plot_state_space(
@@ -171,7 +241,8 @@ def plot_state_space(
             ``outcome``.
         stem: Output path without suffix.
         axes: A projection ``(i, j)`` or several (one panel each); ``None``: ``(0, 1)``.
-        labels: Names of the ``d`` state components (default from the env class).
+        labels: Axis labels of the ``d`` state coordinates (default: the env's
+            ``state_labels``, ``"name [unit]"``).
         title: Figure title.
 
     Returns:
@@ -195,6 +266,24 @@ def _learned_text(name: str, rec: Record) -> str:
     if outcome == "success":
         return f"{name} {rec.get('reach_time')}"
     return f"{name} {OUTCOME_LABELS[outcome]}"
+
+
+def _optimal_views(
+    task: Any,
+    optimal: Sequence[OracleResult | None],
+    learned: Mapping[str, Sequence[Record]],
+    pair: AxesPair,
+) -> list[PanelView]:
+    """The view of each start's panel: its learned paths (to the first reach) and witness."""
+    views = []
+    for k, res in enumerate(optimal):
+        paths = [trajectory_states(recs[k], task.dim) for recs in learned.values()]
+        shown = shown_points(paths, [recs[k] for recs in learned.values()], pair)
+        if res is not None:
+            witness = np.asarray(res.states)[:, list(pair)]
+            shown = witness if shown is None else np.concatenate([shown, witness])
+        views.append(panel_view(task, pair, shown))
+    return views
 
 
 def figure_optimal_vs_learned(
@@ -221,18 +310,17 @@ def figure_optimal_vs_learned(
             )
     ncols = min(n, 4)
     nrows = math.ceil(n / ncols)
-    fig = new_figure(ncols, nrows, 4.2, panel_height(task, [pair], 4.2))
-    grid = fig.subplots(nrows, ncols, squeeze=False)
+    views = _optimal_views(task, optimal, learned, pair)
+    padded = views + [views[-1]] * (nrows * ncols - n)  # hidden panels: any view
+    rows = [padded[r * ncols : (r + 1) * ncols] for r in range(nrows)]
+    fig, grid, ratios = panel_figure(rows, 4.2)
     for extra in grid.flat[n:]:
         extra.set_visible(False)
     for k, ax in enumerate(grid.flat[:n]):
         res = optimal[k]
         paths = [trajectory_states(recs[k], task.dim) for recs in learned.values()]
-        shown = _shown_points(paths, [recs[k] for recs in learned.values()], pair)
-        if res is not None:
-            witness = np.asarray(res.states)[:, list(pair)]
-            shown = witness if shown is None else np.concatenate([shown, witness])
-        draw_task(ax, task, pair, names, points=shown)
+        draw_task(ax, task, pair, names, limits=False, equal_aspect=False)
+        apply_view(ax, task, views[k], ratios[k % ncols])
         texts = []
         for m, (method, recs) in enumerate(learned.items()):
             width = 1.4 + 1.2 * (len(learned) - 1 - m)  # the first widest: coinciding paths show
@@ -274,7 +362,7 @@ def plot_optimal_vs_learned(
             ``optimal[k]``.
         stem: Output path without suffix.
         axes: The projection ``(i, j)``.
-        labels: Names of the ``d`` state components.
+        labels: Axis labels of the ``d`` state coordinates (default: the env's).
         title: Figure title.
 
     Returns:
@@ -341,7 +429,8 @@ def draw_compare_figures(
         out_dir: Output folder (created).
         axes: Projection(s) of the state-space figures (``None``: the first two coordinates);
             the other figures use the first pair.
-        labels: Names of the ``d`` state components (default from the env class).
+        labels: Axis labels of the ``d`` state coordinates (default: the env's
+            ``state_labels``).
         n_optimal: Starts of the optimal-vs-learned figure.
         gap_map: Draw gap maps (2-D tasks only).
         gap_resolution: Cells per side of the gap map grid.
@@ -429,7 +518,7 @@ def draw_evaluation_figures(
     starts: ArrayLike,
     out_dir: str | os.PathLike[str],
     *,
-    label: str = "SPT-DGPQ",
+    label: str | None = None,
     n_trajectories: int = 50,
     n_optimal: int = 4,
     gap_map: bool = True,
@@ -445,10 +534,27 @@ def draw_evaluation_figures(
     gap map of a 2-D task runs the oracle on ``gap_resolution ** 2`` starts more). The titles
     start with ``title``, by default the task file's name or the env id.
 
+    Args:
+        env: The (possibly wrapped) env the policy acts in.
+        policy: The policy (SB3-style ``predict``), e.g. a learner.
+        starts: The held-out starts ``(n, d)``.
+        out_dir: Output folder (created).
+        label: The method's name in titles and file names (``state_space_<slug>``);
+            ``None``: the policy's ``label`` (:func:`policy_label`: ``"SPT-CPACE"`` for
+            :class:`~spt_dgpq.SPTCPace`, ``"SPT-DGPQ"`` for SPT-DGPQ), else its class name.
+        n_trajectories: Starts rolled out.
+        n_optimal: Starts of the optimal-vs-learned figure.
+        gap_map: Draw the gap map (2-D tasks only).
+        gap_resolution: Cells per side of the gap map.
+        jobs: Oracle worker processes.
+        max_nodes: Oracle node budget per start.
+        title: Title prefix (``""``: the task file's name or the env id).
+
     Returns:
         The written paths.
     """
     title = title or env_name(env)
+    name = policy_label(policy) if label is None else str(label)
     pts = as_real_array(starts, "starts")
     if pts.ndim != 2 or pts.shape[0] == 0:
         raise ConfigError(f"starts: expected a non-empty (n, d) array (got {pts.shape})")
@@ -458,7 +564,7 @@ def draw_evaluation_figures(
     return draw_compare_figures(
         env,
         pts,
-        {label: policy},
+        {name: policy},
         list(oracle),
         out_dir,
         n_optimal=k,

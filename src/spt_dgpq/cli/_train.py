@@ -118,7 +118,13 @@ def _prepare_out(
 
 
 @main.command(short_help="Train a learner (SPT-CPACE; SPT-DGPQ with --algo spt-dgpq).")
-@click.option("--env", "env_id", default=DEFAULT_ENV, show_default=True, help="Env id.")
+@click.option(
+    "--env",
+    "env_id",
+    default=None,
+    metavar="ID",
+    help=f"A registered env id, e.g. {DEFAULT_ENV} (or --task FILE; one of them is needed).",
+)
 @click.option(
     "--steps",
     type=click.IntRange(min=0),
@@ -193,7 +199,7 @@ def _prepare_out(
 )
 @task_option
 def train(
-    env_id: str,
+    env_id: str | None,
     steps: int,
     seed: int,
     out: Path | None,
@@ -221,8 +227,12 @@ def train(
     if resume_dir is not None:
         _resume(resume_dir, steps, checkpoint_every, show, task_file)
         return
-    given_env = env_id if task_file is None or _explicit("env_id") else None
-    target = resolve_target(task_file, given_env, env_kwargs, required=False)
+    if env_id is None and task_file is None:
+        raise click.UsageError(
+            f"--env: pass a registered env id (--env ID, e.g. --env {DEFAULT_ENV}) or a task "
+            "file (--task FILE); train has no default env"
+        )
+    target = resolve_target(task_file, env_id, env_kwargs)
     if target.spec is not None and not _explicit("reward"):
         reward = target.spec.reward["name"]  # the task file's reward
     try:
@@ -316,7 +326,7 @@ def evaluate_cmd(
     res, out_dir = done.result, done.out_dir
     click.echo(
         f"evaluated {done.model_path} on {done.config.env_id}: {res.n_episodes} episodes, "
-        f"seed {done.seed}"
+        f"seed {done.seed:_}"
     )
     for line in metric_lines(res):
         click.echo(line)

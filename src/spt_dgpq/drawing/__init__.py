@@ -38,12 +38,10 @@ from spt_dgpq.drawing.artists import (
     OUTCOME_LABELS,
     PATH_COLOR,
     SET_STYLES,
-    STATE_LABELS,
     draw_set,
     draw_task,
     draw_trajectory,
     outcome_of,
-    state_labels,
 )
 from spt_dgpq.drawing.frames import TaskCanvas, TaskWindow, has_display
 from spt_dgpq.drawing.shapes import (
@@ -68,7 +66,6 @@ __all__ = [
     "OUTCOME_LABELS",
     "PATH_COLOR",
     "SET_STYLES",
-    "STATE_LABELS",
     "AxesPair",
     "Cloud",
     "Disc",
@@ -87,6 +84,5 @@ __all__ = [
     "outcome_of",
     "projected_shapes",
     "register_projection",
-    "state_labels",
     "view_limits",
 ]

@@ -30,13 +30,11 @@ __all__ = [
     "OUTCOME_LABELS",
     "PATH_COLOR",
     "SET_STYLES",
-    "STATE_LABELS",
     "draw_set",
     "draw_task",
     "draw_trajectory",
     "outcome_of",
     "rounded_rectangle",
-    "state_labels",
 ]
 
 #: Matplotlib styles of the task's sets by role (fills are opaque so that colours are exact).
@@ -74,21 +72,6 @@ OUTCOME_LABELS: dict[str, str] = {
     "non_finite": "non-finite state",
 }
 PATH_COLOR = "#08306b"
-
-#: State-component names per environment class (observation order).
-STATE_LABELS: dict[str, tuple[str, ...]] = {
-    "DCMotorEnv": ("angle θ (rad)", "angular velocity θ̇ (rad/s)", "current i (A)"),
-    "AircraftPitchEnv": ("angle of attack α (rad)", "pitch rate q", "pitch angle θ (rad)"),
-    "InvertedPendulumEnv": ("cos θ", "sin θ", "angular velocity θ̇ (rad/s)"),
-}
-
-
-def state_labels(env_class: str, dim: int) -> tuple[str, ...]:
-    """Labels of the ``dim`` state components of an env class (``x0, x1, ...`` if unknown)."""
-    labels = STATE_LABELS.get(env_class)
-    if labels is not None and len(labels) == dim:
-        return labels
-    return tuple(f"x{i}" for i in range(dim))
 
 
 def _artists_of(ax: Any, shape: Shape, style: Mapping[str, Any], zorder: float) -> list[Any]:
@@ -232,7 +215,8 @@ def draw_task(
         ax: A :class:`matplotlib.axes.Axes`.
         task: The task.
         axes: The projection ``(i, j)``; ``None``: the first two coordinates.
-        labels: Names of all ``d`` state components (``x0, x1, ...`` if ``None``).
+        labels: Axis labels of all ``d`` state coordinates (``None``: the task's
+            ``state_labels``, ``"name [unit]"`` or ``x0, x1, ...``).
         limits: Set the axis limits to the sets (and ``points``).
         points: Projected points ``(n, 2)`` the limits must include.
         equal_aspect: One unit is as long on both axes (the picture is to scale: a ball
@@ -254,9 +238,11 @@ def draw_task(
         out["inflated"] = draw_set(
             ax, task.unsafe, ij, "inflated", task.safety_margin, label=_SET_LABELS["inflated"]
         )
-    names = tuple(labels) if labels is not None else tuple(f"x{i}" for i in range(task.dim))
+    names = tuple(labels) if labels is not None else task.state_labels
     if len(names) != task.dim:
-        raise ConfigError(f"labels: expected {task.dim} names (got {len(names)})")
+        raise ConfigError(
+            f"labels: expected {task.dim} axis labels, one per state coordinate (got {len(names)})"
+        )
     ax.set_xlabel(names[ij[0]])
     ax.set_ylabel(names[ij[1]])
     if equal_aspect:

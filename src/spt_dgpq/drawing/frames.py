@@ -109,7 +109,7 @@ class TaskCanvas:
         task: The task.
         axes: The projection ``(i, j)`` (``None``: the first two coordinates).
         size: Frame ``(width, height)`` in pixels.
-        labels: Names of the ``d`` state components.
+        labels: Axis labels of the ``d`` state coordinates (``None``: the task's ``state_labels``).
         title: Title prefix (e.g. the env's name).
     """
 
@@ -174,7 +174,7 @@ class TaskWindow:
     Args:
         task: The task.
         axes: The projection ``(i, j)``.
-        labels: Names of the ``d`` state components.
+        labels: Axis labels of the ``d`` state coordinates (``None``: the task's ``state_labels``).
         title: Title prefix.
         fps: Frames per second (the window pauses ``1 / fps`` s per frame).
     """

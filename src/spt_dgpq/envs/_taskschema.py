@@ -87,6 +87,8 @@ BUILTIN_DYNAMICS: dict[str, Callable[..., Dynamics]] = {
 TOP_KEYS = (
     "name",
     "description",
+    "state_names",
+    "state_units",
     "horizon",
     "safety_margin",
     "actions",
@@ -382,6 +384,10 @@ def scalars(data: Mapping[str, Any], where: str) -> dict[str, Any]:
         if v is not None and not isinstance(v, str):
             raise err(where, key, f"must be a string (got {v!r})")
         out[key] = v
+    for key in ("state_names", "state_units"):  # checked with the task (the dimension known)
+        v = data.get(key)
+        if v is not None:
+            out[key] = list(v) if isinstance(v, (list, tuple)) else v
     for key in ("safety_margin", "d_max"):
         if data.get(key) is not None:
             numbers(data[key], where, key, array=False)
@@ -421,12 +427,18 @@ def check_bounds(task: ReachAvoidTask, where: str) -> None:
         points = np.vstack([initial.low, initial.high, points])
     outside = ~np.asarray(bounds.contains(points), dtype=bool)
     if np.any(outside):
-        x = [round(float(v), 6) for v in points[int(np.argmax(outside))]]
+        point = points[int(np.argmax(outside))]
+        x = [round(float(v), 6) for v in point]
+        coord = ""
+        if isinstance(bounds, Box):  # name the coordinate that leaves them
+            off = (point < bounds.low) | (point > bounds.high)
+            coord = f" in {task.coordinate_text(int(np.argmax(off)))}" if np.any(off) else ""
         raise err(
             where,
             "state_bounds",
-            f"do not contain the initial set (its point {x} lies outside them, so episodes "
-            "could start out of bounds); enlarge state_bounds or move the initial set inside",
+            f"do not contain the initial set (its point {x} lies outside them{coord}, so "
+            "episodes could start out of bounds); enlarge state_bounds or move the initial set "
+            "inside",
         )
 
 
@@ -461,12 +473,13 @@ def check_time_step(
     bad = ~np.all(np.abs(nxt) <= _F32_MAX, axis=1)  # NaN included
     if np.any(bad):
         i = int(np.argmax(bad))
+        k = int(np.argmax(~(np.abs(nxt[i]) <= _F32_MAX)))
         raise err(
             where,
             "dynamics.dt",
             f"one step of dt = {dt} s from the initial set leaves the float32 range of the "
-            f"observations (from {xs[i].tolist()} under action {us[i].tolist()} to "
-            f"{nxt[i].tolist()}); pass a smaller dt",
+            f"observations in {task.coordinate_text(k)} (from {xs[i].tolist()} under action "
+            f"{us[i].tolist()} to {nxt[i].tolist()}); pass a smaller dt",
         )
 
 

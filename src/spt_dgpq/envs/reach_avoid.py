@@ -6,7 +6,7 @@ import functools
 import inspect
 import math
 from collections.abc import Callable
-from typing import Any, SupportsFloat
+from typing import Any, ClassVar, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from spt_dgpq._checks import optional_integer
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.drawing import TaskCanvas, TaskWindow, state_labels
+from spt_dgpq.drawing import TaskCanvas, TaskWindow
 from spt_dgpq.envs.dynamics import (
     Dynamics,
     as_control,
@@ -25,12 +25,23 @@ from spt_dgpq.envs.dynamics import (
 )
 from spt_dgpq.rewards import Reward, make_reward
 from spt_dgpq.sets import SetBase, as_real_array, point_distance_fn
-from spt_dgpq.tasks import ReachAvoidTask
+from spt_dgpq.tasks import ReachAvoidTask, axis_labels, coordinate_text
 
-__all__ = ["ReachAvoidEnv"]
+__all__ = ["BENCHMARK_STATES", "ReachAvoidEnv"]
 
 FloatArray = NDArray[np.float64]
 _F32_MAX = float(np.finfo(np.float32).max)
+
+#: ``(names, units)`` of the state coordinates of the paper's benchmarks (observation order),
+#: by the name of their class in :mod:`spt_dgpq.envs.benchmarks` (``""``: no unit).
+BENCHMARK_STATES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "DCMotorEnv": (("angle θ", "angular velocity θ̇", "current i"), ("rad", "rad/s", "A")),
+    "AircraftPitchEnv": (
+        ("angle of attack α", "pitch rate q", "pitch angle θ"),
+        ("rad", "", "rad"),
+    ),
+    "InvertedPendulumEnv": (("cos θ", "sin θ", "angular velocity θ̇"), ("", "", "rad/s")),
+}
 
 
 def _checked_init(init: Callable[..., None]) -> Callable[..., None]:
@@ -120,6 +131,14 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
     state and the control, and so is a NaN/inf next state of a system built from a task
     file (:func:`~spt_dgpq.envs.dynamics.user_step`).
 
+    ## State names
+    :attr:`state_names` and :attr:`state_units` are the task's
+    (:class:`~spt_dgpq.tasks.ReachAvoidTask` ``state_names`` / ``state_units``, a task
+    file's ``state_names`` / ``state_units``), else the class's ``default_state_names`` /
+    ``default_state_units`` (the benchmarks': :data:`BENCHMARK_STATES`), else ``None``;
+    :attr:`state_labels` are the axis labels every picture uses (``"name [unit]"``, or
+    ``x0, x1, ...``).
+
     ## Rendering
     ``render_mode="rgb_array"``: :meth:`render` returns an RGB frame ``(480, 480, 3)`` (uint8)
     of the projection of the state space onto :attr:`render_axes` (default the first two
@@ -148,6 +167,10 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
     }
     #: State coordinates ``(i, j)`` that :meth:`render` shows (set before the first render).
     render_axes: tuple[int, int] = (0, 1)
+    #: Names of the state coordinates when the task gives none (a subclass may set them).
+    default_state_names: ClassVar[tuple[str, ...] | None] = None
+    #: Their units (``""``: none), with ``default_state_names``.
+    default_state_units: ClassVar[tuple[str, ...] | None] = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         """Give each subclass's ``__init__`` the same argument check (gymnasium.make)."""
@@ -232,6 +255,39 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
         """``T``."""
         return self._horizon
 
+    def _named_states(self) -> tuple[tuple[str, ...] | None, tuple[str, ...] | None]:
+        """``(names, units)``: the task's, else the class's (see State names), else ``None``."""
+        if self.task.state_names is not None:
+            return self.task.state_names, self.task.state_units
+        cls = type(self)
+        names, units = cls.default_state_names, cls.default_state_units
+        if names is None and cls.__module__ == "spt_dgpq.envs.benchmarks":
+            names, units = BENCHMARK_STATES.get(cls.__name__, (None, None))
+        d = self.task.dim
+        if names is None or len(names) != d or (units is not None and len(units) != d):
+            return None, None
+        return tuple(names), None if units is None else tuple(units)
+
+    @property
+    def state_names(self) -> tuple[str, ...] | None:
+        """Names of the ``d`` state coordinates, or ``None`` (see State names)."""
+        return self._named_states()[0]
+
+    @property
+    def state_units(self) -> tuple[str, ...] | None:
+        """Units of the named state coordinates (``""``: none), or ``None``."""
+        return self._named_states()[1]
+
+    @property
+    def state_labels(self) -> tuple[str, ...]:
+        """Axis labels of the state coordinates: ``"name [unit]"``, or ``x0, x1, ...``."""
+        names, units = self._named_states()
+        return axis_labels(names, units, self.task.dim)
+
+    def coordinate_text(self, i: int) -> str:
+        """State coordinate ``i`` in a message: ``"x1"``, or ``"x1 (velocity)"`` when named."""
+        return coordinate_text(i, self.state_names)
+
     @property
     def actions(self) -> FloatArray:
         """The discrete control values ``(k, m)``."""
@@ -267,10 +323,15 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
                     f"initial_state: expected shape ({self.task.dim},), got {state.shape}"
                 )
             if not np.all(np.isfinite(state)):
-                raise ConfigError("initial_state: contains NaN or inf; pass a finite state")
-            if np.any(np.abs(state) > np.finfo(np.float32).max):
+                k = int(np.argmax(~np.isfinite(state)))
                 raise ConfigError(
-                    "initial_state: exceeds the float32 range of observations; pass a smaller state"
+                    f"initial_state: {self.coordinate_text(k)} is {state[k]}; pass a finite state"
+                )
+            if np.any(np.abs(state) > _F32_MAX):
+                k = int(np.argmax(np.abs(state) > _F32_MAX))
+                raise ConfigError(
+                    f"initial_state: {self.coordinate_text(k)} = {state[k]:.6g} exceeds the "
+                    "float32 range of observations; pass a smaller state"
                 )
             self._check_start(state)
         self._state = state
@@ -438,7 +499,7 @@ class ReachAvoidEnv(gym.Env[NDArray[np.float32], np.int64]):
             return None
         states = self._render_states or [self._state.copy()]
         if self._renderer is None:
-            labels = state_labels(type(self).__name__, self.task.dim)
+            labels = self.state_labels
             # a task file's name (spt_dgpq/Task-v0 envs carry their TaskSpec), else the class
             name = getattr(getattr(self, "task_spec", None), "name", None) or type(self).__name__
             if self.render_mode == "rgb_array":

@@ -3,9 +3,12 @@
 A task file names the dynamics (a linear continuous-time ``A``, ``B`` with ``dt``, discretised
 by exact zero-order hold; a built-in model by ``type``; or user code ``"file.py:Name"``), the
 initial set, target and unsafe set (any registered set type), the horizon, the safety
-margin, the discrete action set, the reward and optional state bounds::
+margin, the discrete action set, the reward, optional state bounds and optional names and
+units of the state coordinates (figure axes read ``"position [m]"``)::
 
     name = "double integrator"
+    state_names = ["position", "velocity"]
+    state_units = ["m", "m/s"]
     horizon = 60
     actions = [-1.0, 0.0, 1.0]
 
@@ -222,6 +225,8 @@ class TaskSpec:
                 safety_margin=d["safety_margin"],
                 d_max=d["d_max"],
                 state_bounds=sets.get("state_bounds"),
+                state_names=d.get("state_names"),
+                state_units=d.get("state_units"),
             )
             make_reward(dict(d["reward"])).bind(task)  # r_max (Eq. 8) must be finite
         except ConfigError as exc:

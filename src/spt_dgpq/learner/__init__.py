@@ -8,7 +8,9 @@ the optional ``[peers]`` extra). :mod:`spt_dgpq.learner.common` holds what they 
 base class :class:`BaseLearner`, the save-file container, identity and resumption records,
 training counters and log) and imports none of them. :mod:`spt_dgpq.learner.registry` names
 every learner once (:func:`register_learner`): the pipeline, the studies and the CLI read it,
-so adding a learner is its folder and one registry entry.
+so adding a learner is its folder and one registry entry; :func:`load_learner` loads a model or
+checkpoint file of any registered learner. A learner's default ``agent.logger`` is a
+:class:`RecordLogger` (Stable-Baselines3's ``record`` / ``dump`` API).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 from spt_dgpq.learner.common.base import BaseLearner, TrainLoop
 from spt_dgpq.learner.common.envinfo import default_obs_scale
 from spt_dgpq.learner.common.limits import CostWarning
+from spt_dgpq.learner.common.logger import RecordLogger
 from spt_dgpq.learner.common.persist import CHECKPOINT_FILE
 from spt_dgpq.learner.common.stats import LearnerStats
 from spt_dgpq.learner.cpace.agent import SPTCPace
@@ -33,8 +36,10 @@ from spt_dgpq.learner.registry import (
     learner_names,
     learner_spec,
     learners,
+    load_learner,
     plugin_learners,
     register_learner,
+    saved_learner,
     unregister_learner,
 )
 
@@ -53,6 +58,7 @@ __all__ = [
     "Metric",
     "PriorMean",
     "RBFKernel",
+    "RecordLogger",
     "SPTCPace",
     "SparseOnlineGP",
     "TrainLoop",
@@ -64,7 +70,9 @@ __all__ = [
     "learner_names",
     "learner_spec",
     "learners",
+    "load_learner",
     "plugin_learners",
     "register_learner",
+    "saved_learner",
     "unregister_learner",
 ]

@@ -12,16 +12,29 @@ A learner of the package subclasses :class:`~spt_dgpq.learner.common.base.BaseLe
 is built as ``cls(env, seed=..., **settings)``, trained with ``learn``, saved, loaded,
 checkpointed and resumed by the pipeline); a *peer* (the Stable-Baselines3 DQN) has no class
 here and is trained by the pipeline's peer path.
+
+:func:`saved_learner` names the registered learner that wrote a save file (from its
+``metadata.json``, nothing else read), and :func:`load_learner` loads a model or checkpoint
+file of any of them (``spt_dgpq.load`` builds on it).
 """
 
 from __future__ import annotations
 
+import json
+import os
+import zipfile
+import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
 from typing import Any
 
-from spt_dgpq._errors import ConfigError
+import gymnasium as gym
+
+from spt_dgpq._errors import ConfigError, SaveFileError
+from spt_dgpq._io import read_zip_member
 from spt_dgpq.learner.common.base import BaseLearner
+from spt_dgpq.learner.common.savefile import MAX_METADATA_BYTES, one_line
 from spt_dgpq.learner.cpace.agent import SPTCPace
 from spt_dgpq.learner.cpace.config import CPaceConfig
 from spt_dgpq.learner.dgpq.agent import SPTDGPQ
@@ -34,8 +47,10 @@ __all__ = [
     "learner_names",
     "learner_spec",
     "learners",
+    "load_learner",
     "plugin_learners",
     "register_learner",
+    "saved_learner",
     "unregister_learner",
 ]
 
@@ -181,6 +196,84 @@ def learner_spec(algo: str, field_name: str = "algo") -> LearnerSpec:
     if spec is None:
         raise ConfigError(f"{field_name}: must be one of {list(_REGISTRY)} (got {algo!r})")
     return spec
+
+
+def _metadata(p: Path) -> Any:
+    """The ``metadata.json`` of save file ``p`` (size-limited, no other member read).
+
+    Raises:
+        SaveFileError: Not a zip holding ``metadata.json`` and ``arrays.npz``, or unreadable.
+    """
+    try:
+        with zipfile.ZipFile(p) as zf:
+            if not {"metadata.json", "arrays.npz"} <= set(zf.namelist()):
+                raise SaveFileError(
+                    f"{p}: not an spt-dgpq agent file (missing metadata.json/arrays.npz)"
+                )
+            raw = read_zip_member(zf, "metadata.json", MAX_METADATA_BYTES)
+        return json.loads(raw.decode("utf-8"))
+    except SaveFileError:
+        raise
+    except ConfigError as exc:  # the member is over its size limit
+        raise SaveFileError(f"{p}: {exc}; not loaded") from None
+    except (
+        OSError,
+        EOFError,
+        zipfile.BadZipFile,
+        zipfile.LargeZipFile,
+        zlib.error,
+        UnicodeDecodeError,
+        ValueError,
+        RuntimeError,
+        NotImplementedError,
+    ) as exc:
+        raise SaveFileError(f"{p}: unreadable agent file ({one_line(exc)})") from None
+
+
+def saved_learner(path: str | os.PathLike[str]) -> tuple[LearnerSpec, bool]:
+    """The registered learner whose class wrote save file ``path``, and whether it is a checkpoint.
+
+    Only the file's ``metadata.json`` is read (its ``class`` and ``checkpoint`` entries); the
+    learner's ``load`` checks everything else.
+
+    Raises:
+        SaveFileError: Missing, not a learner's save file, unreadable, or written by a class
+            that no registered learner has (one line naming the file).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise SaveFileError(f"path: no saved agent at {p}; check the file name")
+    meta = _metadata(p)
+    name = meta.get("class") if isinstance(meta, dict) else None
+    for spec in learners():
+        if spec.cls is not None and spec.cls.__name__ == name:
+            return spec, isinstance(meta, dict) and "checkpoint" in meta
+    known = ", ".join(s.cls.__name__ for s in learners() if s.cls is not None)
+    shown = name if isinstance(name, str) else type(name).__name__
+    raise SaveFileError(
+        f"{p}: written by class {shown[:60]!r}, which no registered learner has ({known}); "
+        "register its learner or load it with its class"
+    )
+
+
+def load_learner(path: str | os.PathLike[str], env: gym.Env[Any, Any] | None = None) -> BaseLearner:
+    """Load a model or checkpoint file of any registered learner (:func:`saved_learner`).
+
+    A checkpoint is loaded with ``load_checkpoint`` (ready to continue its run), a model file
+    with ``load``.
+
+    Args:
+        path: A file written by ``save``, ``save_checkpoint`` or ``learn``'s checkpoints.
+        env: The env to attach (``None``: re-made from the saved registered id).
+
+    Raises:
+        SaveFileError: As :func:`saved_learner` and the learner's ``load``.
+    """
+    spec, checkpoint = saved_learner(path)
+    assert spec.cls is not None
+    if checkpoint:
+        return spec.cls.load_checkpoint(path, env)
+    return spec.cls.load(path, env)
 
 
 register_learner(

@@ -11,6 +11,7 @@ from typing import Any
 
 from spt_dgpq._checks import FloatArray
 from spt_dgpq._io import atomic_write_text
+from spt_dgpq._numba import compile_cpu_seconds, compile_seconds
 from spt_dgpq.analysis.evaluation import Policy, evaluate
 
 __all__ = ["CURVE_COLUMNS", "Curve", "curve_csv", "read_curve"]
@@ -31,6 +32,9 @@ class Curve:
         points: One record per checkpoint (:data:`CURVE_COLUMNS`).
         excluded_wall: Wall seconds spent evaluating (left out of the training time).
         excluded_cpu: CPU seconds spent evaluating.
+        excluded_compile: Of ``excluded_wall``, the seconds spent compiling kernels or
+            loading them from numba's cache.
+        excluded_compile_cpu: Of ``excluded_cpu``, the CPU seconds of that.
     """
 
     env: Any
@@ -40,10 +44,13 @@ class Curve:
     points: list[dict[str, Any]] = field(default_factory=list)
     excluded_wall: float = 0.0
     excluded_cpu: float = 0.0
+    excluded_compile: float = 0.0
+    excluded_compile_cpu: float = 0.0
 
     def add(self, step: int, policy: Policy) -> None:
         """Evaluate ``policy`` at training step ``step`` and rewrite ``curve.csv``."""
         t0, c0 = time.perf_counter(), time.process_time()
+        k0, kc0 = compile_seconds(), compile_cpu_seconds()
         res = evaluate(policy, self.env, seed=self.seed, starts=self.starts)
         self.points.append(
             {
@@ -57,6 +64,8 @@ class Curve:
         atomic_write_text(self.path, curve_csv(self.points))
         self.excluded_wall += time.perf_counter() - t0
         self.excluded_cpu += time.process_time() - c0
+        self.excluded_compile += compile_seconds() - k0
+        self.excluded_compile_cpu += compile_cpu_seconds() - kc0
 
     def restore(self, upto: int) -> None:
         """Reload the points up to step ``upto`` (resume from a checkpoint)."""

@@ -186,8 +186,11 @@ def evaluate_run(
             atomic_write_json(out_dir / METRICS_FILE, metrics)
             res.save_records(out_dir / EPISODES_FILE)
             figures: list[Path] = []
-            if plots:
-                figures = draw_evaluation_figures(env, agent, starts, out_dir / FIGURES_DIR)
+            if plots:  # named by the run's learner (SPT-CPACE: state_space_spt-cpace, ...)
+                label = model[1].label + (f", deploy {deploy}" if deploy is not None else "")
+                figures = draw_evaluation_figures(
+                    env, agent, starts, out_dir / FIGURES_DIR, label=label
+                )
     finally:
         env.close()
     return RunEvaluation(res, cfg, model_path, seed, out_dir, figures)

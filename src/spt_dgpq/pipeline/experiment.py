@@ -29,6 +29,7 @@ from typing import Any
 
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._io import atomic_write_json
+from spt_dgpq._numba import compile_seconds
 from spt_dgpq._version import __version__
 from spt_dgpq.analysis.evaluation import (
     EvaluationResult,
@@ -199,9 +200,14 @@ def _run_record(
 
 def _evaluate_run(
     cfg: ExperimentConfig, trained: Trained, d: Path
-) -> tuple[EvaluationResult, float]:
-    """Evaluate the saved policy on the held-out starts; write episodes and trajectories."""
-    t0 = time.perf_counter()
+) -> tuple[EvaluationResult, float, float]:
+    """Evaluate the saved policy on the held-out starts; write episodes and trajectories.
+
+    Returns:
+        The result, the evaluation's wall seconds without compilation, and the seconds it
+        spent compiling kernels or loading them from numba's cache.
+    """
+    t0, k0 = time.perf_counter(), compile_seconds()
     eval_env = make_env(cfg.env_id, cfg.reward, cfg.resolved_env_kwargs)
     try:
         inner = eval_env.unwrapped
@@ -233,7 +239,8 @@ def _evaluate_run(
             )
     finally:
         eval_env.close()
-    return res, time.perf_counter() - t0
+    compiling = compile_seconds() - k0
+    return res, max(time.perf_counter() - t0 - compiling, 0.0), compiling
 
 
 def _make_curve(cfg: ExperimentConfig, d: Path) -> Curve | None:
@@ -387,10 +394,10 @@ def _run_locked(
         env.close()
         if curve is not None:
             curve.env.close()
-    res, eval_s = (None, 0.0)
+    res, eval_s, eval_compile = (None, 0.0, 0.0)
     if evaluate_policy:
-        res, eval_s = _evaluate_run(cfg, trained, d)
-    metrics = _metrics(cfg, h, command, res, trained, curve, eval_s, t0)
+        res, eval_s, eval_compile = _evaluate_run(cfg, trained, d)
+    metrics = _metrics(cfg, h, command, res, trained, curve, eval_s, eval_compile, t0)
     written: dict[str, Any] = json.loads(json.dumps(metrics))  # as the file holds it (lists)
     atomic_write_json(d / METRICS_FILE, written)
     return written
@@ -404,6 +411,7 @@ def _metrics(
     trained: Trained,
     curve: Curve | None,
     eval_s: float,
+    eval_compile: float,
     t0: float,
 ) -> dict[str, Any]:
     """The ``metrics.json`` record of a run (``t0``: when it started, for ``total_s``)."""
@@ -425,6 +433,7 @@ def _metrics(
             "train_s": round(trained.wall, 4),
             "train_cpu_s": round(trained.cpu, 4),
             "eval_s": round(eval_s, 4),
+            "compile_s": round(trained.compile_s + eval_compile, 4),
             "total_s": round(time.perf_counter() - t0, 4),
             "pid": os.getpid(),
             "resumed_from": trained.resumed_from,

@@ -446,7 +446,8 @@ def valid_counters(metrics: dict[str, Any]) -> bool:
     ``train`` is an object of numbers >= 0 (finite; the counters every learner has are
     integers; ``{}`` for the DQN peer) and the size counters (``table_size``,
     ``gp_basis_total``, ``samples``) are null or integers >= 0 where present; ``run_info``'s
-    ``train_s`` (and ``train_cpu_s`` if not null) are numbers >= 0. A record that is not is
+    ``train_s`` (and ``train_cpu_s`` and ``compile_s`` where present and not null) are numbers
+    >= 0. A record that is not is
     corrupt: the readers redo the run, never tabulate it.
     """
     train = metrics.get("train")
@@ -459,7 +460,7 @@ def valid_counters(metrics: dict[str, Any]) -> bool:
     info = metrics.get("run_info")  # the timings the tables show
     if not isinstance(info, dict) or not _amount(info.get("train_s")):
         return False
-    return info.get("train_cpu_s") is None or _amount(info["train_cpu_s"])
+    return all(info.get(k) is None or _amount(info[k]) for k in ("train_cpu_s", "compile_s"))
 
 
 def read_run_config(run_dir: str | os.PathLike[str]) -> dict[str, Any]:

@@ -14,6 +14,7 @@ from typing import Any
 
 from spt_dgpq._errors import ConfigError, SaveFileError
 from spt_dgpq._io import atomic_write_json
+from spt_dgpq._numba import compile_cpu_seconds, compile_seconds
 from spt_dgpq.analysis.evaluation import Policy
 from spt_dgpq.learner.common.base import BaseLearner
 from spt_dgpq.learner.dqn.peer import train_dqn
@@ -40,7 +41,12 @@ __all__ = ["Trained", "train_learner", "train_peer"]
 
 @dataclass
 class Trained:
-    """What training produced."""
+    """What training produced.
+
+    ``wall`` and ``cpu`` are the training seconds without learning-curve evaluations and
+    without ``compile_s``, the wall seconds spent compiling kernels or loading them from
+    numba's cache meanwhile (:func:`spt_dgpq._numba.compile_seconds`).
+    """
 
     policy: Policy
     model_path: Path
@@ -51,6 +57,7 @@ class Trained:
     resumed_from: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
+    compile_s: float = 0.0
 
 
 def _load_checkpoint(
@@ -135,6 +142,7 @@ def train_learner(
     if curve is not None and resumed_from is None:
         curve.add(0, agent)
     t0, c0 = time.perf_counter(), time.process_time()
+    k0, kc0 = compile_seconds(), compile_cpu_seconds()
     agent.learn(
         cfg.steps - (resumed_from or 0),
         callback=on_step if curve is not None else None,
@@ -145,13 +153,18 @@ def train_learner(
         checkpoint_every=cfg.checkpoint_every,
         checkpoint_path=ckpt if cfg.checkpoint_every is not None else None,
     )
-    wall = time.perf_counter() - t0 - (curve.excluded_wall if curve else 0.0)
-    cpu = time.process_time() - c0 - (curve.excluded_cpu if curve else 0.0)
+    compiling = compile_seconds() - k0
+    # compilation inside a curve evaluation is already in excluded_wall / excluded_cpu
+    own = compiling - (curve.excluded_compile if curve else 0.0)
+    own_cpu = compile_cpu_seconds() - kc0 - (curve.excluded_compile_cpu if curve else 0.0)
+    wall = time.perf_counter() - t0 - (curve.excluded_wall if curve else 0.0) - own
+    cpu = time.process_time() - c0 - (curve.excluded_cpu if curve else 0.0) - own_cpu
     model_path = agent.save(d / MODEL_FILE)
     stats = agent.get_stats()
     atomic_write_json(d / STATS_FILE, stats)
     train = asdict(agent.stats)
     train.pop("wall_time", None)
+    train.pop("compile_time", None)
     train.pop("recent_reach_times", None)
     learner = {
         "name": type(agent).__name__,
@@ -160,7 +173,16 @@ def train_learner(
     }
     extra = agent.size_counters()
     return Trained(
-        agent, model_path, learner, train, max(wall, 0.0), max(cpu, 0.0), resumed_from, extra, stats
+        agent,
+        model_path,
+        learner,
+        train,
+        max(wall, 0.0),
+        max(cpu, 0.0),
+        resumed_from,
+        extra,
+        stats,
+        compiling,
     )
 
 

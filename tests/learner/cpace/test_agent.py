@@ -63,7 +63,9 @@ def state_of(agent: SPTCPace) -> dict[str, Any]:
         "n": agent.n,
         "num_timesteps": agent.num_timesteps,
         "rng": agent.rng.bit_generator.state,
-        "stats": {k: v for k, v in vars(agent.stats).items() if k != "wall_time"},
+        "stats": {
+            k: v for k, v in vars(agent.stats).items() if k not in ("wall_time", "compile_time")
+        },
         "umax_seen": agent.umax_seen.tolist(),
         "settings": None if agent.settings is None else agent.settings.to_dict(),
     }

@@ -35,6 +35,7 @@ STATS_KEYS = {
     "time/timesteps",
     "time/episodes",
     "time/wall_s",
+    "time/compile_s",
     "time/steps_per_s",
     "rollout/success_rate_100",
     "train/table_size",
@@ -223,7 +224,7 @@ def test_same_seed_is_deterministic() -> None:
     np.testing.assert_array_equal(a.predict(obs)[0], b.predict(obs)[0])
     np.testing.assert_array_equal(a.q_values(obs), b.q_values(obs))
     sa, sb = a.get_stats(), b.get_stats()
-    for key in STATS_KEYS - {"time/wall_s", "time/steps_per_s"}:
+    for key in STATS_KEYS - {"time/wall_s", "time/compile_s", "time/steps_per_s"}:
         assert sa[key] == sb[key], key
 
 
@@ -857,7 +858,7 @@ def test_learn_zero_is_a_noop(tmp_path: Path) -> None:
     assert agent.table.size == 0
     assert all(g.n_updates == 0 for g in agent.gps)
     after = agent.get_stats()
-    for key in STATS_KEYS - {"time/wall_s", "time/steps_per_s"}:
+    for key in STATS_KEYS - {"time/wall_s", "time/compile_s", "time/steps_per_s"}:
         assert after[key] == before[key], key
     # learn(0) + learn(n) == learn(n)
     agent.learn(300)

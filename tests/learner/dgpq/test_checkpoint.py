@@ -34,7 +34,7 @@ from spt_dgpq.learner import CHECKPOINT_FILE, SPTDGPQ
 PITCH = "spt_dgpq/AircraftPitch-v0"
 MOTOR = "spt_dgpq/DCMotor-v0"
 PENDULUM = "spt_dgpq/InvertedPendulum-v0"
-_WALL_KEYS = {"time/wall_s", "time/steps_per_s"}
+_WALL_KEYS = {"time/wall_s", "time/compile_s", "time/steps_per_s"}
 
 
 def assert_same_agent(a: SPTDGPQ, b: SPTDGPQ) -> None:
@@ -53,8 +53,8 @@ def assert_same_agent(a: SPTDGPQ, b: SPTDGPQ) -> None:
                 assert va == vb, (name, key)
     assert a.rng.bit_generator.state == b.rng.bit_generator.state
     assert a.num_timesteps == b.num_timesteps
-    da = {k: v for k, v in vars(a.stats).items() if k != "wall_time"}
-    db = {k: v for k, v in vars(b.stats).items() if k != "wall_time"}
+    da = {k: v for k, v in vars(a.stats).items() if k not in ("wall_time", "compile_time")}
+    db = {k: v for k, v in vars(b.stats).items() if k not in ("wall_time", "compile_time")}
     assert da == db
 
 

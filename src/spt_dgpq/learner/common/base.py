@@ -20,6 +20,11 @@ A learner subclasses it and supplies:
 
 The class attributes :attr:`~BaseLearner.algo` (the registry key, e.g. ``"spt-cpace"``) and
 :attr:`~BaseLearner.label` (its display name) name the learner in logs, figures and tables.
+
+Stable-Baselines3 habits carry over (:mod:`~spt_dgpq.learner.common.sb3compat`): ``learn``
+takes SB3 callbacks (``CheckpointCallback``, ``EvalCallback``, ``CallbackList``, ...) besides
+plain functions, and a learner has SB3's ``num_timesteps``, ``get_env()``,
+``get_vec_normalize_env()``, ``logger`` / ``set_logger()`` and ``dump_logs()``.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from numpy.typing import ArrayLike
 
 from spt_dgpq._checks import FloatArray, IntArray, as_real_array, integer, optional_integer
 from spt_dgpq._errors import ConfigError
+from spt_dgpq._numba import compile_seconds
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.common.envinfo import (
     check_reset_obs,
@@ -46,6 +52,7 @@ from spt_dgpq.learner.common.envinfo import (
 )
 from spt_dgpq.learner.common.logger import Logger
 from spt_dgpq.learner.common.persist import CHECKPOINT_FILE, Resumption
+from spt_dgpq.learner.common.sb3compat import MaybeCallback, SB3Habits, callback_hooks, learn_locals
 from spt_dgpq.learner.common.stats import LearnerStats
 
 __all__ = ["BaseLearner", "Callback", "SaveFormat", "TrainLoop"]
@@ -53,6 +60,8 @@ __all__ = ["BaseLearner", "Callback", "SaveFormat", "TrainLoop"]
 _L = TypeVar("_L", bound="BaseLearner")
 
 #: ``callback(agent)``, called after every training step; returning ``False`` stops training.
+#: (``learn`` also takes Stable-Baselines3 callbacks and lists, see
+#: :func:`~spt_dgpq.learner.common.sb3compat.callback_hooks`.)
 Callback = Callable[[Any], "bool | None"]
 
 #: Steps between progress-bar updates.
@@ -82,7 +91,8 @@ class TrainLoop:
     Args:
         agent: The learner being trained.
         total: Steps of this call.
-        callback: See :meth:`BaseLearner.learn`.
+        callback: See :meth:`BaseLearner.learn` (or its resolved
+            :class:`~spt_dgpq.learner.common.sb3compat.CallbackHooks`).
         logger: The training log.
         bar: A tqdm bar, or ``None``.
         log_interval: Steps between log rows.
@@ -94,7 +104,7 @@ class TrainLoop:
         self,
         agent: BaseLearner,
         total: int,
-        callback: Callback | None,
+        callback: MaybeCallback,
         logger: Logger,
         bar: Any,
         log_interval: int,
@@ -104,17 +114,28 @@ class TrainLoop:
         self.agent = agent
         self.total = total
         self.callback = callback
+        self.hooks = callback_hooks(callback)
         self.logger = logger
+        #: The user's SB3-style logger (:meth:`BaseLearner.set_logger`) that gets the rows too.
+        self.user_logger = agent._user_logger()
         self.bar = bar
         self.log_interval = log_interval
         self.ckpt_path = ckpt_path
         self.ckpt_every = ckpt_every
         self.next_ckpt = None if ckpt_every is None else agent.num_timesteps + ckpt_every
         self._start = time.perf_counter()
+        self._compile_start = compile_seconds()
         self._wall0 = agent.stats.wall_time
+        self._compile0 = agent.stats.compile_time
+        self._episode_done = False
+        self._stopped = False
 
     def _clock(self) -> None:
-        self.agent.stats.wall_time = self._wall0 + time.perf_counter() - self._start
+        """Update the agent's training wall time, compilation time kept apart."""
+        compiling = compile_seconds() - self._compile_start
+        stats = self.agent.stats
+        stats.compile_time = self._compile0 + compiling
+        stats.wall_time = self._wall0 + max(time.perf_counter() - self._start - compiling, 0.0)
 
     def checkpoint_due(self) -> bool:
         """Whether the episode that just ended is where the next checkpoint is taken."""
@@ -124,8 +145,14 @@ class TrainLoop:
             and self.agent.num_timesteps >= self.next_ckpt
         )
 
+    def start(self, locals_: dict[str, Any]) -> None:
+        """Start the callbacks (``learn`` calls it before ``_run``; ``locals_``: SB3's locals)."""
+        if self.hooks is not None:
+            self.hooks.training_start(self.agent, locals_)
+
     def episode_end(self) -> None:
         """Take the checkpoint if one is due (call at an episode end, before the reset)."""
+        self._episode_done = True
         if self.checkpoint_due():
             assert self.ckpt_path is not None and self.ckpt_every is not None
             self._clock()
@@ -133,23 +160,41 @@ class TrainLoop:
             self.next_ckpt = self.agent.num_timesteps + self.ckpt_every
 
     def step_done(self, done_steps: int) -> bool:
-        """Progress bar, log row and callback after a step; ``False``: stop training."""
+        """Progress bar, log row and callback after a step; ``False``: stop training.
+
+        The log row goes to ``progress.csv`` (and TensorBoard, stdout) and, when the learner
+        has a user logger (:meth:`BaseLearner.set_logger`), to it as well:
+        ``logger.record(key, value)`` per column, then ``logger.dump(step=num_timesteps)``.
+        """
         if self.bar is not None and done_steps % _BAR_CHUNK == 0:
             self.bar.update(_BAR_CHUNK)
         agent = self.agent
         if agent.num_timesteps % self.log_interval == 0 or done_steps == self.total:
             self._clock()
-            self.logger.write(agent.get_stats())
-        return not (self.callback is not None and self.callback(agent) is False)
+            row = agent.get_stats()
+            self.logger.write(row)
+            if self.user_logger is not None:
+                for key, value in row.items():
+                    self.user_logger.record(key, value)
+                self.user_logger.dump(step=agent.num_timesteps)
+        if self.hooks is None:
+            return True
+        ended, self._episode_done = self._episode_done, False
+        if self.hooks.step(agent, done_steps, self.total, ended):
+            return True
+        self._stopped = True
+        return False
 
     def finish(self, done_steps: int) -> None:
         """Final wall-clock time and progress-bar update (call when ``_run`` ends)."""
         self._clock()
         if self.bar is not None:
             self.bar.update(done_steps % _BAR_CHUNK)
+        if self.hooks is not None:
+            self.hooks.finish(self._stopped)
 
 
-class BaseLearner(ABC):
+class BaseLearner(SB3Habits, ABC):
     """A learner of the package (see the module docstring for what a subclass supplies).
 
     Attributes:
@@ -304,7 +349,7 @@ class BaseLearner(ABC):
     def learn(
         self: _L,
         total_timesteps: int,
-        callback: Callback | None = None,
+        callback: MaybeCallback = None,
         progress_bar: bool = False,
         log_dir: str | os.PathLike[str] | None = None,
         log_interval: int = 1000,
@@ -325,8 +370,14 @@ class BaseLearner(ABC):
 
         Args:
             total_timesteps: Number of environment steps.
-            callback: Called as ``callback(agent)`` after every step; returning ``False``
-                stops training.
+            callback: A function called as ``callback(agent)`` after every step (returning
+                ``False`` stops training); with stable-baselines3 installed also an SB3
+                ``BaseCallback`` (``CheckpointCallback``, ``EvalCallback``, ``CallbackList``,
+                ...), run with SB3's lifecycle (``init_callback``, ``on_training_start``,
+                per step ``update_locals`` + ``on_step``, whose false return value stops
+                training; an episode is a rollout; ``on_training_end``), or a list of
+                functions and SB3 callbacks (SB3's ``CallbackList``). See
+                :mod:`~spt_dgpq.learner.common.sb3compat`.
             progress_bar: Show a tqdm progress bar.
             log_dir: Write ``progress.csv`` (one row whenever the step counter is a multiple
                 of ``log_interval``, plus a final row) here; with
@@ -346,14 +397,12 @@ class BaseLearner(ABC):
             ``self``.
 
         Raises:
-            ConfigError: Invalid arguments (named), or a run whose buffers would exceed the
-                machine's memory.
+            ConfigError: Invalid arguments (named; an SB3 callback without stable-baselines3
+                installed names ``pip install 'spt-dgpq[peers]'``), or a run whose buffers
+                would exceed the machine's memory.
         """
         total = integer(total_timesteps, "total_timesteps", 0)
-        if callback is not None and not callable(callback):
-            raise ConfigError(
-                f"callback: must be a function callback(agent) (got {type(callback).__name__})"
-            )
+        hooks = callback_hooks(callback)
         log_every = integer(log_interval, "log_interval", 1)
         every = optional_integer(checkpoint_every, "checkpoint_every", 1)
         ckpt: Path | None = None
@@ -377,16 +426,21 @@ class BaseLearner(ABC):
             from tqdm.auto import tqdm  # imported on demand: it is slow to import
 
             bar = tqdm(total=total, unit="step", desc=self.label or type(self).__name__)
-        loop = TrainLoop(self, total, callback, logger, bar, log_every, ckpt, every)
+        loop = TrainLoop(self, total, hooks, logger, bar, log_every, ckpt, every)
+        self._bind_logger(logger)  # callbacks' records go to this call's TensorBoard / stdout
         try:
+            loop.start(learn_locals(self, log_every, reset_num_timesteps, progress_bar))
             self._run(total, loop)
+            if loop.hooks is not None:
+                loop.hooks.training_end()
         finally:
+            self._bind_logger(None)
             if bar is not None:
                 bar.close()
             logger.close()
         return self
 
-    def _check_resources(self, total: int) -> None:  # noqa: B027 - a hook: no limit by default
+    def _check_resources(self, total: int) -> None:  # a hook: no limit by default
         """Hook: refuse a ``learn`` of ``total`` steps that cannot fit (one-line ConfigError)."""
 
     @abstractmethod
@@ -406,7 +460,7 @@ class BaseLearner(ABC):
         self._on_reset()
         return np.asarray(obs, dtype=np.float64)
 
-    def _on_reset(self) -> None:  # noqa: B027 - a hook: nothing to clear unless overridden
+    def _on_reset(self) -> None:  # a hook: nothing to clear unless overridden
         """Hook: per-episode state to clear at a reset."""
 
     # ------------------------------------------------------------------ persistence

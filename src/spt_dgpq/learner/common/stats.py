@@ -27,8 +27,11 @@ class LearnerStats:
 
     ``non_finite`` and ``out_of_bounds`` count the episodes that the environment ended because
     the dynamics produced NaN/inf or left the task's declared ``state_bounds``; training goes
-    on with a fresh episode after either. ``recent_reach_times`` holds the reach time of each
-    recent episode (``-1``: not reached), for the rolling success rate.
+    on with a fresh episode after either. ``wall_time`` is the training wall time in seconds
+    without ``compile_time``, the seconds spent compiling kernels or loading them from numba's
+    cache during training (:func:`spt_dgpq._numba.compile_seconds`). ``recent_reach_times``
+    holds the reach time of each recent episode (``-1``: not reached), for the rolling
+    success rate.
     """
 
     timesteps: int = 0
@@ -38,6 +41,7 @@ class LearnerStats:
     non_finite: int = 0
     out_of_bounds: int = 0
     wall_time: float = 0.0
+    compile_time: float = 0.0
     recent_reach_times: list[int] = field(default_factory=list)
 
     @classmethod
@@ -109,6 +113,7 @@ class LearnerStats:
             "time/timesteps": self.timesteps,
             "time/episodes": self.episodes,
             "time/wall_s": round(self.wall_time, 4),
+            "time/compile_s": round(self.compile_time, 4),
             "time/steps_per_s": round(self.timesteps / self.wall_time, 1)
             if self.wall_time
             else 0.0,

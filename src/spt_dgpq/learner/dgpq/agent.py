@@ -61,15 +61,20 @@ class SPTDGPQ(BaseLearner):
     Args:
         env: A Gymnasium env with ``Discrete`` actions and a ``Box`` observation (normally a
             :class:`~spt_dgpq.envs.ReachAvoidEnv`, possibly wrapped), or a registered id.
-        gamma, epsilon, sigma_tol, lipschitz, ...: See :class:`DGPQConfig`. Arguments left
-            ``None`` take the registered per-benchmark default (``BENCHMARK_DEFAULTS``) and
-            then the :class:`DGPQConfig` default.
+        gamma: Discount (:class:`DGPQConfig`). This and the other settings left ``None``
+            take the registered per-benchmark default (``BENCHMARK_DEFAULTS``) and then the
+            :class:`DGPQConfig` default.
+        epsilon: PAC accuracy ``eps`` of the value (:class:`DGPQConfig`).
+        sigma_tol: GP standard-deviation tolerance (:class:`DGPQConfig`).
+        lipschitz: ``L_Q`` of the table (:class:`DGPQConfig`).
         kernel: An :class:`~spt_dgpq.learner.dgpq.gp.RBFKernel` (overrides ``length_scale`` and
             ``amplitude``).
-        config: A full :class:`DGPQConfig` (keyword arguments override its fields).
+        budget: Basis-vector budget per GP (:class:`DGPQConfig`).
         seed: Seeds the learner's generator (tie-breaking) and the env's first reset.
+        config: A full :class:`DGPQConfig` (keyword arguments override its fields).
         verbose: 0 silent, 1 prints a line per ``log_interval``.
         tensorboard_log: Directory for TensorBoard scalars (needs ``tensorboardX``).
+        **kwargs: Any other :class:`DGPQConfig` field by name.
 
     Raises:
         ConfigError: Not Discrete actions or not a 1-D Box observation, a wrapper that

@@ -15,7 +15,10 @@ forms (:func:`compare_table`, :func:`csv_table`). The columns (:data:`COLUMNS`):
   ``unproved_optima`` starts, ``t_ub`` the oracle's best known reach time (an upper bound on
   the optimum; flagged, never mixed into ``time_over_optimum``); in the optimum's row
   ``mean_upper_bound`` is the mean of those bounds;
-* ``train_s``: training wall seconds (the optimum's row: the oracle's wall seconds).
+* ``train_s``: training wall seconds (the optimum's row: the oracle's wall seconds);
+  ``compile_s``: the run's seconds compiling kernels or loading them from numba's cache
+  (tens of seconds in the first run after an install, under a second later), never inside
+  ``train_s`` (``None`` in the optimum's row and for runs recorded without it).
 """
 
 from __future__ import annotations
@@ -68,6 +71,7 @@ COLUMNS = (
     "time_over_optimum",
     "train_s",
     "train_cpu_s",
+    "compile_s",
     "starts",
     "ratio_episodes",
     "proved_optima",
@@ -130,6 +134,7 @@ def run_row(
         "time_over_optimum": _mean(ratios),
         "train_s": float(metrics["run_info"]["train_s"]),
         "train_cpu_s": _cpu_s(metrics["run_info"]),
+        "compile_s": _compile_s(metrics["run_info"]),
         "starts": len(records),
         "ratio_episodes": len(ratios),
         **_oracle_counts(oracle),
@@ -145,6 +150,12 @@ def run_row(
 def _cpu_s(run_info: Mapping[str, Any]) -> float | None:
     """The run's training CPU seconds (``None`` for records written before they were kept)."""
     v = run_info.get("train_cpu_s")
+    return None if v is None else float(v)
+
+
+def _compile_s(run_info: Mapping[str, Any]) -> float | None:
+    """The run's compilation seconds (``None`` for records written before they were kept)."""
+    v = run_info.get("compile_s")
     return None if v is None else float(v)
 
 
@@ -185,6 +196,7 @@ def optimum_row(seed: int, oracle: dict[str, Any]) -> dict[str, Any]:
         "time_over_optimum": 1.0 if s["proved"] else None,
         "train_s": float(s["wall_s"]),
         "train_cpu_s": None,
+        "compile_s": None,
         "starts": n,
         "ratio_episodes": int(s["proved"]),
         **counts,
@@ -204,6 +216,7 @@ _MEAN_KEYS = (
     "time_over_optimum",
     "train_s",
     "train_cpu_s",
+    "compile_s",
     "success_feasible_pct",
     "time_over_bound",
     "mean_upper_bound",
@@ -239,15 +252,17 @@ def _fmt(v: Any, nd: int) -> str:
 def compare_table(rows: Sequence[dict[str, Any]], notes: Sequence[str] = ()) -> str:
     """The markdown table of :func:`run_compare` (rows in order, then the notes)."""
     lines = [
-        "| method | seed | success % | collision % | mean reach time | time / optimum | train s |",
-        "|---|---|---|---|---|---|---|",
+        "| method | seed | success % | collision % | mean reach time | time / optimum | train s "
+        "| compile s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         label = f"**{r['label']}**" if r["seed"] == "mean" else r["label"]
         lines.append(
             f"| {label} | {r['seed']} | {_fmt(r['success_pct'], 1)} | "
             f"{_fmt(r['collision_pct'], 1)} | {_fmt(r['mean_reach_time'], 2)} | "
-            f"{_fmt(r['time_over_optimum'], 3)} | {_fmt(r['train_s'], 1)} |"
+            f"{_fmt(r['time_over_optimum'], 3)} | {_fmt(r['train_s'], 1)} | "
+            f"{_fmt(r['compile_s'], 1)} |"
         )
     text = "\n".join(lines) + "\n"
     if notes:

@@ -18,7 +18,9 @@ of the paper, listed first as "SPT-CPACE (default)"), the paper's rows ``spt-dgp
 with the SPT reward, Eq. 9), ``phi-reward`` (DGPQ with the windowed STL robustness reward)
 and ``d-reward`` (DGPQ with the distance heuristic), and ``dqn`` (Stable-Baselines3 DQN with
 the SPT reward, optional ``[peers]`` extra; see :mod:`spt_dgpq.learner.dqn.peer`). The
-Fig. 2-style trajectory figures show the paper's SPT-DGPQ when it is run.
+Fig. 2-style trajectory figures and the state-space figures show one row per method of
+:data:`~spt_dgpq.studies.reproduce.figures.FIGURE_METHODS` that ran, each named by its label:
+the default SPT-CPACE first, the paper's SPT-DGPQ beside it.
 
 Protocol:
 

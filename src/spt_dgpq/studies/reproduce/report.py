@@ -208,12 +208,20 @@ def table2_notes(
         "starts for every method).",
         "Success, Collision and Stable in %; Time = mean reach time in steps over all "
         "episodes, failures counting T + 1; Train s = training wall-clock seconds of one run "
-        "(one process per run, learning-curve checkpoints excluded). Bold: best of our rows.",
+        "(one process per run, learning-curve checkpoints and compilation excluded). Bold: "
+        "best of our rows.",
         f"Horizons: {hz}. The pendulum uses the feasible variant (T = 30; the paper's T = 20 "
         "from theta0 = pi/4 is unreachable, see docs/benchmarks.md), so its row is not like "
         "for like with the paper's.",
         "Italic rows: the paper's Table II (no training times reported).",
     ]
+    compiled = [float(r["compile_time_s"]) for r in runs if r.get("compile_time_s") is not None]
+    if compiled:
+        lines.append(
+            f"Compilation: {sum(compiled):.1f} s over the {len(compiled)} run(s), in no Train s "
+            "(numba compiles the kernels in the first runs after an install and loads them from "
+            "its cache later: well under a second per run)."
+        )
     if "spt-cpace" in methods:
         lines.append(
             "SPT-CPACE (default): the library's default learner (spt_dgpq.SPTCPace, SPT reward, "
@@ -223,7 +231,7 @@ def table2_notes(
         lines.append(
             "DQN (SB3): stable-baselines3 DQN on the same env with the same SPT reward "
             "(divided by r_max) and budget, CPU, one thread; hyperparameters in "
-            "spt_dgpq.peers.DQN_HYPERPARAMS."
+            "spt_dgpq.learner.dqn.peer.DQN_HYPERPARAMS."
         )
     for m in skipped_methods:
         lines.append(f"Not run: {m} (pip install 'spt-dgpq[peers]').")

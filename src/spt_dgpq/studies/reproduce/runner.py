@@ -65,6 +65,7 @@ def reproduce_row(spec: RunSpec, metrics: dict[str, Any]) -> dict[str, Any]:
         "train_time_s": run["train_s"],
         "train_cpu_s": run["train_cpu_s"],
         "eval_time_s": run["eval_s"],
+        "compile_time_s": run.get("compile_s"),
         "curve": metrics.get("curve", []),
         "learner_stats": run.get("learner_stats", {}),
     }
@@ -107,11 +108,24 @@ def _run_key(
     )
 
 
-def _execute(todo: list[RunSpec], jobs: int, on_done: Callable[[RunSpec, Any], None]) -> None:
-    """Run ``todo`` on the process pool (largest first); the first final failure is raised."""
+def schedule(todo: Sequence[RunSpec]) -> list[RunSpec]:
+    """The order the pool takes the runs in: SPT-CPACE's first run, the others, its other runs.
+
+    Largest first otherwise. SPT-CPACE's kernels take about a minute to compile in the first
+    run after an install (numba caches them for every later run): one worker compiles them
+    in its first run while the others run the other methods, instead of every worker
+    compiling the same kernels at once. The results do not depend on the order.
+    """
     order = sorted(
         todo, key=lambda s: -_COST.get(s.method, 1.0) * _BENCH_COST.get(s.benchmark, 1.0)
     )
+    heavy = [s for s in order if s.method == "spt-cpace"]
+    return heavy[:1] + [s for s in order if s.method != "spt-cpace"] + heavy[1:]
+
+
+def _execute(todo: list[RunSpec], jobs: int, on_done: Callable[[RunSpec, Any], None]) -> None:
+    """Run ``todo`` on the process pool (:func:`schedule`); the first final failure is raised."""
+    order = schedule(todo)
     by_key = {s.name: s for s in order}
 
     def on_event(kind: str, task: PoolTask) -> None:
