@@ -14,7 +14,9 @@ virtualenv or numba cache comes along) and times, as a newcomer would run them:
   cache) and warm (again).
 
 pip's download cache is used as the machine has it (``--no-pip-cache``: without it, which
-downloads every wheel again). Writes ``OUT/cold_start.md`` and ``OUT/cold_start.json``.
+downloads every wheel again); ``PYTHONDONTWRITEBYTECODE``, ``VIRTUAL_ENV`` and ``NUMBA_*``
+settings of the calling shell are dropped, as a fresh machine has none. Writes
+``OUT/cold_start.md`` and ``OUT/cold_start.json``.
 
 Usage::
 
@@ -56,7 +58,7 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str], log: Path) -> float:
 def _run_info(run_dir: Path) -> dict[str, Any]:
     """``train_s`` / ``compile_s`` of a run (or the sums over a compare's runs)."""
     files = [run_dir / "metrics.json"] if (run_dir / "metrics.json").is_file() else []
-    files = files or sorted(run_dir.glob("*/seed*/metrics.json"))
+    files = files or sorted(run_dir.rglob("metrics.json"))
     info = [json.loads(f.read_text())["run_info"] for f in files]
     return {
         "runs": len(info),
@@ -77,7 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="spt-dgpq-cold-"))
     clone = work / "clone"
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("VIRTUAL_ENV", "NUMBA_"))}
+    # as a fresh machine has it: no virtualenv, numba or bytecode settings of this shell
+    drop = ("VIRTUAL_ENV", "NUMBA_", "PYTHONDONTWRITEBYTECODE")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(drop)}
     env["PATH"] = os.pathsep.join(
         p for p in env.get("PATH", "").split(os.pathsep) if ".venv" not in p
     )

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import FrozenInstanceError, asdict, replace
@@ -39,6 +40,7 @@ from spt_dgpq.studies.reproduce import (
     run_reproduction,
     summarize,
 )
+from spt_dgpq.studies.reproduce.figures import draw_figures
 
 MOTOR, PITCH, PENDULUM = BENCHMARK_IDS
 DGPQ_METHODS = ("spt-dgpq", "phi-reward", "d-reward")
@@ -241,14 +243,31 @@ def test_paper_numbers() -> None:
 # ----------------------------------------------------------------------------- pipeline
 
 
+def test_full_size_figures_are_png_and_svg(
+    first: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    out, res = first
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    shutil.rmtree(copy / "figures")
+    written = draw_figures(copy, res["runs"], tiny(quick=False), res["methods"])
+    names = {p.name for p in written}
+    for stem in (
+        "learning_curves",
+        "trajectories_AircraftPitch-v0",
+        "state_space_AircraftPitch-v0",
+    ):
+        assert {f"{stem}.png", f"{stem}.svg"} <= names
+
+
 def test_outputs(first: tuple[Path, dict[str, Any]]) -> None:
     out, res = first
     for name in ("table2.md", "table2.csv", "results.json", "config.json"):
         assert (out / name).is_file(), name
     figs = {p.name for p in (out / "figures").iterdir()}
-    assert {"learning_curves.png", "learning_curves.svg"} <= figs
-    assert {"trajectories_AircraftPitch-v0.png", "trajectories_InvertedPendulum-v0.svg"} <= figs
-    assert {"state_space_AircraftPitch-v0.png", "state_space_InvertedPendulum-v0.svg"} <= figs
+    assert {"learning_curves.png", "trajectories_AircraftPitch-v0.png"} <= figs
+    assert {"state_space_AircraftPitch-v0.png", "state_space_InvertedPendulum-v0.png"} <= figs
+    assert not any(f.endswith(".svg") for f in figs)  # --quick: PNG only
     assert len(res["trained"]) == 12 and res["skipped"] == []
     table = (out / "table2.md").read_text()
     assert "SPT-DGPQ (paper)" in table and "Stable %" in table
@@ -445,7 +464,7 @@ def test_cli_quick_smoke(tmp_path: Path) -> None:
     for name in ("table2.md", "table2.csv", "results.json", "config.json"):
         assert (out / name).is_file()
     figs = {p.suffix for p in (out / "figures").iterdir()}
-    assert figs == {".png", ".svg"}
+    assert figs == {".png"}  # --quick: PNG only
 
 
 @pytest.mark.parametrize(
@@ -484,9 +503,9 @@ def test_trajectory_figures_show_the_default_learner_first_then_spt_dgpq(
     for module in (plots, taskplots):
         real = module.save_figure
 
-        def spy(fig: Any, stem: Any, real: Any = real) -> list[Path]:
+        def spy(fig: Any, stem: Any, *formats: Any, real: Any = real) -> list[Path]:
             saved[Path(stem).name] = fig
-            return real(fig, stem)
+            return real(fig, stem, *formats)
 
         monkeypatch.setattr(module, "save_figure", spy)
     # listed SPT-DGPQ first: the figures still put the default learner first

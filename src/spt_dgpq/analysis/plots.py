@@ -44,8 +44,10 @@ FIGURE_FORMATS: tuple[str, ...] = ("png", "svg")
 CurvePoint = Mapping[str, Any]
 
 
-def save_figure(fig: Any, stem: str | os.PathLike[str]) -> list[Path]:
-    """Save ``fig`` as ``<stem>.png`` and ``<stem>.svg``, each atomically.
+def save_figure(
+    fig: Any, stem: str | os.PathLike[str], formats: Sequence[str] = FIGURE_FORMATS
+) -> list[Path]:
+    """Save ``fig`` as ``<stem>.png`` and ``<stem>.svg`` (``formats``), each atomically.
 
     Each format is rendered into memory, then written by
     :func:`~spt_dgpq._io.atomic_write_bytes` (a temporary file renamed over the target, the
@@ -54,6 +56,7 @@ def save_figure(fig: Any, stem: str | os.PathLike[str]) -> list[Path]:
     Args:
         fig: A :class:`matplotlib.figure.Figure`.
         stem: Output path without suffix; its folder is created if needed.
+        formats: Some of :data:`FIGURE_FORMATS`.
 
     Returns:
         The written paths.
@@ -63,7 +66,7 @@ def save_figure(fig: Any, stem: str | os.PathLike[str]) -> list[Path]:
 
     base = Path(stem)
     written: list[Path] = []
-    for fmt in FIGURE_FORMATS:
+    for fmt in formats:
         buf = io.BytesIO()
         metadata = {"Date": None} if fmt == "svg" else {"Software": None}
         with matplotlib.rc_context({"svg.hashsalt": "spt-dgpq", "svg.fonttype": "path"}):
@@ -98,6 +101,7 @@ def plot_learning_curves(
     titles: Mapping[str, str] | None = None,
     labels: Mapping[str, str] | None = None,
     horizons: Mapping[str, int] | None = None,
+    formats: Sequence[str] = FIGURE_FORMATS,
 ) -> list[Path]:
     """Success rate and mean reach time vs training steps, one column per benchmark.
 
@@ -109,6 +113,7 @@ def plot_learning_curves(
         titles: Display name per benchmark.
         labels: Display name per method.
         horizons: ``T`` per benchmark (drawn as the ``T + 1`` failure level of reach time).
+        formats: The file formats (:func:`save_figure`).
 
     Returns:
         The written PNG and SVG paths.
@@ -155,7 +160,7 @@ def plot_learning_curves(
     fig.suptitle(
         "Learning curves (greedy policy on fixed checkpoint starts; mean ± std over seeds)"
     )
-    return save_figure(fig, stem)
+    return save_figure(fig, stem, formats)
 
 
 def plot_trajectories(
@@ -194,6 +199,7 @@ def plot_method_trajectories(
     labels: Sequence[str],
     title: str = "",
     horizon: int | None = None,
+    formats: Sequence[str] = FIGURE_FORMATS,
 ) -> list[Path]:
     """:func:`plot_trajectories` of several methods: one row per method, in the given order.
 
@@ -206,6 +212,7 @@ def plot_method_trajectories(
         labels: Axis labels of the ``d`` state components.
         title: Figure title.
         horizon: ``T``.
+        formats: The file formats (:func:`save_figure`).
 
     Returns:
         The written PNG and SVG paths.
@@ -216,7 +223,7 @@ def plot_method_trajectories(
     if not by_method:
         raise ConfigError("by_method: pass the trajectories of at least one method")
     fig = figure_trajectories(by_method, labels, title=title, horizon=horizon)
-    return save_figure(fig, stem)
+    return save_figure(fig, stem, formats)
 
 
 def _trajectory_grid(fig: Any, n_methods: int, panels: int) -> list[list[Any]]:

@@ -66,7 +66,7 @@ from spt_dgpq.analysis.gapmap import (
     gap_grid,
     plot_gap_map,
 )
-from spt_dgpq.analysis.plots import save_figure
+from spt_dgpq.analysis.plots import FIGURE_FORMATS, save_figure
 from spt_dgpq.analysis.rollouts import rollout_trajectories
 from spt_dgpq.drawing import (
     OUTCOME_COLORS,
@@ -200,6 +200,7 @@ def plot_methods_state_space(
     axes: AxesArg = None,
     labels: Sequence[str] | None = None,
     title: str = "",
+    formats: Sequence[str] = FIGURE_FORMATS,
 ) -> list[Path]:
     """:func:`plot_state_space` of several methods: one row per method (in the given order).
 
@@ -214,12 +215,13 @@ def plot_methods_state_space(
         axes: A projection ``(i, j)`` or several (one column each).
         labels: Axis labels of the ``d`` state coordinates (default: the env's).
         title: Figure title.
+        formats: The file formats (:func:`~spt_dgpq.analysis.plots.save_figure`).
 
     Returns:
         The written PNG and SVG paths.
     """
     fig = figure_methods_state_space(env_or_task, methods, axes=axes, labels=labels, title=title)
-    return save_figure(fig, stem)
+    return save_figure(fig, stem, formats)
 
 
 def plot_state_space(

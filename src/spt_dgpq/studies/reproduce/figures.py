@@ -35,11 +35,13 @@ def draw_figures(
     ``learning_curves``; per benchmark ``trajectories_<benchmark>`` (state components vs time)
     and ``state_space_<benchmark>`` (the same trajectories in the state space over the task's
     sets, coloured by outcome, one panel per pair of state coordinates), each with one row
-    per method of :data:`FIGURE_METHODS` that ran (seed 0), labelled by the method.
+    per method of :data:`FIGURE_METHODS` that ran (seed 0), labelled by the method. PNG and
+    SVG; PNG only with ``config.quick`` (the smoke run: SVG takes about as long again).
 
     Returns:
         The written files.
     """
+    formats = ("png",) if config.quick else plots.FIGURE_FORMATS
     fig_dir = out / "figures"
     written: list[Path] = []
     curves: dict[str, dict[str, list[list[dict[str, Any]]]]] = {}
@@ -59,10 +61,11 @@ def draw_figures(
             titles=BENCHMARK_TITLES,
             labels={m: METHODS[m].label for m in METHODS},
             horizons=horizons,
+            formats=formats,
         )
     shown = [m for m in FIGURE_METHODS if m in methods] or list(methods[:1])
     for b in config.benchmarks:
-        written += _benchmark_figures(out, fig_dir, b, shown)
+        written += _benchmark_figures(out, fig_dir, b, shown, formats)
     return written
 
 
@@ -76,7 +79,7 @@ def _trajectories(out: Path, benchmark: str, method: str) -> dict[str, Any] | No
 
 
 def _benchmark_figures(
-    out: Path, fig_dir: Path, benchmark: str, methods: Sequence[str]
+    out: Path, fig_dir: Path, benchmark: str, methods: Sequence[str], formats: Sequence[str]
 ) -> list[Path]:
     """``trajectories_<benchmark>`` and ``state_space_<benchmark>``: one row per method."""
     data = {m: d for m in methods if (d := _trajectories(out, benchmark, m)) is not None}
@@ -98,10 +101,11 @@ def _benchmark_figures(
             inner.state_labels,
             title=title,
             horizon=data[first].get("horizon"),
+            formats=formats,
         )
         pairs = taskplots.axes_pairs(inner.task.dim, every=True)
         written += taskplots.plot_methods_state_space(
-            env, rows, fig_dir / f"state_space_{name}", axes=pairs, title=title
+            env, rows, fig_dir / f"state_space_{name}", axes=pairs, title=title, formats=formats
         )
     finally:
         env.close()

@@ -194,8 +194,12 @@ def table2_notes(
     methods: Sequence[str],
     runs: Sequence[dict[str, Any]],
     skipped_methods: Sequence[str],
+    precompile_s: float = 0.0,
 ) -> list[str]:
-    """The explanatory lines printed under the table."""
+    """The explanatory lines printed under the table.
+
+    ``precompile_s``: the seconds spent compiling SPT-CPACE's kernels ahead of the runs.
+    """
     seeds = config.training_seeds
     horizons: dict[str, Any] = {}
     for r in runs:
@@ -217,10 +221,16 @@ def table2_notes(
     ]
     compiled = [float(r["compile_time_s"]) for r in runs if r.get("compile_time_s") is not None]
     if compiled:
+        ahead = (
+            f", and {precompile_s:.1f} s compiling SPT-CPACE's kernels ahead of the runs in two "
+            "workers at once"
+            if precompile_s > 0
+            else ""
+        )
         lines.append(
-            f"Compilation: {sum(compiled):.1f} s over the {len(compiled)} run(s), in no Train s "
-            "(numba compiles the kernels in the first runs after an install and loads them from "
-            "its cache later: well under a second per run)."
+            f"Compilation: {sum(compiled):.1f} s over the {len(compiled)} run(s){ahead}, in no "
+            "Train s (numba compiles the kernels after an install and loads them from its "
+            "cache later: well under a second per run)."
         )
     if "spt-cpace" in methods:
         lines.append(

@@ -19,6 +19,7 @@ from spt_dgpq._errors import ConfigError
 from spt_dgpq._io import atomic_write_json, atomic_write_text
 from spt_dgpq._pool import PoolTask, run_tasks
 from spt_dgpq._version import __version__
+from spt_dgpq.learner.cpace.kernels.precompile import GROUPS, precompile
 from spt_dgpq.pipeline.experiment import check_same_experiment, is_finished, run_experiment
 from spt_dgpq.pipeline.lock import writer_lock
 from spt_dgpq.pipeline.rundir import make_run_dir, package_versions, read_metrics
@@ -109,34 +110,45 @@ def _run_key(
 
 
 def schedule(todo: Sequence[RunSpec]) -> list[RunSpec]:
-    """The order the pool takes the runs in: SPT-CPACE's first run, the others, its other runs.
+    """The order the pool takes the runs in: the other methods' runs first, then SPT-CPACE's.
 
     Largest first otherwise. SPT-CPACE's kernels take about a minute to compile in the first
-    run after an install (numba caches them for every later run): one worker compiles them
-    in its first run while the others run the other methods, instead of every worker
-    compiling the same kernels at once. The results do not depend on the order.
+    run after an install (numba caches them for every later run); :func:`_execute` compiles
+    them in two pool tasks at once ahead of the runs, and its runs come last so that no worker
+    starts one before both halves are cached. The results do not depend on the order.
     """
     order = sorted(
         todo, key=lambda s: -_COST.get(s.method, 1.0) * _BENCH_COST.get(s.benchmark, 1.0)
     )
-    heavy = [s for s in order if s.method == "spt-cpace"]
-    return heavy[:1] + [s for s in order if s.method != "spt-cpace"] + heavy[1:]
+    return [s for s in order if s.method != "spt-cpace"] + [
+        s for s in order if s.method == "spt-cpace"
+    ]
 
 
-def _execute(todo: list[RunSpec], jobs: int, on_done: Callable[[RunSpec, Any], None]) -> None:
-    """Run ``todo`` on the process pool (:func:`schedule`); the first final failure is raised."""
+def _execute(todo: list[RunSpec], jobs: int, on_done: Callable[[RunSpec, Any], None]) -> float:
+    """Run ``todo`` on the process pool (:func:`schedule`); the first final failure is raised.
+
+    With SPT-CPACE among the runs, the pool's first tasks compile its training and its deploy
+    kernels (:func:`~spt_dgpq.learner.cpace.kernels.precompile.precompile`), one per worker.
+
+    Returns:
+        The wall seconds of those compile tasks (summed; 0 without them).
+    """
     order = schedule(todo)
     by_key = {s.name: s for s in order}
 
     def on_event(kind: str, task: PoolTask) -> None:
-        if kind == "ok":
+        if kind == "ok" and task.key in by_key:
             on_done(by_key[task.key], task.result)
 
     tasks = [PoolTask(s.name, run_one, (s,)) for s in order]
+    if jobs > 1 and any(s.method == "spt-cpace" for s in order):
+        tasks[:0] = [PoolTask(f"compile/spt-cpace/{g}", precompile, (g,)) for g in GROUPS]
     run_tasks(tasks, jobs, max_retries=1, on_event=on_event, fail_fast=True)
     failed = [t for t in tasks if t.status == "failed"]
     if failed:
         raise ConfigError(failed[0].errors[-1])
+    return sum(t.seconds or 0.0 for t in tasks if t.key not in by_key)
 
 
 def _split_finished(
@@ -183,8 +195,11 @@ def _train_all(
     jobs: int,
     progress: bool | None,
     say: Callable[[str], None],
-) -> list[str]:
-    """Run ``todo`` under the progress bar, adding each row to ``results``; the names trained.
+) -> tuple[list[str], float]:
+    """Run ``todo`` under the progress bar, adding each row to ``results``.
+
+    Returns:
+        The names trained and the seconds of the compile tasks (:func:`_execute`).
 
     ``results`` holds the rows of the finished (reused) runs on entry.
 
@@ -206,8 +221,8 @@ def _train_all(
                 f"trained in {row['train_time_s']:.1f} s",
             )
 
-        _execute(todo, jobs, on_done)
-    return trained
+        compiled = _execute(todo, jobs, on_done)
+    return trained, compiled
 
 
 def _write_tables(
@@ -216,10 +231,11 @@ def _write_tables(
     methods: Sequence[str],
     runs: list[dict[str, Any]],
     skipped_methods: list[str],
+    precompile_s: float = 0.0,
 ) -> tuple[dict[str, Any], str, list[Path]]:
     """Write Table II (markdown, CSV) and the figures; ``(summary, table, files written)``."""
     summary = summarize(runs)
-    notes = table2_notes(config, methods, runs, skipped_methods)
+    notes = table2_notes(config, methods, runs, skipped_methods, precompile_s)
     table = format_table2(summary, config.benchmarks, methods, notes=notes)
     files = [
         atomic_write_text(out / "table2.md", "# Table II (reproduction)\n\n" + table),
@@ -268,9 +284,11 @@ def run_reproduction(
     with writer_lock(out, "spt-dgpq reproduce", "--out"):
         todo, results, skipped = _split_finished(make_run_specs(config, out, methods))
         resolved = _write_config(out, config, methods, skipped_methods)
-        trained = _train_all(out, todo, results, int(config.jobs), progress, say)
+        trained, precompile_s = _train_all(out, todo, results, int(config.jobs), progress, say)
         runs = sorted(results.values(), key=lambda r: _run_key(r, config.benchmarks, methods))
-        summary, table, files = _write_tables(out, config, methods, runs, skipped_methods)
+        summary, table, files = _write_tables(
+            out, config, methods, runs, skipped_methods, precompile_s
+        )
         wall = time.perf_counter() - t_start
         payload = {
             "config": resolved,
@@ -281,6 +299,7 @@ def run_reproduction(
             "trained": sorted(trained),
             "skipped": skipped,
             "wall_time_s": round(wall, 3),
+            "precompile_s": round(precompile_s, 3),
         }
         files.append(atomic_write_json(out / "results.json", payload))
     return {
