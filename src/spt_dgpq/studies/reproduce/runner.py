@@ -109,20 +109,24 @@ def _run_key(
     )
 
 
-def schedule(todo: Sequence[RunSpec]) -> list[RunSpec]:
-    """The order the pool takes the runs in: the other methods' runs first, then SPT-CPACE's.
+#: Runs of other methods that go ahead of SPT-CPACE's (see :func:`schedule`).
+_LEAD = 4
 
-    Largest first otherwise. SPT-CPACE's kernels take about a minute to compile in the first
-    run after an install (numba caches them for every later run); :func:`_execute` compiles
-    them in two pool tasks at once ahead of the runs, and its runs come last so that no worker
-    starts one before both halves are cached. The results do not depend on the order.
+
+def schedule(todo: Sequence[RunSpec]) -> list[RunSpec]:
+    """The order the pool takes the runs in: largest first, a few other methods' runs ahead.
+
+    SPT-CPACE's kernels take about a minute to compile in the first run after an install
+    (numba caches them for every later run); :func:`_execute` compiles them in two pool tasks
+    at once ahead of the runs. The worker that finishes its half first runs :data:`_LEAD`
+    runs of other methods before any SPT-CPACE run, so that it does not compile the other
+    half again while it is still being compiled. The results do not depend on the order.
     """
     order = sorted(
         todo, key=lambda s: -_COST.get(s.method, 1.0) * _BENCH_COST.get(s.benchmark, 1.0)
     )
-    return [s for s in order if s.method != "spt-cpace"] + [
-        s for s in order if s.method == "spt-cpace"
-    ]
+    lead = [s for s in order if s.method != "spt-cpace"][:_LEAD]
+    return lead + [s for s in order if s not in lead]
 
 
 def _execute(todo: list[RunSpec], jobs: int, on_done: Callable[[RunSpec, Any], None]) -> float:
