@@ -18,6 +18,21 @@ from spt_dgpq import ConfigError
 from spt_dgpq.learner.cpace.kernels.sweep import views_py
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _kernels_compiled_in_halves(request: pytest.FixtureRequest) -> None:
+    """Each xdist worker first compiles one half of SPT-CPACE's kernels (numba caches both).
+
+    On a fresh clone every worker would otherwise compile all of them (about a minute each,
+    at once); with two workers each compiles one half and loads the other from the cache.
+    """
+    worker = getattr(request.config, "workerinput", {}).get("workerid", "")
+    if worker.startswith("gw"):
+        from spt_dgpq.learner.cpace.kernels.precompile import GROUPS, precompile
+
+        groups = sorted(GROUPS)
+        precompile(groups[int(worker[2:]) % len(groups)])
+
+
 def _config_error(field: str) -> Any:
     return pytest.raises(ConfigError, match=rf"^{field}")
 

@@ -609,6 +609,8 @@ def test_envs_lists_benchmarks() -> None:
         assert s["horizon"] == inner.horizon
         assert s["n_actions"] == inner.action_space.n
         assert s["state_dim"] == inner.task.dim
+        assert s["state_labels"] == list(inner.state_labels)
+        assert ", ".join(inner.state_labels) in out  # the table names the states
         assert s["d_max"] == pytest.approx(inner.task.distance_bound)
         assert s["r_max"] == pytest.approx(inner.reward_fn.r_max)  # type: ignore[attr-defined]
 

@@ -38,7 +38,8 @@ def settings_lines(env_id: str, s: dict[str, Any]) -> list[str]:
     r_max = "n/a" if s["r_max"] is None else f"{s['r_max']:.1f}"
     return [
         f"{env_id}  ({s['class']})",
-        f"  state dim {s['state_dim']}, obs dim {s['obs_dim']}, {s['n_actions']} actions "
+        f"  state dim {s['state_dim']} ({', '.join(s['state_labels'])}), "
+        f"obs dim {s['obs_dim']}, {s['n_actions']} actions "
         f"[{acts}], T = {s['horizon']}, dt = {num(s['dt'])} s",
         f"  d_max = {s['d_max']:.4f}, r_max = {r_max} (reward {s['reward'].get('name')}), "
         f"safety margin = {num(s['safety_margin'])}",

@@ -97,7 +97,8 @@ def env_settings(env: gym.Env[Any, Any]) -> dict[str, Any]:
         env: A (possibly wrapped) :class:`~spt_dgpq.envs.ReachAvoidEnv`.
 
     Returns:
-        ``class``, ``state_dim``, ``obs_dim``, ``n_actions``, ``actions``, ``horizon``
+        ``class``, ``state_dim``, ``state_labels`` (a name and unit per state coordinate,
+        ``x0, x1, ...`` without names), ``obs_dim``, ``n_actions``, ``actions``, ``horizon``
         (``T``), ``dt``, ``d_max``, ``r_max`` (``None`` for non-SPT rewards), ``reward``,
         ``safety_margin`` and the ``initial_set``, ``target`` and ``unsafe`` descriptions.
 
@@ -114,6 +115,7 @@ def env_settings(env: gym.Env[Any, Any]) -> dict[str, Any]:
     return {
         "class": type(inner).__name__,
         "state_dim": int(task.dim),
+        "state_labels": list(inner.state_labels),
         "obs_dim": int(np.prod(inner.observation_space.shape or (0,))),
         "n_actions": int(controls.shape[0]),
         "actions": actions,
