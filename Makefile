@@ -26,13 +26,15 @@ setup: $(DEV)
 demo: $(CORE)
 	$(BIN)/spt-dgpq reproduce --quick --out runs/quick
 
+# pytest writes the package's bytecode even where the shell disables it: the tests' many
+# subprocesses then import it compiled (a fresh clone's test run takes a minute less)
 test: $(DEV)
 	$(BIN)/ruff check src tests benchmarks tools
 	$(BIN)/ruff format --check src tests benchmarks tools
 	$(BIN)/mypy src
 	$(BIN)/lint-imports
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
-	$(BIN)/pytest -q -n 2
+	PYTHONDONTWRITEBYTECODE= $(BIN)/pytest -q -n 2
 
 clean:
 	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .mypy_cache .ruff_cache
