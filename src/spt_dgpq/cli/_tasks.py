@@ -24,7 +24,12 @@ from spt_dgpq.envs.taskfile import (
 from spt_dgpq.oracle.api import check_start_count
 from spt_dgpq.pipeline.config import ExperimentConfig
 from spt_dgpq.pipeline.rundir import eval_seed
-from spt_dgpq.studies.compare.config import CompareConfig, compare_methods, default_methods
+from spt_dgpq.studies.compare.config import (
+    DEFAULT_ORACLE_SECONDS,
+    CompareConfig,
+    compare_methods,
+    default_methods,
+)
 from spt_dgpq.studies.compare.runner import run_compare
 from spt_dgpq.studies.oracle_run import DEFAULT_MAX_NODES, run_oracle, summary_line
 
@@ -106,6 +111,21 @@ def resolve_target(
     help="Node budget per start; when exhausted the start is 'unproved'.",
 )
 @click.option(
+    "--max-seconds",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    metavar="SECONDS",
+    help="Wall-clock budget per start; when exhausted the start is 'unproved' (such answers "
+    "depend on the machine) [default: none].",
+)
+@click.option(
+    "--grid/--no-grid",
+    default=True,
+    show_default=True,
+    help="Answer the unproved starts of a black-box plant (no declared step bounds, at most 4 "
+    "dimensions) with the grid solver: status 'approximate', never counted as proved.",
+)
+@click.option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
     default=None,
@@ -120,12 +140,15 @@ def oracle(
     jobs: int,
     max_nodes: int,
     out: Path | None,
+    max_seconds: float | None = None,
+    grid: bool = True,
 ) -> None:
     """Exact optimum (minimum reach time) of each held-out start of --task FILE or --env ID.
 
     The starts are those every run of training seed --seed is evaluated on. Writes
-    OUT/oracle.csv (per start: status proved / unproved / infeasible, optimum, lower bound,
-    nodes) and OUT/oracle.json, and prints the counts.
+    OUT/oracle.csv (per start: status proved / unproved / approximate / infeasible, optimum,
+    lower bound, nodes; an approximate start also its grid value and error) and
+    OUT/oracle.json, and prints the counts.
     """
     target = resolve_target(task_file, env_id, env_kwargs)
     env = make_env(target.env_id, "spt", target.env_kwargs)
@@ -136,17 +159,29 @@ def oracle(
     finally:
         env.close()
     out_dir = out if out is not None else Path("runs") / f"oracle__{target.label}"
+    timed = "" if max_seconds is None else f" and {max_seconds:g} s"
     click.echo(
         f"oracle: {target.label}, {starts} held-out starts of seed {seed} (generator seed "
-        f"{eval_seed(seed)}), {jobs} job(s), node budget {max_nodes} per start",
+        f"{eval_seed(seed)}), {jobs} job(s), node budget {max_nodes}{timed} per start",
         err=True,
     )
     rep = run_oracle(
-        target.env_id, target.env_kwargs, starts, out_dir, seed, jobs, max_nodes, target.label
+        target.env_id,
+        target.env_kwargs,
+        starts,
+        out_dir,
+        seed,
+        jobs,
+        max_nodes,
+        target.label,
+        max_seconds=max_seconds,
+        grid=grid,
     )
     s = rep.summary
     click.echo(f"proved: {s['proved']}")
     click.echo(f"unproved: {s['unproved']}")
+    if s["approximate"]:
+        click.echo(f"approximate (grid solver, not proved): {s['approximate']}")
     click.echo(f"infeasible: {s['infeasible']}")
     click.echo(f"{target.label}: {summary_line(s)}")
     click.echo(f"wrote {rep.files[0]} and {rep.files[1]}")
@@ -179,6 +214,22 @@ def oracle(
     default=1_000_000,
     show_default=True,
     help="The oracle's node budget per start.",
+)
+@click.option(
+    "--oracle-seconds",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=DEFAULT_ORACLE_SECONDS,
+    show_default=True,
+    metavar="SECONDS",
+    help="The oracle's wall-clock budget per start; when exhausted the start is 'unproved' "
+    "(such answers depend on the machine).",
+)
+@click.option(
+    "--oracle-grid/--no-oracle-grid",
+    default=True,
+    show_default=True,
+    help="Answer the oracle's unproved starts of a black-box plant (no declared step bounds, "
+    "at most 4 dimensions) with the grid solver: 'approximate', never counted as proved.",
 )
 @click.option(
     "--methods",
@@ -237,6 +288,8 @@ def compare(
     figures: bool = True,
     settings: tuple[str, ...] = (),
     certify_n: int = 0,
+    oracle_seconds: float = DEFAULT_ORACLE_SECONDS,
+    oracle_grid: bool = True,
 ) -> None:
     """Compare the learners with library defaults and the exact optimum on one task.
 
@@ -258,6 +311,8 @@ def compare(
         starts=starts,
         jobs=jobs,
         max_nodes=max_nodes,
+        oracle_seconds=oracle_seconds,
+        oracle_grid=oracle_grid,
         methods=split_list(methods),
         figures=figures,
         learner=parse_overrides(settings),

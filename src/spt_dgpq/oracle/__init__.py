@@ -47,13 +47,23 @@ Tree search over action sequences, vectorised with numpy over chunks of nodes, w
 Arithmetic: the search steps states in batches; target and unsafe decisions for states within
 ``1e-9`` of a set boundary are re-made on the state replayed with the dynamics' scalar ``step``
 (the environment's arithmetic), and the returned witness is always replayed and re-checked
-that way. A node budget (``max_nodes``) turns an unfinished search into ``proved=False`` (said
-in ``method``, with the best sequence found and the proven lower bound), never into a silent
-approximation.
+that way. A node budget (``max_nodes``) or a wall-clock budget (``max_seconds``) turns an
+unfinished search into ``proved=False`` (said in ``method``, with the best sequence found and
+the proven lower bound), never into a silent approximation. Results are deterministic, except
+that one stopped by ``max_seconds`` depends on the machine's speed.
+
+Black-box plants
+----------------
+For a plant of at most 4 dimensions that the search cannot prove anything about (a user
+system with no declared step bounds, a long horizon), :func:`grid_min_reach_times`
+(:mod:`.grid`) computes the first-passage time by dynamic programming on a grid, with a
+resolution error estimate and a greedy witness replayed with the plant's ``step`` (a true
+upper bound). Its answers are :class:`GridResult` objects, approximate and labelled so
+(``proved=False``, ``method`` starting with ``"approximate (grid h=..."``).
 
 Modules: :mod:`._common` (result type, problem extraction, the bound protocol),
-:mod:`.linear`, :mod:`.pendulum` (the bounds), :mod:`.search` (the solver) and :mod:`.api`
-(the public functions re-exported here).
+:mod:`.linear`, :mod:`.pendulum` (the bounds), :mod:`.search` (the solver), :mod:`.api`
+(the public functions re-exported here) and :mod:`.grid` (the approximate grid solver).
 """
 
 from __future__ import annotations
@@ -64,10 +74,14 @@ from spt_dgpq.oracle.api import (
     min_reach_time,
     min_reach_times,
 )
+from spt_dgpq.oracle.grid import GridResult, grid_min_reach_time, grid_min_reach_times
 
 __all__ = [
+    "GridResult",
     "OracleResult",
     "brute_force_min_reach_time",
+    "grid_min_reach_time",
+    "grid_min_reach_times",
     "min_reach_time",
     "min_reach_times",
 ]

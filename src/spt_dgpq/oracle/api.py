@@ -8,7 +8,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from spt_dgpq._checks import BoolArray, FloatArray, as_real_array, integer, optional_integer
+from spt_dgpq._checks import (
+    BoolArray,
+    FloatArray,
+    as_real_array,
+    integer,
+    optional_integer,
+    positive_real,
+)
 from spt_dgpq._errors import ConfigError
 from spt_dgpq._pool import process_pool
 from spt_dgpq.envs.dynamics import Dynamics, is_user_dynamics, user_step, user_step_batch
@@ -24,6 +31,7 @@ from spt_dgpq.tasks import ReachAvoidTask
 __all__ = [
     "MAX_STARTS_BYTES",
     "brute_force_min_reach_time",
+    "check_max_seconds",
     "check_start_count",
     "min_reach_time",
     "min_reach_times",
@@ -56,6 +64,17 @@ def check_start_count(n: int, dim: int, field: str = "starts") -> int:
     return n
 
 
+def check_max_seconds(value: object, field: str = "max_seconds") -> float | None:
+    """``None``, or a finite number of seconds ``> 0`` as ``float``.
+
+    Raises:
+        ConfigError: Anything else (one line naming ``field``).
+    """
+    if value is None:
+        return None
+    return positive_real(value, field, "pass e.g. 60 seconds, or None for no time budget")
+
+
 def _make_solver(
     problem: Problem,
     horizon: int | None,
@@ -63,14 +82,16 @@ def _make_solver(
     chunk_size: int,
     beam_width: int,
     max_nodes: int,
+    max_seconds: float | None = None,
 ) -> Solver:
     hz = problem[0].horizon if horizon is None else integer(horizon, "horizon", 0)
     integer(chunk_size, "chunk_size", 1)
     integer(beam_width, "beam_width", 0)
     integer(max_nodes, "max_nodes", 1)
+    seconds = check_max_seconds(max_seconds)
     if dedup is not None and not isinstance(dedup, bool):
         raise ConfigError(f"dedup: must be True, False or None (got {dedup!r})")
-    return Solver(problem, hz, dedup, chunk_size, beam_width, max_nodes)
+    return Solver(problem, hz, dedup, chunk_size, beam_width, max_nodes, max_seconds=seconds)
 
 
 def min_reach_time(
@@ -83,6 +104,7 @@ def min_reach_time(
     chunk_size: int = 256,
     beam_width: int = 64,
     max_nodes: int = 20_000_000,
+    max_seconds: float | None = None,
 ) -> OracleResult:
     """Exact minimum reach time from ``x0`` (see :mod:`spt_dgpq.oracle`).
 
@@ -101,6 +123,10 @@ def min_reach_time(
         chunk_size: Nodes expanded per vectorised step (memory ~ ``T * k * chunk_size``).
         beam_width: Beam width of the upper-bound search (0 disables it).
         max_nodes: Node budget; when exhausted the result has ``proved=False``.
+        max_seconds: Wall-clock budget in seconds (``None``: none), checked where the node
+            budget is; when exhausted the result has ``proved=False`` and ``method`` says
+            "wall-clock budget ... exhausted". An answer found within the budget is the same
+            on every machine; one stopped by it depends on the machine's speed and load.
 
     Returns:
         The :class:`OracleResult`.
@@ -109,7 +135,7 @@ def min_reach_time(
         ConfigError: On a malformed problem, start or setting.
     """
     problem = as_problem(env_or_problem)
-    solver = _make_solver(problem, horizon, dedup, chunk_size, beam_width, max_nodes)
+    solver = _make_solver(problem, horizon, dedup, chunk_size, beam_width, max_nodes, max_seconds)
     x = check_state(x0, problem[0].dim)
     ub = optional_integer(upper_bound, "upper_bound", 0)
     return solver.solve(x, ub)
@@ -133,6 +159,7 @@ def min_reach_times(
     chunk_size: int = 256,
     beam_width: int = 64,
     max_nodes: int = 20_000_000,
+    max_seconds: float | None = None,
 ) -> list[OracleResult]:
     """:func:`min_reach_time` for each row of ``starts`` ``(n, d)``.
 
@@ -148,6 +175,10 @@ def min_reach_times(
         chunk_size: As in :func:`min_reach_time`.
         beam_width: As in :func:`min_reach_time`.
         max_nodes: Per-start node budget.
+        max_seconds: Per-start wall-clock budget (seconds; ``None``: none), as in
+            :func:`min_reach_time`. Results stopped by it depend on the machine (and, with
+            ``jobs > 1``, on what else the workers run); the others are identical for any
+            ``jobs``.
 
     Returns:
         One :class:`OracleResult` per start, in order.
@@ -169,6 +200,7 @@ def min_reach_times(
         "chunk_size": chunk_size,
         "beam_width": beam_width,
         "max_nodes": max_nodes,
+        "max_seconds": max_seconds,
     }
     _make_solver(problem, horizon, **options)  # validate before spawning
     n = arr.shape[0]

@@ -21,6 +21,7 @@ dynamics' scalar ``step``, and the witness is always replayed and re-checked tha
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -145,7 +146,7 @@ class Chunk:
 
 
 class Budget(Exception):
-    """The node budget is exhausted (caught by :meth:`Solver.solve`)."""
+    """The node or wall-clock budget is exhausted (caught by :meth:`Solver.solve`)."""
 
 
 def auto_dedup(dyn: Dynamics, ctrl: FloatArray) -> bool:
@@ -178,6 +179,10 @@ class Solver:
         beam_width: Beam width of the upper-bound search (0 disables it).
         max_nodes: Node budget per start.
         prune: Use the problem's lower bound (``False``: exhaustive search).
+        max_seconds: Wall-clock budget per start (seconds, ``None``: none), checked where the
+            node budget is (once per expanded chunk). When it runs out the result is
+            unproved, like an exhausted node budget; a result that hit it depends on the
+            machine's speed (one that did not is the same on every machine).
     """
 
     def __init__(
@@ -189,6 +194,7 @@ class Solver:
         beam_width: int,
         max_nodes: int,
         prune: bool = True,
+        max_seconds: float | None = None,
     ) -> None:
         """Precompute the bound and the batched step (args above)."""
         task, dyn, ctrl = problem
@@ -203,6 +209,11 @@ class Solver:
         #: DFS nodes of a round before the bound's ``refutes_root`` (the MILP) is consulted
         self.milp_after = 20_000
         self._max_nodes = max_nodes
+        self.max_seconds = max_seconds
+        #: ``time.perf_counter()`` deadline of the current start (``None``: no time budget)
+        self.deadline: float | None = None
+        #: what stopped the last search: ``"nodes"``, ``"time"`` or ``None``
+        self.stopped: str | None = None
         self.nodes = 0
         self._margin = task.safety_margin
         self._linear = is_linear(dyn)
@@ -310,11 +321,15 @@ class Solver:
         cannot rule out the target at *exactly* step ``bound_n - t`` (the only ``j`` tested).
 
         Raises:
-            Budget: The node budget is exhausted.
+            Budget: The node or the wall-clock budget is exhausted.
         """
         n = len(chunk)
         self.nodes += n
         if self.nodes > self.max_nodes:
+            self.stopped = "nodes"
+            raise Budget
+        if self.deadline is not None and time.perf_counter() > self.deadline:
+            self.stopped = "time"
             raise Budget
         kids = self.step(chunk.xs)
         pidx = np.repeat(np.arange(n, dtype=np.int64), self.k)
@@ -434,6 +449,9 @@ class Solver:
     def solve(self, x0: FloatArray, upper_bound: int | None) -> OracleResult:
         """The exact minimum reach time from ``x0`` (``upper_bound`` caps the depth)."""
         self.nodes = 0
+        self.stopped = None
+        if self.max_seconds is not None:
+            self.deadline = time.perf_counter() + self.max_seconds
         hz = self.horizon
         cap = hz if upper_bound is None else min(hz, upper_bound)
         hit0, dead0 = self.classify_scalar(x0, start=True)
@@ -494,19 +512,32 @@ class Solver:
         return self.beam(x0, h0, bound_n, exact=True)
 
     def _after_budget(self, x0: FloatArray, h0: int, cap: int, name: str, lb: int) -> OracleResult:
-        """The best sequence a bounded beam search finds once the node budget is spent."""
-        msg = f"{name}: node budget {self.max_nodes} exhausted; not proved (lower bound {lb})"
+        """The best sequence a bounded beam search finds once a budget is spent.
+
+        The beam gets ``100 * beam_width * k * (cap + 1)`` more nodes and, when a wall-clock
+        budget is set, a tenth of ``max_seconds`` more time.
+        """
+        by_time = self.stopped == "time"
+        if by_time:
+            spent = f"wall-clock budget {self.max_seconds:g} s"
+        else:
+            spent = f"node budget {self.max_nodes}"
+        msg = f"{name}: {spent} exhausted; not proved (lower bound {lb})"
         self.max_nodes = self.nodes + 100 * self.beam_width * self.k * (cap + 1)
+        if self.max_seconds is not None:
+            self.deadline = time.perf_counter() + 0.1 * self.max_seconds
         try:
             best = self.beam(x0, h0, cap)[0] if self.beam_width > 0 else None
         except Budget:
             best = None
         finally:
             self.max_nodes = self._max_nodes
+            self.deadline = None
         if best is None:
             return OracleResult(None, (), np.array([x0]), False, self.nodes, msg, lb)
         if len(best) == lb:  # the fallback sequence meets the proven lower bound
-            return self._result(x0, best, True, f"{name} (beam after node budget)", lb)
+            what = "wall-clock budget" if by_time else "node budget"
+            return self._result(x0, best, True, f"{name} (beam after {what})", lb)
         return self._result(x0, best, False, msg, lb)
 
     def _result(

@@ -21,12 +21,22 @@ from spt_dgpq._io import atomic_write_json, atomic_write_text
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.oracle import min_reach_times
 from spt_dgpq.pipeline.rundir import read_json_object
-from spt_dgpq.studies.oracle_run import csv_text, oracle_rows, summarize_rows
+from spt_dgpq.studies.oracle_run import csv_text, grid_fallback, oracle_rows, summarize_rows
 
 __all__ = ["cached_rows", "read_oracle_csv", "solve_cached"]
 
 
-_STATUSES = ("proved", "unproved", "infeasible")
+_STATUSES = ("proved", "unproved", "approximate", "infeasible")
+
+
+def _approx(text: str | None, k: int) -> float | None:
+    """An ``approx_value`` / ``approx_error`` cell: empty (or missing: older files), or >= 0."""
+    if text is None or text == "":
+        return None
+    v = float(text)
+    if not v >= 0.0:  # NaN too
+        raise ValueError(f"row {k}: approximate value {text!r}")
+    return v
 
 
 def _x0(text: str, k: int) -> str:
@@ -48,15 +58,21 @@ def _oracle_row(k: int, r: dict[str, str]) -> dict[str, Any]:
         "lower_bound": int(r["lower_bound"]),
         "nodes": int(r["nodes"]),
         "method": str(r["method"]),
+        "approx_value": _approx(r.get("approx_value"), k),
+        "approx_error": _approx(r.get("approx_error"), k),
     }
     opt, lower, proved = row["optimal"], row["lower_bound"], row["proved"]
     if row["start"] != k or row["nodes"] < 0 or lower < 0:
         raise ValueError(f"row {k}")
     if opt is not None and (opt < max(lower, 0) or (proved and opt != lower)):
         raise ValueError(f"row {k}: optimum {opt} against lower bound {lower}")
-    # the status is a function of (proved, optimal), as oracle_run writes it
+    # the status is a function of (proved, optimal), as oracle_run writes it, except that an
+    # unproved start may have been answered by the grid solver (approximate, with its value)
     status = "unproved" if not proved else ("infeasible" if opt is None else "proved")
-    if row["status"] != status:
+    approx = row["status"] == "approximate"
+    if approx and (proved or row["approx_value"] is None or row["approx_error"] is None):
+        raise ValueError(f"row {k}: approximate without its grid value")
+    if not approx and (row["status"] != status or row["approx_value"] is not None):
         raise ValueError(f"row {k}: status {row['status']!r}")
     return row
 
@@ -117,12 +133,19 @@ def solve_cached(
     stem: Path,
     max_nodes: int,
     jobs: int = 1,
+    max_seconds: float | None = None,
+    grid: bool = False,
 ) -> dict[str, Any]:
     """Exact optima of ``starts`` ``(n, d)``, cached at ``<stem>.csv|json`` under ``key``.
 
     The starts are solved in chunks (50 per job); after each chunk the rows so far are saved
     (``<stem>.partial.csv``), so a killed solve continues where it stopped. ``key`` must
-    determine the starts (a cache under another key is ignored and overwritten).
+    determine the starts (a cache under another key is ignored and overwritten) and should
+    hold ``max_nodes``, ``max_seconds`` (the per-start node and wall-clock budgets) and
+    ``grid``: with it, once every start is solved, the unproved starts of a black-box plant
+    are answered by the grid solver
+    (:func:`~spt_dgpq.studies.oracle_run.grid_fallback`, status ``approximate``; its time is
+    in the summary's ``wall_s`` and ``grid_s``).
 
     Returns:
         ``{"rows": [...], "summary": {...}}`` (rows as :func:`oracle_rows` writes them).
@@ -140,13 +163,25 @@ def solve_cached(
     while len(rows) < n:
         lo, hi = len(rows), min(n, len(rows) + _ORACLE_CHUNK * jobs)
         t0 = time.perf_counter()
-        results = min_reach_times(inner, starts[lo:hi], jobs=jobs, max_nodes=max_nodes)
+        results = min_reach_times(
+            inner, starts[lo:hi], jobs=jobs, max_nodes=max_nodes, max_seconds=max_seconds
+        )
         wall += time.perf_counter() - t0
         rows += [{**r, "start": lo + i} for i, r in enumerate(oracle_rows(starts[lo:hi], results))]
         if len(rows) < n:
             atomic_write_text(part_csv, csv_text(rows))
             atomic_write_json(part_json, {"key": key, "done": len(rows), "wall_s": wall})
-    summary = {**summarize_rows(rows), "wall_s": round(wall, 3), "jobs": jobs}
+    grid_s = 0.0
+    if grid:
+        t0 = time.perf_counter()
+        rows = grid_fallback(inner, starts, rows)
+        grid_s = time.perf_counter() - t0
+    summary = {
+        **summarize_rows(rows),
+        "wall_s": round(wall + grid_s, 3),
+        "grid_s": round(grid_s, 3),
+        "jobs": jobs,
+    }
     atomic_write_text(stem.with_name(stem.name + ".csv"), csv_text(rows))
     atomic_write_json(stem.with_name(stem.name + ".json"), {"key": key, "summary": summary})
     part_csv.unlink(missing_ok=True)

@@ -27,8 +27,10 @@ from spt_dgpq.envs import LinearSystem, ReachAvoidEnv
 from spt_dgpq.learner.cpace import agent as cpace_module
 from spt_dgpq.learner.cpace.agent import SPTCPace
 from spt_dgpq.learner.cpace.config import CPaceConfig
+from spt_dgpq.learner.cpace.kernels import cells as _cpace_cells
 from spt_dgpq.learner.cpace.kernels import grid as _cpace_grid
 from spt_dgpq.learner.cpace.kernels import reach as _cpace_reach
+from spt_dgpq.learner.cpace.kernels import reverse as _cpace_reverse
 from spt_dgpq.learner.cpace.kernels import shield as _cpace_shield
 from spt_dgpq.learner.cpace.kernels import sweep as K
 from spt_dgpq.learner.cpace.kernels import values as _cpace_values
@@ -433,7 +435,15 @@ def test_python_kernels_equal_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     warning escapes.
     """
     compiled = SPTCPace(point_env(horizon=15), seed=5, shield_depth=6, shield_nodes=40).learn(90)
-    modules = (_cpace_grid, _cpace_values, K, _cpace_shield, _cpace_reach)
+    modules = (
+        _cpace_grid,
+        _cpace_cells,
+        _cpace_reverse,
+        _cpace_values,
+        K,
+        _cpace_shield,
+        _cpace_reach,
+    )
     for mod in modules:
         for name, fn in mod.PYTHON.items():
             quiet = name in K._ENTRY or name in (
@@ -553,11 +563,11 @@ def test_cell_bound_never_exceeds_the_distance_to_a_point_of_the_cell() -> None:
                 p = np.floor(p / r) * r  # on a cell corner
             q = p + rng.uniform(-2.0 * r, 2.0 * r, (400, d))
             cq = np.floor(q * (1.0 / r)).astype(np.int64)
-            tol = _cpace_grid._margin(p, d, r)
+            tol = _cpace_cells._margin(p, d, r)
             c0, glo, ghi = np.empty(d, np.int64), np.empty(d), np.empty(d)
-            _cpace_grid._block_prep(p, d, r, 1.0 / r, c0, glo, ghi)
+            _cpace_cells._block_prep(p, d, r, 1.0 / r, c0, glo, ghi)
             for m in range(offs.shape[0]):
-                bound = _cpace_grid._block_cell(offs, m, d, c0, glo, ghi, key)
+                bound = _cpace_cells._block_cell(offs, m, d, c0, glo, ghi, key)
                 inside = np.all(cq == key[:d], axis=1)
                 if inside.any():
                     assert bound <= np.abs(q[inside] - p).sum(axis=1).min() + tol

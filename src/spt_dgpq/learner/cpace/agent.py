@@ -7,7 +7,8 @@ AAAI 2013) with one nearest neighbour, on the paper's SPT reward (Eq. 9, unchang
    transitions set the feature units and the neighbour radius
    (:func:`~spt_dgpq.learner.cpace.config.derive_settings`), then all of them are stored;
 2. every later step is greedy on the optimistic values ``Q(s, b)`` (ties at random with the
-   learner's generator), stores the transition and restores the fixed point of
+   learner's generator), stores the transition (past ``merge_after`` stored samples only
+   where no stored one of its action covers it, ``merge_cover``) and restores the fixed point of
    :mod:`~spt_dgpq.learner.cpace.kernels.sweep` by prioritised sweeping (at most
    ``max_backups_per_step`` backups, the rest stays queued), so that a value learnt at the
    target reaches every stored state that leads there within a few steps, not one
@@ -70,11 +71,13 @@ from spt_dgpq.learner.cpace.kernels.grid import (
 )
 from spt_dgpq.learner.cpace.state import (
     DEFAULT_LEVELS,
+    FIRST_CAPACITY,
     LEVEL_CHECK,
     CPaceStats,
     Warmup,
     alloc_buffers,
     grid_levels,
+    grow_buffers,
 )
 from spt_dgpq.rewards import SPTReward
 
@@ -183,6 +186,9 @@ class SPTCPace(BaseLearner):
         self.umax_seen = np.ones(self.dim)
         self.buffers: dict[str, np.ndarray] = {}
         self.par = np.zeros(N_PAR)
+        #: Sample count at which ``par``'s merge radius widens to the covering radius
+        #: (:meth:`_merge_check`; -1: never, or already).
+        self._merge_at = -1
         self._stored = np.zeros(1, np.int64)
         #: ``_store``'s scratch: the next step's optimistic values, the features of s and s'.
         self._scratch = (np.empty(self.n_actions), np.empty(self.dim), np.empty(self.dim))
@@ -208,13 +214,30 @@ class SPTCPace(BaseLearner):
         par[P_L_C] = st.L * cfg.collision_cone
         par[P_R] = st.R
         par[P_SAMPLE_DEPLOY] = 1.0 if cfg.deploy == "sample" else 0.0
-        par[P_MERGE_RADIUS] = cfg.merge_radius
         self.par = par
+        self._merge_at = cfg.merge_after if cfg.merge_cover > 0 else -1
+        self._merge_check()
+
+    def _merge_check(self) -> None:
+        """Set ``par``'s merge radius (L1, feature units).
+
+        ``merge_radius``, and at least ``merge_cover * R`` once ``merge_after`` samples are
+        stored.
+        """
+        st = self.settings
+        assert st is not None
+        cfg = self.config
+        r = float(cfg.merge_radius)
+        if cfg.merge_cover > 0 and self.n >= cfg.merge_after:
+            r = max(r, float(cfg.merge_cover) * st.R)
+            self._merge_at = -1
+        self.par[P_MERGE_RADIUS] = r
 
     def _alloc(self, capacity: int, slots: int) -> None:
         """(Re)allocate for ``capacity`` samples and ``slots`` hash slots, keeping the state."""
         st = self.settings
         assert st is not None
+        self._kappa = None  # it refers to the old buffers (and would keep them alive)
         self.buffers, self.capacity, self.hash_slots = alloc_buffers(
             self.buffers, self.n, capacity, slots, self.n_actions, st, self.par, self.levels
         )
@@ -233,20 +256,26 @@ class SPTCPace(BaseLearner):
     def _make_room(self) -> None:
         """Grow the buffers so that one more sample fits and leaves the hash table half free.
 
-        The capacity doubles when full. A sample adds at most ``levels + A +
-        MOVES_PER_STEP`` hash keys (its grid cells, its band lists, the band-list moves of its
-        reverse search); the slots grow by fours until those would leave the table at most
-        half full (one growth of four used to be all, and with more than about a thousand
-        actions a table that filled up made the probe loop forever).
+        The capacity grows by half when full (:func:`~spt_dgpq.learner.cpace.state.grow_buffers`:
+        in place where it can, the grid kept as it is), so the buffers follow the stored
+        samples, not the steps. A sample adds at most ``levels + A + MOVES_PER_STEP`` hash
+        keys (its grid cells, its band lists, the band-list moves of its reverse search); the
+        slots double until those would leave the table at most half full (with more than
+        about a thousand actions a table that filled up made the probe loop forever), and the
+        grid is rebuilt in them (:func:`~spt_dgpq.learner.cpace.state.alloc_buffers` leaves
+        at most a quarter used).
         """
         if self.n >= self.capacity:
-            self._alloc(2 * self.capacity, self.hash_slots)
+            self._kappa = None  # it refers to the old buffers
+            self.buffers, self.capacity = grow_buffers(
+                self.buffers, self.n, self.capacity + self.capacity // 2, self.par
+            )
         need = 2 * (
             int(self.buffers["hcount"][0]) + self.levels + self.n_actions + K.MOVES_PER_STEP
         )
         slots = self.hash_slots
         while need > slots:
-            slots *= 4
+            slots *= 2
         if slots != self.hash_slots:
             self._alloc(self.capacity, slots)
 
@@ -369,6 +398,8 @@ class SPTCPace(BaseLearner):
         assert st is not None
         if self.n >= self._level_check:
             self._recheck_levels()
+        if self.n == self._merge_at:
+            self._merge_check()
         self._make_room()
         cq, xb, yb = self._scratch
         b = self.buffers
@@ -471,12 +502,15 @@ class SPTCPace(BaseLearner):
                 np.maximum(self.umax_seen, step, out=self.umax_seen)
         self._make_par()
         need = max(int(self.target_timesteps or 0) - self.num_timesteps + w.size + 1, w.size + 1)
+        need = min(need, max(FIRST_CAPACITY, w.size + 1))  # then grown as samples come
         # hash slots for ~2 keys per sample at most half full: no regrowth (a rebuild each) on
         # the tasks measured (1-2.4 keys per sample); the searches' results never depend on it
         self._alloc(need, 4 * need)
         self.buffers["umax"][:] = self.config.cap_slack * self.umax_seen
         cq = np.empty(self.n_actions)
         for k in range(S.shape[0]):
+            if self.n == self._merge_at:
+                self._merge_check()
             self._make_room()
             x = (S[k] - st.offset) * st.inv_unit
             y = (S2[k] - st.offset) * st.inv_unit

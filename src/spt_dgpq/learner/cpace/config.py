@@ -66,6 +66,7 @@ _REAL_FIELDS: tuple[tuple[str, float | None, bool, float | None], ...] = (
     ("shield_inflation", 0.0, False, None),
     ("target_inflation", 0.0, False, None),
     ("merge_radius", 0.0, False, None),
+    ("merge_cover", 0.0, False, 1.0),
 )
 #: Integer fields and their minimum.
 _INT_FIELDS: tuple[tuple[str, int], ...] = (
@@ -76,6 +77,7 @@ _INT_FIELDS: tuple[tuple[str, int], ...] = (
     ("reach_depth", 0),
     ("reach_nodes", 1),
     ("hold_steps", 0),
+    ("merge_after", 0),
 )
 #: String fields and their allowed values.
 _CHOICES: dict[str, tuple[str, ...]] = {
@@ -167,6 +169,17 @@ class CPaceConfig:
             bound by more than ``L * merge_radius`` (the sweep budget of its step is spent as
             usual). Trajectories that revisit the same path then stop growing the sample set;
             0 stores every transition (saves of earlier versions load with 0).
+        merge_after: Stored samples from which on the merge rule of ``merge_radius``
+            applies with a radius of at least ``merge_cover * R``: a budget, as DGPQ's
+            budgeted GP bounds its basis. Below it nothing changes (a run is bit for bit the
+            run without it); past it the samples cover the visited states at that radius
+            instead of accumulating, so a step's cost and the memory follow the covered
+            region, not the step count.
+        merge_cover: The covering radius past ``merge_after`` as a fraction of the
+            neighbour radius ``R`` (0.05: half a mean warm-up step at ``nbr_radius_steps``
+            10; L1, feature units): a merged transition would move no bound by more than
+            ``L * merge_cover * R``. 0 stores every transition past ``merge_after`` too
+            (saves of earlier versions load with 0).
     """
 
     warmup_steps: int | None = None
@@ -196,6 +209,8 @@ class CPaceConfig:
     collision_cone: float = 0.0
     safety_rule: Literal["radius", "relative"] = "relative"
     merge_radius: float = 0.0
+    merge_after: int = 100_000
+    merge_cover: float = 0.05
 
     def __post_init__(self) -> None:
         if self.warmup_steps is not None:

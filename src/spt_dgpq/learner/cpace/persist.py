@@ -94,6 +94,7 @@ _Agent = TypeVar("_Agent", bound=CPaceState)
 #: older file's agent did (deploy and training as then).
 _LEGACY_DEFAULTS: dict[str, Any] = {
     "merge_radius": 0.0,  # saved before merging: stored everything
+    "merge_cover": 0.0,  # saved before the covering budget: stored everything
     "reach_depth": 0,  # saved before the reach look-ahead
     "hold_steps": 0,  # saved before the hold look-ahead
     "check_claims": False,
@@ -238,8 +239,8 @@ def _restore_state(
     why = check_compact(state, n, A, d) if n >= 1 else "no samples"
     if why is not None:
         raise SaveFileError(f"{path}: corrupt learner state ({why}); re-save the agent")
-    agent._make_par()
     agent.n = n
+    agent._make_par()  # after n: the merge radius depends on the samples stored
     agent.levels = grid_levels(state["X"][:n], agent.settings.R)
     agent._level_check = LEVEL_CHECK
     while agent._level_check <= n:

@@ -1,17 +1,22 @@
 """The state of :class:`~spt_dgpq.learner.cpace.agent.SPTCPace`: counters, warm-up, sample buffers.
 
-:func:`alloc_buffers` (re)allocates the flat buffers of
+:func:`alloc_buffers` allocates the flat buffers of
 :mod:`~spt_dgpq.learner.cpace.kernels.sweep` from a *compact state* (:func:`compact_state`: the
 per-sample arrays cut to the ``n`` stored samples, the sweep queue in order, the caps'
-per-step bound), which is also what a saved file holds; the hash grid is always rebuilt from
+per-step bound), which is also what a saved file holds; the hash grid is then rebuilt from
 the samples (in insertion order, so its lists are the same as when the samples were added
-one by one). :func:`check_compact` validates a compact state read from a file (shapes,
-finiteness, index ranges, the reverse-edge lists), so a tampered file can never make a
-compiled kernel index out of bounds or loop forever.
+one by one). Buffers in use are re-laid instead (:func:`relayout_buffers`: more samples,
+hash slots or grid levels), in place where the platform can remap memory, so that growing
+them never holds the old and the new buffers at once; more capacity alone keeps the grid as
+it is (:func:`grow_buffers`). :func:`check_compact` validates a compact state read from a
+file (shapes, finiteness, index ranges, the reverse-edge lists), so a tampered file can
+never make a compiled kernel index out of bounds or loop forever.
 """
 
 from __future__ import annotations
 
+import contextlib
+import mmap
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,11 +26,23 @@ from spt_dgpq._checks import FloatArray, IntArray
 from spt_dgpq.learner.common.stats import LearnerStats
 from spt_dgpq.learner.cpace.config import DerivedSettings
 from spt_dgpq.learner.cpace.kernels import sweep as K
-from spt_dgpq.learner.cpace.kernels.grid import M_A, M_LEVELS, meta_vector
+from spt_dgpq.learner.cpace.kernels.grid import (
+    M_A,
+    M_C,
+    M_D,
+    M_LEVELS,
+    M_M,
+    M_NO,
+    M_S,
+    Grid,
+    Store,
+    meta_vector,
+)
 
 __all__ = [
     "COMPACT_KEYS",
     "DEFAULT_LEVELS",
+    "FIRST_CAPACITY",
     "LEVEL_CHECK",
     "MAX_LEVELS",
     "CPaceStats",
@@ -34,6 +51,8 @@ __all__ = [
     "check_compact",
     "compact_state",
     "grid_levels",
+    "grow_buffers",
+    "relayout_buffers",
 ]
 
 #: The fewest grid levels (and the count of every version before it was chosen).
@@ -42,6 +61,10 @@ DEFAULT_LEVELS = 4
 MAX_LEVELS = 8
 #: Sample count of the first level check (then at every doubling).
 LEVEL_CHECK = 1024
+#: Sample capacity of the first buffers at most (then doubled when full): a
+#: ``learn(40_000)`` gets all of its samples at once, a longer one memory that follows the
+#: stored samples, not its step count.
+FIRST_CAPACITY = 65_536
 #: Sample-weighted mean number of samples per finest cell above which :func:`grid_levels`
 #: adds a level.
 LEVEL_OCCUPANCY = 256.0
@@ -193,11 +216,11 @@ def alloc_buffers(
     par: FloatArray,
     levels: int = DEFAULT_LEVELS,
 ) -> tuple[dict[str, np.ndarray], int, int]:
-    """Fresh buffers for ``capacity`` samples holding ``state`` (compact or full buffers).
+    """Buffers for ``capacity`` samples holding ``state`` (compact or full buffers).
 
     Args:
-        state: A compact state (or the current buffers, which are compacted first), ``None``
-            or empty for none.
+        state: A compact state, the current buffers (re-laid by :func:`relayout_buffers`,
+            which empties the dict), ``None`` or empty for none.
         n: Samples in ``state``.
         capacity: Samples the new buffers hold (``>= n + 1``).
         slots: Hash slots wanted (rounded up to a power of two, enlarged if the samples need
@@ -211,29 +234,27 @@ def alloc_buffers(
         ``(buffers, capacity, slots)``: the named views (plus ``fb``, ``ib``, ``bb``,
         ``meta``).
     """
-    keys: int | None = None  # hash keys the samples need (at most the keys in use)
+    C = max(int(capacity), n + 1)
+    S = _pow2(slots)
     if state and "fb" in state:
-        if int(state["meta"][M_LEVELS]) == levels:  # else the new levels' keys are counted below
+        if int(state["meta"][M_LEVELS]) == levels:  # hash keys the samples need at most
             keys = int(state["hcount"][0])
-        state = compact_state(state, n)
+        else:  # the new levels' keys, counted on the samples (views, no copies)
+            keys = _grid_cells({k: state[k][:n] for k in _CELL_KEYS}, st.R, A, levels)
+        S = max(S, _pow2(4 * (keys + 2)))
+        return relayout_buffers(state, n, C, S, levels, par)
     d = st.offset.shape[0]
     M = st.tlo.shape[0]
     NO = 3**d
-    C = max(int(capacity), n + 1)
-    S = _pow2(slots)
     if state:
-        if keys is None:  # a loaded state or new levels: count them
-            keys = _grid_cells(state, st.R, A, levels)
-        S = max(S, _pow2(4 * (keys + 2)))
+        S = max(S, _pow2(4 * (_grid_cells(state, st.R, A, levels) + 2)))
     nf, ni, nb = K.layout(C, d, A, M, S, NO, levels)
-    fb, ib, bb = np.zeros(nf), np.zeros(ni, np.int64), np.zeros(nb, np.int8)
+    fb, ib, bb = _flat(nf, np.float64), _flat(ni, np.int64), _flat(nb, np.int8)
     meta = meta_vector(C, d, A, M, S, NO, levels)
     G, H = K.views_py(fb, ib, bb, meta)
     new: dict[str, np.ndarray] = {**G._asdict(), **H._asdict()}
-    for k in ("nn", "head", "enext", "eprev", "hfirst", "nextX", "nextB", "coll"):
-        new[k][:] = -1
-    new["dd"][:] = K.BIG
-    new["ncd"][:] = K.BIG
+    for k, fill in _FILL.items():
+        new[k][:] = fill
     if state:
         for k in _PER_SAMPLE:
             new[k][:n] = state[k]
@@ -253,6 +274,174 @@ def alloc_buffers(
     new.update(fb=fb, ib=ib, bb=bb, meta=meta)
     K.step_rebuild_grid(fb, ib, bb, meta, par, n)
     return new, C, S
+
+
+#: The sample arrays :func:`_grid_cells` reads.
+_CELL_KEYS = ("X", "Y", "act", "done", "dd")
+#: Initial value of the entries no sample uses yet (the other arrays start at 0).
+_FILL: dict[str, float] = {
+    "nn": -1, "head": -1, "enext": -1, "eprev": -1, "hfirst": -1, "nextX": -1, "nextB": -1,
+    "coll": -1, "dd": K.BIG, "ncd": K.BIG,
+}  # fmt: skip
+#: Arrays whose first axis is the sample: their first ``n`` rows are state.
+_ROWS = (*_PER_SAMPLE, "mcq", "inq")
+#: The hash grid (copied when the slots and levels stay, else rebuilt).
+_GRID = ("hkeys", "hused", "hfirst", "hcount", "nextX", "nextB")
+#: Arrays kept whole.
+_WHOLE = ("tlo", "thi", "umax", "offs", "ncoll")
+#: Items a move copies at once (8 MiB of float64).
+_CHUNK = 1 << 20
+
+
+def _flat(size: int, dtype: type) -> np.ndarray:
+    """A zeroed flat buffer of ``size`` items that :func:`_enlarged` can grow in place.
+
+    Backed by an anonymous private memory map where the platform has one (growing remaps
+    its pages, nothing is copied), else by an ordinary array.
+    """
+    item = np.dtype(dtype).itemsize
+    try:
+        mm = mmap.mmap(-1, max(size, 1) * item, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    except (AttributeError, OSError, ValueError):
+        return np.zeros(size, dtype)
+    with contextlib.suppress(AttributeError, OSError):
+        mm.madvise(mmap.MADV_HUGEPAGE)  # as numpy does for its large arrays
+    return np.frombuffer(mm, dtype, count=size)
+
+
+def _enlarged(flats: dict[str, np.ndarray], key: str, size: int) -> tuple[np.ndarray, bool]:
+    """``flats[key]`` (popped) grown to ``size`` items in place, or as it was.
+
+    ``(array, grown)``: grown in place (the first items kept, the rest 0) where it is a
+    :func:`_flat` mapping that nothing else refers to, else the array unchanged.
+    """
+    arr = flats.pop(key)
+    base = arr.base
+    mm = base.obj if isinstance(base, memoryview) else None
+    if not isinstance(mm, mmap.mmap) or size < arr.shape[0]:
+        return arr, False
+    dtype, old = arr.dtype, arr.shape[0]
+    del arr, base  # the array's export of the map: a resize needs none left
+    try:
+        mm.resize(max(size, 1) * dtype.itemsize)
+    except (BufferError, OSError, SystemError, ValueError):  # another view, or no mremap
+        return np.frombuffer(mm, dtype, count=old), False
+    return np.frombuffer(mm, dtype, count=size), True
+
+
+def _move(dst: np.ndarray, src: np.ndarray) -> None:
+    """``dst[:] = src`` (1-D) where ``dst`` lies above ``src`` or elsewhere: back to front."""
+    for hi in range(src.shape[0], 0, -_CHUNK):
+        lo = max(hi - _CHUNK, 0)
+        dst[lo:hi] = src[lo:hi]  # numpy buffers an overlap within the chunk
+
+
+def _move_state(
+    old_views: tuple[Store, Grid], new: dict[str, np.ndarray], n: int, keep_grid: bool
+) -> IntArray:
+    """Move the state of ``n`` samples from the old layout's views into the new one's.
+
+    The arrays go highest address first, each back to front (:func:`_move`), so that in a
+    buffer grown in place a move only overwrites what has been moved already. Returns the
+    sweep queue in its order (a copy; the new queue is written by the caller).
+    """
+    G0, H0 = old_views
+    old = {**G0._asdict(), **H0._asdict()}
+    A = G0.nn.shape[1]
+    qs = old["qstate"]
+    queue: IntArray = old["queue"][(int(qs[0]) + np.arange(int(qs[2]))) % old["queue"].shape[0]]
+    nc = int(old["ncoll"][0])
+    address = {k: v.__array_interface__["data"][0] for k, v in old.items()}
+    for k in sorted(old, key=address.__getitem__, reverse=True):
+        src, dst, fill = old[k], new[k], _FILL.get(k, 0)
+        if k in _GRID and not keep_grid:
+            dst[...] = fill
+        elif k == "nextX":
+            for lev in range(dst.shape[0] - 1, -1, -1):
+                _move(dst[lev, :n], src[lev, :n])
+                dst[lev, n:] = fill
+        elif k in _ROWS or k in ("enext", "eprev", "nextB", "coll"):
+            used = nc if k == "coll" else (n * A if k in ("enext", "eprev", "nextB") else n)
+            width = src.size // src.shape[0] if k in _ROWS else 1
+            flat_dst = dst.reshape(-1)
+            _move(flat_dst[: used * width], src.reshape(-1)[: used * width])
+            flat_dst[used * width :] = fill
+        elif k in _GRID or k in _WHOLE:
+            _move(dst.reshape(-1), src.reshape(-1))
+        else:  # the queue and its state (the caller), scratch, the deploy slopes
+            dst[...] = 0
+    return queue
+
+
+def relayout_buffers(
+    buffers: dict[str, np.ndarray], n: int, capacity: int, slots: int, levels: int, par: FloatArray
+) -> tuple[dict[str, np.ndarray], int, int]:
+    """The buffers re-laid for ``capacity`` samples, ``slots`` hash slots and ``levels``.
+
+    Every piece of state is kept: the samples, the neighbour graph, the values and the
+    collisions as they are, the sweep queue in its order (re-laid from the front of its
+    ring), the hash grid copied when the slots and levels stay (its lists hold sample and
+    edge indices, which do not depend on the capacity) and rebuilt otherwise. A run goes on
+    bit for bit as with buffers of that size from the start. The deploy model's slopes are
+    not kept (the deploy code refits them).
+
+    Where no array grows smaller, each flat buffer is grown in place (:func:`_enlarged`)
+    and its arrays moved up to their new offsets, last first, so that the old and the new
+    buffers are never held at once; elsewhere (or while something else holds a view of a
+    buffer) the state is copied into new buffers.
+
+    Args:
+        buffers: The current buffers (:func:`alloc_buffers`'s); emptied (its views would
+            refer to the old layout).
+        n: Samples stored in them.
+        capacity: Samples the new buffers hold (raised to ``n + 1``).
+        slots: Hash slots (a power of two, at least twice the keys in use).
+        levels: Grid levels.
+        par: The kernels' parameter vector (for a rebuild of the grid).
+
+    Returns:
+        ``(buffers, capacity, slots)``.
+    """
+    meta0 = buffers["meta"]
+    d, A, M, NO = int(meta0[M_D]), int(meta0[M_A]), int(meta0[M_M]), int(meta0[M_NO])
+    C0, S0, L0 = int(meta0[M_C]), int(meta0[M_S]), int(meta0[M_LEVELS])
+    C, S = max(int(capacity), n + 1), int(slots)
+    keep_grid = S == S0 and levels == L0
+    up = C >= C0 and S >= S0 and levels >= L0  # every array as large: offsets only move up
+    meta = meta_vector(C, d, A, M, S, NO, levels)
+    flats = {k: buffers.pop(k) for k in ("fb", "ib", "bb")}
+    buffers.clear()
+    olds: list[np.ndarray] = []
+    news: list[np.ndarray] = []
+    for key, size, dtype in zip(tuple(flats), K.layout(C, d, A, M, S, NO, levels),
+                                (np.float64, np.int64, np.int8), strict=True):  # fmt: skip
+        arr, grown = _enlarged(flats, key, size) if up else (flats.pop(key), False)
+        olds.append(arr)
+        news.append(arr if grown else _flat(size, dtype))
+    fb, ib, bb = news
+    G1, H1 = K.views_py(fb, ib, bb, meta)
+    new = {**G1._asdict(), **H1._asdict()}
+    queue = _move_state(K.views_py(olds[0], olds[1], olds[2], meta0), new, n, keep_grid)
+    del olds, arr  # the old buffers, where they were not grown in place
+    new["queue"][: queue.shape[0]] = queue
+    new["qstate"][:] = [0, queue.shape[0] % C, queue.shape[0]]
+    new.update(fb=fb, ib=ib, bb=bb, meta=meta)
+    if not keep_grid:
+        K.step_rebuild_grid(fb, ib, bb, meta, par, n)
+    return new, C, S
+
+
+def grow_buffers(
+    buffers: dict[str, np.ndarray], n: int, capacity: int, par: FloatArray
+) -> tuple[dict[str, np.ndarray], int]:
+    """:func:`relayout_buffers` to ``capacity`` samples, the hash slots and levels kept.
+
+    Returns:
+        ``(buffers, capacity)``.
+    """
+    meta = buffers["meta"]
+    out, C, _ = relayout_buffers(buffers, n, capacity, int(meta[M_S]), int(meta[M_LEVELS]), par)
+    return out, C
 
 
 def _check_edges(state: dict[str, np.ndarray], n: int, A: int) -> str | None:

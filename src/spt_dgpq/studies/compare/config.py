@@ -18,9 +18,11 @@ from spt_dgpq._checks import integer, plain_json
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.learner.dqn.peer import PEERS_MISSING_MESSAGE, peers_available
 from spt_dgpq.learner.registry import learner_spec, learners
+from spt_dgpq.oracle.api import check_max_seconds
 from spt_dgpq.pipeline.config import ExperimentConfig
 
 __all__ = [
+    "DEFAULT_ORACLE_SECONDS",
     "CompareConfig",
     "CompareMethod",
     "CompareRun",
@@ -81,6 +83,10 @@ def default_methods() -> tuple[str, ...]:
     return tuple(m.key for m in compare_methods() if m.default)
 
 
+#: The oracle's default wall-clock budget per start in a comparison (seconds).
+DEFAULT_ORACLE_SECONDS = 60.0
+
+
 def _by_key() -> dict[str, CompareMethod]:
     return {m.key: m for m in compare_methods()}
 
@@ -99,6 +105,13 @@ class CompareConfig:
         starts: Held-out starts per seed (every method and the oracle see the same ones).
         jobs: Worker processes.
         max_nodes: The oracle's per-start node budget.
+        oracle_seconds: The oracle's per-start wall-clock budget in seconds (``None``: none),
+            so that no start can hold the comparison for long; a start it stops is
+            ``unproved`` (and depends on the machine's speed).
+        oracle_grid: Answer the oracle's unproved starts of a black-box plant (no declared
+            step bounds, at most 4 dimensions) with the grid solver: status ``approximate``,
+            an upper bound and an approximate value, never counted as proved
+            (:func:`~spt_dgpq.studies.oracle_run.grid_fallback`).
         methods: Keys of :func:`compare_methods` (``None``: :func:`default_methods`; ``dqn`` only
             with ``[peers]``).
         figures: Draw the state-space figures (with a gap map for a 2-D task).
@@ -121,6 +134,8 @@ class CompareConfig:
     starts: int = 200
     jobs: int = 2
     max_nodes: int = 1_000_000
+    oracle_seconds: float | None = DEFAULT_ORACLE_SECONDS
+    oracle_grid: bool = True
     methods: tuple[str, ...] | None = None
     figures: bool = True
     learner: dict[str, Any] = field(default_factory=dict)
@@ -134,7 +149,12 @@ class CompareConfig:
         integer(self.starts, "starts", 1)
         integer(self.jobs, "jobs", 1)
         integer(self.max_nodes, "max_nodes", 1)
+        object.__setattr__(
+            self, "oracle_seconds", check_max_seconds(self.oracle_seconds, "oracle_seconds")
+        )
         integer(self.certify, "certify", 0)
+        if not isinstance(self.oracle_grid, bool):
+            raise ConfigError(f"oracle_grid: must be True or False (got {self.oracle_grid!r})")
         if self.methods is not None:
             by_key = _by_key()
             if not self.methods:

@@ -2,8 +2,10 @@
 
 ``OUT/oracle/seed<k>.csv|json`` hold the optima of the held-out starts of training seed ``k``
 (:func:`~spt_dgpq.pipeline.rundir.held_out_starts` with ``eval_seed(k)``) under the settings
-that made them; an interrupted seed continues from ``seed<k>.partial.csv`` (saved every 50
-starts).
+that made them (node budget, wall-clock budget, grid fallback); an interrupted seed continues
+from ``seed<k>.partial.csv`` (saved every 50 starts). A seed cached by a version without the
+wall-clock budget and the grid fallback is reused when every start in it is decided (proved
+or infeasible): neither setting can improve such a row.
 """
 
 from __future__ import annotations
@@ -39,8 +41,17 @@ class OracleSettings(Protocol):
     def max_nodes(self) -> int:
         """The oracle's node budget per start."""
 
+    @property
+    def oracle_seconds(self) -> float | None:
+        """The oracle's wall-clock budget per start (seconds; ``None``: none)."""
 
-def _oracle_key(cfg: OracleSettings, seed: int) -> dict[str, Any]:
+    @property
+    def oracle_grid(self) -> bool:
+        """Whether unproved starts of a black-box plant get the grid solver's answer."""
+
+
+def _legacy_key(cfg: OracleSettings, seed: int) -> dict[str, Any]:
+    """The key of a version without the wall-clock budget and the grid fallback."""
     return {
         "env_id": cfg.env_id,
         "env_kwargs": cfg.env_kwargs,
@@ -50,9 +61,26 @@ def _oracle_key(cfg: OracleSettings, seed: int) -> dict[str, Any]:
     }
 
 
+def _oracle_key(cfg: OracleSettings, seed: int) -> dict[str, Any]:
+    return {
+        **_legacy_key(cfg, seed),
+        "oracle_seconds": cfg.oracle_seconds,
+        "oracle_grid": cfg.oracle_grid,
+    }
+
+
 def cached_oracle(cfg: OracleSettings, seed: int, out: Path) -> dict[str, Any] | None:
-    """The cached oracle result of ``seed`` if it was computed with these settings."""
-    hit = cached_rows(out / "oracle" / f"seed{seed}", _oracle_key(cfg, seed), cfg.starts)
+    """The cached oracle result of ``seed`` if it was computed with these settings.
+
+    A cache under the older key (no wall-clock budget, no grid fallback) counts when every
+    start in it is decided.
+    """
+    stem = out / "oracle" / f"seed{seed}"
+    hit = cached_rows(stem, _oracle_key(cfg, seed), cfg.starts)
+    if hit is None:
+        old = cached_rows(stem, _legacy_key(cfg, seed), cfg.starts)
+        if old is not None and all(r["status"] in ("proved", "infeasible") for r in old["rows"]):
+            hit = old
     if hit is not None:
         hit["summary"].pop("jobs", None)
         hit["summary"]["eval_seed"] = eval_seed(seed)
@@ -74,7 +102,15 @@ def oracle_one(cfg: OracleSettings, seed: int, out: Path) -> dict[str, Any]:
         assert isinstance(inner, ReachAvoidEnv)
         starts = held_out_starts(inner.task, eval_seed(seed), cfg.starts)
         stem = out / "oracle" / f"seed{seed}"
-        res = solve_cached(inner, starts, _oracle_key(cfg, seed), stem, cfg.max_nodes)
+        res = solve_cached(
+            inner,
+            starts,
+            _oracle_key(cfg, seed),
+            stem,
+            cfg.max_nodes,
+            max_seconds=cfg.oracle_seconds,
+            grid=cfg.oracle_grid,
+        )
     finally:
         env.close()
     res["summary"].pop("jobs", None)

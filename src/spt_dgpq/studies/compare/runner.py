@@ -122,7 +122,14 @@ def train_one(run: CompareRun, plugins: tuple[LearnerSpec, ...] = ()) -> dict[st
 def _notes(cfg: CompareConfig, oracles: dict[int, dict[str, Any]], warns: list[str]) -> list[str]:
     proved = sum(o["summary"]["proved"] for o in oracles.values())
     unproved = sum(o["summary"]["unproved"] for o in oracles.values())
+    approx = sum(o["summary"].get("approximate", 0) for o in oracles.values())
     infeasible = sum(o["summary"]["infeasible"] for o in oracles.values())
+    seconds = "" if cfg.oracle_seconds is None else f", {cfg.oracle_seconds:g} s"
+    grid = (
+        f", {approx} approximate (the grid solver's upper bound and value, not proved)"
+        if approx
+        else ""
+    )
     total = cfg.starts * cfg.seeds
     last = cfg.seed + cfg.seeds - 1
     return [
@@ -133,8 +140,9 @@ def _notes(cfg: CompareConfig, oracles: dict[int, dict[str, Any]], warns: list[s
         "episodes (steps); time / optimum: mean of t / t* over successful episodes whose "
         "optimum t* is proved",
         f"exact optimum: {proved} of {total} starts proved, {unproved} unproved (node budget "
-        f"{cfg.max_nodes} per start), {infeasible} proved infeasible within T; its success % "
-        "is the share of starts with a proved optimum and its 'train s' the oracle's wall time",
+        f"{cfg.max_nodes}{seconds} per start){grid}, {infeasible} proved infeasible within T; "
+        "its success % is the share of starts with a proved optimum and its 'train s' the "
+        "oracle's wall time",
         *warns,
     ]
 
@@ -179,7 +187,9 @@ def _draw_figures(
             data = read_json_object(d / TRAJECTORIES_FILE)
             if data is not None and len(data.get("trajectories", [])) == len(starts):
                 shown[m.label] = data["trajectories"]
-        optimal = min_reach_times(inner, starts[:4], max_nodes=cfg.max_nodes)
+        optimal = min_reach_times(
+            inner, starts[:4], max_nodes=cfg.max_nodes, max_seconds=cfg.oracle_seconds
+        )
         written = draw(
             env,
             starts,

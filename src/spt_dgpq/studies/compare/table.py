@@ -12,9 +12,11 @@ forms (:func:`compare_table`, :func:`csv_table`). The columns (:data:`COLUMNS`):
 * ``time_over_optimum``: mean ``t / t*`` over the ``ratio_episodes`` successful episodes whose
   optimum ``t*`` is proved (``proved_optima`` starts);
 * ``time_over_bound``: mean ``t / t_ub`` over the ``bound_episodes`` successful episodes on
-  ``unproved_optima`` starts, ``t_ub`` the oracle's best known reach time (an upper bound on
-  the optimum; flagged, never mixed into ``time_over_optimum``); in the optimum's row
-  ``mean_upper_bound`` is the mean of those bounds;
+  ``unproved_optima`` and ``approximate_optima`` starts, ``t_ub`` the oracle's best known reach
+  time (an upper bound on the optimum; flagged, never mixed into ``time_over_optimum``); in
+  the optimum's row ``mean_upper_bound`` is the mean of those bounds;
+* ``approximate_optima``: unproved starts of a black-box plant answered by the grid solver
+  (an upper bound and an approximate value; never counted as proved);
 * ``train_s``: training wall seconds (the optimum's row: the oracle's wall seconds);
   ``compile_s``: the run's seconds compiling kernels or loading them from numba's cache
   (tens of seconds in the first run after an install, under a second later), never inside
@@ -84,7 +86,10 @@ COLUMNS = (
     "time_over_bound",
     "bound_episodes",
     "mean_upper_bound",
+    "approximate_optima",
 )
+#: Oracle statuses with a best known reach time that is only an upper bound.
+_BOUNDED = ("unproved", "approximate")
 
 
 def _mean(values: Sequence[float | None]) -> float | None:
@@ -121,7 +126,7 @@ def run_row(
         feasible_successes += opt["status"] != "infeasible"
         if opt["status"] == "proved" and opt["optimal"]:
             ratios.append(rec.reach_time / opt["optimal"])
-        elif opt["status"] == "unproved" and opt["optimal"]:
+        elif opt["status"] in _BOUNDED and opt["optimal"]:
             bound_ratios.append(rec.reach_time / opt["optimal"])
     ev = metrics["eval"]
     return {
@@ -164,11 +169,12 @@ def _pct(count: int, total: int) -> float | None:
 
 
 def _oracle_counts(oracle: Sequence[Mapping[str, Any]]) -> dict[str, int]:
-    """Starts per oracle status: proved, unproved, infeasible, and not proved infeasible."""
+    """Starts per oracle status: proved, unproved, approximate, infeasible, not infeasible."""
     infeasible = sum(o["status"] == "infeasible" for o in oracle)
     return {
         "proved_optima": sum(o["status"] == "proved" for o in oracle),
         "unproved_optima": sum(o["status"] == "unproved" for o in oracle),
+        "approximate_optima": sum(o["status"] == "approximate" for o in oracle),
         "infeasible_starts": infeasible,
         "feasible_starts": len(oracle) - infeasible,
     }
@@ -177,14 +183,15 @@ def _oracle_counts(oracle: Sequence[Mapping[str, Any]]) -> dict[str, int]:
 def optimum_row(seed: int, oracle: dict[str, Any]) -> dict[str, Any]:
     """The exact optimum's row of one seed (``train_s`` is the oracle's wall time).
 
-    ``success_pct`` is the share of starts with a proved optimum; an unproved start's best
-    known reach time (an upper bound) enters only ``mean_upper_bound`` / ``bound_episodes``.
+    ``success_pct`` is the share of starts with a proved optimum; an unproved or approximate
+    start's best known reach time (an upper bound) enters only ``mean_upper_bound`` /
+    ``bound_episodes``.
     """
     s = oracle["summary"]
     n = int(s["starts"])
     counts = _oracle_counts(oracle["rows"])
     bounds = [
-        float(o["optimal"]) for o in oracle["rows"] if o["status"] == "unproved" and o["optimal"]
+        float(o["optimal"]) for o in oracle["rows"] if o["status"] in _BOUNDED and o["optimal"]
     ]
     return {
         "method": OPTIMUM,
@@ -231,6 +238,7 @@ _SUM_KEYS = (
     "unproved_optima",
     "infeasible_starts",
     "bound_episodes",
+    "approximate_optima",
 )
 
 

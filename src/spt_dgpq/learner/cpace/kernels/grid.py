@@ -1,4 +1,4 @@
-"""Storage of SPT-CPACE's kernels: flat buffers, their named views and the hash grid.
+"""Storage of SPT-CPACE's kernels: flat buffers, their named views and the hash grid's table.
 
 Storage: three flat buffers (float64 ``fb``, int64 ``ib``, int8 ``bb``) and the int64 vector
 ``meta`` of their dimensions, addressed by the ``M_*`` slots (capacity ``C``, feature
@@ -26,15 +26,7 @@ find). An edge at ``dd = 0`` can never switch (a switch needs a closer sample): 
 listed, and one that reached 0 leaves its list when a reverse search meets it (a third of
 the edges: ``y_j`` is the next step's sample ``x_{j+1}``).
 
-Any point within L1 distance ``r`` of ``p`` lies in the ``3^d`` cells of side ``r`` around
-``p``'s cell, so every search is exact. A nearest-neighbour search scans the finest level
-first and stops at the first level whose best point lies within that level's side (no point
-outside its block can be closer); of equal distances it keeps the one a scan of level 0
-alone meets first (its coarse cell's ``offs`` index, then the higher index), so the result
-is that of a single-level grid of side ``R``. A reverse search
-(:func:`~spt_dgpq.learner.cpace.kernels.sweep._reverse`) scans each band list in its own
-level's block around the new sample: a successor can switch to it only if it lies closer
-than its current neighbour.
+The searches of the grid are :mod:`~spt_dgpq.learner.cpace.kernels.cells`'s.
 
 Compiled with numba like :mod:`~spt_dgpq.learner.cpace.kernels.sweep` (same fallback rule);
 :data:`PYTHON` holds the uncompiled functions.
@@ -81,7 +73,6 @@ __all__ = [
     "Store",
     "layout",
     "meta_vector",
-    "nearest",
     "views",
     "views_py",
 ]
@@ -315,38 +306,6 @@ def _cell(x: FloatArray, k: int, inv_cell: float) -> np.int64:
     return np.int64(np.floor(x[k] * inv_cell))
 
 
-def _block_prep(
-    p: FloatArray, d: int, r: float, invl: float, c0: IntArray, glo: FloatArray, ghi: FloatArray
-) -> None:
-    """``p``'s cell ``c0`` at side ``r`` and its gaps to the cell's lower and upper faces."""
-    for k in range(d):
-        c = _cell(p, k, invl)
-        c0[k] = c
-        glo[k] = p[k] - c * r
-        ghi[k] = (c + 1) * r - p[k]
-
-
-def _block_cell(
-    offs: IntArray, m: int, d: int, c0: IntArray, glo: FloatArray, ghi: FloatArray, key: IntArray
-) -> float:
-    """Put cell ``m`` of the ``3^d`` block around ``p`` into ``key``; a bound of its distance.
-
-    ``c0``, ``glo``, ``ghi`` are :func:`_block_prep`'s. The bound is a lower bound of the L1
-    distance from ``p`` to the cell (0 for ``p``'s own cell): the sum of ``p``'s gaps to the
-    faces the cell lies across (:func:`_margin` covers their rounding). A search skips a
-    cell whose bound exceeds what it looks for (cell pruning).
-    """
-    gap = 0.0
-    for k in range(d):
-        o = offs[m, k]
-        key[k] = c0[k] + o
-        if o < 0:
-            gap += glo[k]
-        elif o > 0:
-            gap += ghi[k]
-    return gap
-
-
 def level_sides(R: float, levels: int) -> FloatArray:
     """``[_side(R, 0), ..., _side(R, levels - 1)]``."""
     out = np.empty(levels)
@@ -361,14 +320,6 @@ def band_of(dist: float, sides: FloatArray) -> int:
     while k < sides.shape[0] - 1 and dist <= sides[k + 1] * _SAFE:
         k += 1
     return k
-
-
-def _margin(p: FloatArray, d: int, R: float) -> float:
-    """Rounding margin of :func:`_block_cell`'s bound at ``p``."""
-    s = R
-    for k in range(d):
-        s += abs(p[k])
-    return 1e-9 * s
 
 
 def _slot(hkeys: IntArray, hused: Int8Array, key: IntArray, d1: int) -> tuple[np.int64, bool]:
@@ -410,24 +361,6 @@ def _grid_add(
     hfirst[s] = item
 
 
-def nearest(
-    X: FloatArray, H: Grid, p: FloatArray, tag: int, R: float, skip: int
-) -> tuple[int, float]:
-    """Nearest sample (L1) of action ``tag`` to ``p`` within ``R``, not ``skip``.
-
-    ``(index or -1, distance or BIG)``; see :func:`_nearest_ml`.
-    """
-    return _nearest_ml(X, H.hkeys, H.hused, H.hfirst, H.nextX, H.offs, H.key, p, tag, R, skip)
-
-
-def _order(p: FloatArray, q: FloatArray, d: int, inv: float) -> int:
-    """Index in ``offs`` of ``q``'s coarse cell relative to ``p``'s (``|q - p|_1 <= R``)."""
-    m = 0
-    for k in range(d):
-        m = m * 3 + int(_cell(q, k, inv) - _cell(p, k, inv)) + 1
-    return m
-
-
 def _side(R: float, lev: int) -> float:
     """Cell side of level ``lev``: ``R / 3^lev``, computed the same way everywhere."""
     r = R
@@ -442,70 +375,6 @@ def band(dist: float, R: float, levels: int) -> int:
     while k < levels - 1 and dist <= _side(R, k + 1) * _SAFE:
         k += 1
     return k
-
-
-def _nearest_ml(
-    X: FloatArray,
-    hkeys: IntArray,
-    hused: Int8Array,
-    hfirst: IntArray,
-    nxt: IntArray,
-    offs: IntArray,
-    key: IntArray,
-    p: FloatArray,
-    tag: int,
-    R: float,
-    skip: int,
-) -> tuple[int, float]:
-    """Nearest item (L1) of ``tag`` to ``p`` within ``R``: ``(index or -1, distance or BIG)``.
-
-    Item ``skip`` is left out (``-1``: none). The levels are scanned finest first (see the
-    module docstring); the result is that of one scan of the coarse grid's ``3^d`` cells in
-    ``offs`` order, each list newest first, where of equal distances the first found wins.
-    """
-    d = X.shape[1]
-    inv = 1.0 / R
-    best = -1
-    bd = BIG
-    tol = _margin(p, d, R)
-    c0 = np.empty(d, np.int64)
-    glo = np.empty(d)
-    ghi = np.empty(d)
-    for lev in range(nxt.shape[0] - 1, -1, -1):
-        r = _side(R, lev)
-        invl = 1.0 / r
-        nl = nxt[lev]
-        _block_prep(p, d, r, invl, c0, glo, ghi)
-        for m in range(offs.shape[0]):
-            # only what could end the search here: within r, and no farther than the best
-            if _block_cell(offs, m, d, c0, glo, ghi, key) > (bd if bd < r else r) + tol:
-                continue
-            key[d] = lev * LEVEL_TAG + tag
-            s, found = _slot(hkeys, hused, key, d + 1)
-            if not found:
-                continue
-            j = hfirst[s]
-            while j >= 0:
-                if j != best:
-                    dist = 0.0
-                    for k in range(d):
-                        dist += abs(X[j, k] - p[k])
-                    if dist <= R and j != skip:
-                        if dist == 0.0:
-                            # a duplicate: every other lies in this list, older (lower index)
-                            return j, dist
-                        if dist < bd:
-                            bd = dist
-                            best = j
-                        elif dist == bd:
-                            mj = _order(p, X[j], d, inv)
-                            mb = _order(p, X[best], d, inv)
-                            if mj < mb or (mj == mb and j > best):
-                                best = j
-                j = nl[j]
-        if best >= 0 and (lev == 0 or bd <= r * _SAFE):
-            return best, bd
-    return best, bd
 
 
 def _grid_add_x(H: Grid, i: int, x: FloatArray, a: int, d: int, R: float) -> None:
@@ -537,12 +406,8 @@ def _grid_rebuild(G: Store, H: Grid, par: FloatArray, n: int, A: int) -> None:
 #: :data:`~spt_dgpq.learner.cpace.kernels.values.INLINE`).
 INLINE = (
     "_cell",
-    "_block_prep",
-    "_block_cell",
     "band_of",
-    "_margin",
     "_slot",
-    "_order",
     "_side",
     "_grid_add",
     "_band_add",
@@ -553,6 +418,4 @@ INLINE = (
 views_py = views
 
 #: The uncompiled functions, by name (the tests run them against the compiled ones).
-PYTHON = compile_kernels(
-    globals(), inline=INLINE, entry=("nearest",), exclude=("views_py", "meta_vector")
-)
+PYTHON = compile_kernels(globals(), inline=INLINE, exclude=("views_py", "meta_vector"))

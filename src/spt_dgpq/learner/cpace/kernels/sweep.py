@@ -37,10 +37,9 @@ import numpy as np
 
 from spt_dgpq._checks import FloatArray, IntArray
 from spt_dgpq._numba import NUMBA_ENABLED, compile_kernels
+from spt_dgpq.learner.cpace.kernels.cells import nearest
 from spt_dgpq.learner.cpace.kernels.grid import (
-    BAND,
     BIG,
-    LEVEL_TAG,
     M_A,
     MOVES_PER_STEP,
     NEG,
@@ -57,21 +56,14 @@ from spt_dgpq.learner.cpace.kernels.grid import (
     Int8Array,
     Store,
     _band_add,
-    _block_cell,
-    _block_prep,
     _grid_add_x,
     _grid_rebuild,
-    _margin,
-    _order,
-    _slot,
     band,
-    band_of,
     layout,
-    level_sides,
-    nearest,
     views,
     views_py,
 )
+from spt_dgpq.learner.cpace.kernels.reverse import _reverse
 from spt_dgpq.learner.cpace.kernels.values import (
     _backup_g,
     _cap_q,
@@ -80,7 +72,6 @@ from spt_dgpq.learner.cpace.kernels.values import (
     _propagate_g,
     _push,
     _qopt_g,
-    _unlink,
     cap_value,
 )
 
@@ -189,106 +180,6 @@ def _collision(G: Store, par: FloatArray, i: int, a: int) -> None:
         if dist < ncd[j, a]:
             ncd[j, a] = dist
             _push(G.queue, G.inq, G.qstate, j)
-
-
-def _reverse(G: Store, H: Grid, par: FloatArray, i: int, A: int) -> None:
-    """Successors within ``R`` of ``x_i`` whose nearest action-``a_i`` sample is now ``i``.
-
-    The band list of every level is scanned in that level's block around ``x_i`` (a
-    successor switches only if ``x_i`` is closer than its current neighbour, which its band
-    bounds); edges met in a coarser list than their band are moved (up to
-    ``MOVES_PER_STEP``; a moved edge is examined in its new list, scanned later). The
-    switches are applied in the order of a single-level scan (coarse cells in ``offs``
-    order, higher index first), which fixes the order of the reverse edges and the queue.
-    """
-    X, Y, act, dd = G.X, G.Y, G.act, G.dd
-    hkeys, hused, hfirst, nextB, offs, key = H.hkeys, H.hused, H.hfirst, H.nextB, H.offs, H.key
-    hits, moves = H.hits, H.moves
-    x = X[i]
-    a = act[i]
-    R = par[P_R]
-    d = X.shape[1]
-    nh = 0
-    moves[0] = 0
-    nlev = H.nextX.shape[0]
-    tol = _margin(x, d, R)
-    sides = level_sides(R, nlev)
-    c0 = np.empty(d, np.int64)
-    glo = np.empty(d)
-    ghi = np.empty(d)
-    for lev in range(nlev):
-        r = sides[lev]
-        invl = 1.0 / r
-        _block_prep(x, d, r, invl, c0, glo, ghi)
-        for m in range(offs.shape[0]):
-            # a successor listed at this level is within r of its neighbour: a cell farther
-            # than r from x holds none that switches
-            if _block_cell(offs, m, d, c0, glo, ghi, key) > r + tol:
-                continue
-            key[d] = BAND + lev * LEVEL_TAG + a
-            s, found = _slot(hkeys, hused, key, d + 1)
-            if not found:
-                continue
-            prev = -1
-            e = hfirst[s]
-            while e >= 0:
-                j = e // A
-                nxt = nextB[e]
-                dj = dd[j, a]
-                if dj == 0.0:  # can never switch again: leave the lists (no key added)
-                    if prev < 0:
-                        hfirst[s] = nxt
-                    else:
-                        nextB[prev] = nxt
-                    e = nxt
-                    continue
-                bj = band_of(dj, sides)
-                if bj > lev and moves[0] < MOVES_PER_STEP:
-                    moves[0] += 1
-                    if prev < 0:
-                        hfirst[s] = nxt
-                    else:
-                        nextB[prev] = nxt
-                    _band_add(H, e, Y[j], a, bj, d, R)  # adds keys; moves none (slot s stays)
-                else:
-                    prev = e
-                    if j != i:
-                        dist = 0.0
-                        for k in range(d):
-                            dist += abs(Y[j, k] - x[k])
-                        if dist <= R and dist < dj:
-                            hits[nh] = j
-                            nh += 1
-                e = nxt
-    if nh > 0:
-        _switch(G, par, i, hits, nh, A)
-
-
-def _switch(G: Store, par: FloatArray, i: int, hits: IntArray, nh: int, A: int) -> None:
-    """Point the successors ``hits[:nh]`` at sample ``i``, in single-level scan order."""
-    X, Y, act, nn, dd = G.X, G.Y, G.act, G.nn, G.dd
-    x = X[i]
-    a = act[i]
-    d = X.shape[1]
-    inv = 1.0 / par[P_R]
-    C = X.shape[0]
-    keys = np.empty(nh, np.int64)
-    for t in range(nh):
-        j = hits[t]
-        keys[t] = _order(x, Y[j], d, inv) * C + (C - 1 - j)
-    order = np.argsort(keys)
-    for t in range(nh):
-        j = hits[order[t]]
-        dist = 0.0
-        for k in range(d):
-            dist += abs(Y[j, k] - x[k])
-        e = j * A + a
-        _unlink(nn, G.head, G.enext, G.eprev, e, A)
-        nn[j, a] = i
-        dd[j, a] = dist
-        _link(G.head, G.enext, G.eprev, e, i)
-        _model_cap(G, par, j, a)
-        _push(G.queue, G.inq, G.qstate, j)
 
 
 def _add_sample(
@@ -571,8 +462,6 @@ INLINE = (
     "_store",
     "_forward",
     "_collision",
-    "_reverse",
-    "_switch",
     "_add_sample",
     "lent_lower",
     "nearest",
