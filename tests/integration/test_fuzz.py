@@ -32,6 +32,7 @@ import io
 import json
 import math
 import os
+import sys
 import zipfile
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -42,7 +43,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -81,7 +82,9 @@ def fuzz(share: float = 1.0) -> settings:
     return settings(
         max_examples=max(1, round(EXAMPLES * share)),
         deadline=None,
-        derandomize=bool(os.environ.get("CI")),
+        # the same inputs on every run (a CI result must not depend on luck);
+        # SPT_DGPQ_FUZZ_RANDOM=1 draws new ones to hunt for failures
+        derandomize=not os.environ.get("SPT_DGPQ_FUZZ_RANDOM"),
         database=None,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
     )
@@ -871,6 +874,7 @@ bound_number = st.one_of(
     d_max=mostly(st.floats(0.1, 100.0), bound_number),
     r_max=mostly(st.floats(1.0, 1e300), bound_number),
 )
+@example(eps=0.0, gamma=0.5, horizon=1, d_max=5e-324, r_max=0.0)  # a subnormal bound
 def test_bounds(eps: Any, gamma: Any, horizon: Any, d_max: Any, r_max: Any) -> None:
     got = {}
     for name, call in (
@@ -886,8 +890,11 @@ def test_bounds(eps: Any, gamma: Any, horizon: Any, d_max: Any, r_max: Any) -> N
     lower, log10 = got.get("r_max_lower_bound"), got.get("log10_r_max_lower_bound")
     if lower is not None and log10 is not None:
         assert math.isfinite(log10)  # the logarithm is always representable
-        if 0.0 < lower < math.inf:
+        if sys.float_info.min <= lower < math.inf:
             assert log10 == pytest.approx(math.log10(lower), rel=1e-9, abs=1e-9)
+        elif 0.0 < lower < sys.float_info.min:
+            # a subnormal bound keeps only a few significant bits: compare in absolute ulps
+            assert abs(10.0**log10 - lower) <= 4 * math.ulp(0.0)
 
 
 # --------------------------------------------------------------------------- task files
