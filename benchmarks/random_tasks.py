@@ -947,6 +947,7 @@ def _configs(args: argparse.Namespace, drawn: Sequence[DrawnTask], folder: Path)
             max_nodes=min(nodes, args.max_nodes) if args.max_nodes else nodes,
             methods=tuple(args.methods),
             figures=False,
+            learner=dict(args.learner),
         )
     return out
 
@@ -962,7 +963,11 @@ def run_tasks(
 
     gen = _sibling("generality")
     say = echo or (lambda m: print(m, file=sys.stderr, flush=True))
-    seeds = split_seeds(args.run)
+    wanted = max(args.tasks) + 1 if args.tasks and args.run == "dev" else None
+    seeds = split_seeds(args.run, max(16, wanted) if wanted else None)
+    bad = [i for i in args.tasks or () if not 0 <= i < len(seeds)]
+    if bad:
+        raise SystemExit(f"--tasks: {bad} out of range: the {args.run} split has {len(seeds)}")
     chosen = [seeds[i] for i in args.tasks] if args.tasks else seeds
     t0 = time.perf_counter()
     drawn = [draw(s) for s in chosen]
@@ -977,6 +982,7 @@ def run_tasks(
         "starts": args.starts,
         "jobs": args.jobs,
         "methods": list(args.methods),
+        "learner": dict(args.learner),
         "tasks": [t.name for t in drawn],
         "quick": bool(args.quick),
     }
@@ -1073,6 +1079,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--tasks", default=None, help="Comma-separated task indices of the split.")
     p.add_argument("--max-nodes", type=int, default=0, help="Cap on the oracle node budget.")
     p.add_argument("--quick", action="store_true", help="2 dev tasks, 1 seed, tiny budgets.")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="A learner setting for every run (as spt-dgpq compare --set; VALUE is JSON).",
+    )
     argv = list(sys.argv[1:] if argv is None else argv)
     args = p.parse_args(argv)
     keys = [m.key for m in compare_methods()]
@@ -1088,6 +1101,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
             if m.default and (not m.needs_peers or peers_available())
         ]
     args.tasks = [int(s) for s in args.tasks.split(",")] if args.tasks else None
+    args.learner = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise SystemExit(f"--set: expected KEY=VALUE (got {item!r})")
+        try:
+            args.learner[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            args.learner[key.strip()] = value
     if args.quick:
         args.run = QUICK["split"]
         args.steps, args.starts, args.seeds = QUICK["steps"], QUICK["starts"], QUICK["seeds"]

@@ -306,8 +306,11 @@ def _episode(
     obs, info = inner.reset(seed=seed, options=opts)
     start = tuple(float(v) for v in inner.state)
     track = _Tracker()
+    state: Any = None  # a policy's recurrent state (held decisions), passed back as in SB3
+    begin = True
     while True:
-        action, _ = policy.predict(obs, deterministic=True)
+        action, state = policy.predict(obs, state=state, episode_start=begin, deterministic=True)
+        begin = False
         obs, _r, terminated, truncated, info = inner.step(int(np.asarray(action)))
         track.update(info)
         if terminated or truncated:

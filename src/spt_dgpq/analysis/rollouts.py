@@ -65,8 +65,13 @@ def rollout_trajectories(policy: Policy, env: Any, starts: np.ndarray) -> list[d
             obs, info = inner.reset(options={"initial_state": x0})
             states = [inner.state.tolist()]
             dist = [float(info["distance_to_target"])]
+            state: Any = None  # a policy's recurrent state (held decisions), as in SB3
+            begin = True
             while True:
-                action, _ = policy.predict(obs, deterministic=True)
+                action, state = policy.predict(
+                    obs, state=state, episode_start=begin, deterministic=True
+                )
+                begin = False
                 obs, _r, terminated, truncated, info = inner.step(int(np.asarray(action)))
                 states.append(inner.state.tolist())
                 dist.append(float(info["distance_to_target"]))

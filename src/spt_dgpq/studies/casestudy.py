@@ -276,8 +276,10 @@ def _figures(
     for i in idx:
         obs, _ = env.reset(options={"initial_state": starts[i]})
         xs = [env.state]
+        state, begin = None, True
         while True:
-            a, _ = agent.predict(obs)
+            a, state = agent.predict(obs, state=state, episode_start=begin)
+            begin = False
             obs, _r, term, trunc, _info = env.step(int(a))
             xs.append(env.state)
             if term or trunc:

@@ -30,7 +30,6 @@ plain functions, and a learner has SB3's ``num_timesteps``, ``get_env()``,
 from __future__ import annotations
 
 import os
-import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from pathlib import Path
@@ -42,8 +41,8 @@ from numpy.typing import ArrayLike
 
 from spt_dgpq._checks import FloatArray, IntArray, as_real_array, integer, optional_integer
 from spt_dgpq._errors import ConfigError
-from spt_dgpq._numba import compile_seconds
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.learner.common.decisions import held_actions
 from spt_dgpq.learner.common.envinfo import (
     check_reset_obs,
     check_wrappers,
@@ -54,6 +53,7 @@ from spt_dgpq.learner.common.logger import Logger
 from spt_dgpq.learner.common.persist import CHECKPOINT_FILE, Resumption
 from spt_dgpq.learner.common.sb3compat import MaybeCallback, SB3Habits, callback_hooks, learn_locals
 from spt_dgpq.learner.common.stats import LearnerStats
+from spt_dgpq.learner.common.trainloop import TrainLoop
 
 __all__ = ["BaseLearner", "Callback", "SaveFormat", "TrainLoop"]
 
@@ -63,9 +63,6 @@ _L = TypeVar("_L", bound="BaseLearner")
 #: (``learn`` also takes Stable-Baselines3 callbacks and lists, see
 #: :func:`~spt_dgpq.learner.common.sb3compat.callback_hooks`.)
 Callback = Callable[[Any], "bool | None"]
-
-#: Steps between progress-bar updates.
-_BAR_CHUNK = 500
 
 
 class SaveFormat(Protocol):
@@ -83,115 +80,6 @@ class SaveFormat(Protocol):
         checkpoint: bool,
     ) -> tuple[Any, Resumption | None]:
         """Load an agent of class ``cls`` (with ``checkpoint``: and its resumption state)."""
-
-
-class TrainLoop:
-    """The bookkeeping of one :meth:`BaseLearner.learn` call, used by the learner's ``_run``.
-
-    Args:
-        agent: The learner being trained.
-        total: Steps of this call.
-        callback: See :meth:`BaseLearner.learn` (or its resolved
-            :class:`~spt_dgpq.learner.common.sb3compat.CallbackHooks`).
-        logger: The training log.
-        bar: A tqdm bar, or ``None``.
-        log_interval: Steps between log rows.
-        ckpt_path: The checkpoint file (``None``: no checkpoints).
-        ckpt_every: The checkpoint interval in steps (``None``: no checkpoints).
-    """
-
-    def __init__(
-        self,
-        agent: BaseLearner,
-        total: int,
-        callback: MaybeCallback,
-        logger: Logger,
-        bar: Any,
-        log_interval: int,
-        ckpt_path: Path | None,
-        ckpt_every: int | None,
-    ) -> None:
-        self.agent = agent
-        self.total = total
-        self.callback = callback
-        self.hooks = callback_hooks(callback)
-        self.logger = logger
-        #: The user's SB3-style logger (:meth:`BaseLearner.set_logger`) that gets the rows too.
-        self.user_logger = agent._user_logger()
-        self.bar = bar
-        self.log_interval = log_interval
-        self.ckpt_path = ckpt_path
-        self.ckpt_every = ckpt_every
-        self.next_ckpt = None if ckpt_every is None else agent.num_timesteps + ckpt_every
-        self._start = time.perf_counter()
-        self._compile_start = compile_seconds()
-        self._wall0 = agent.stats.wall_time
-        self._compile0 = agent.stats.compile_time
-        self._episode_done = False
-        self._stopped = False
-
-    def _clock(self) -> None:
-        """Update the agent's training wall time, compilation time kept apart."""
-        compiling = compile_seconds() - self._compile_start
-        stats = self.agent.stats
-        stats.compile_time = self._compile0 + compiling
-        stats.wall_time = self._wall0 + max(time.perf_counter() - self._start - compiling, 0.0)
-
-    def checkpoint_due(self) -> bool:
-        """Whether the episode that just ended is where the next checkpoint is taken."""
-        return (
-            self.next_ckpt is not None
-            and self.ckpt_path is not None
-            and self.agent.num_timesteps >= self.next_ckpt
-        )
-
-    def start(self, locals_: dict[str, Any]) -> None:
-        """Start the callbacks (``learn`` calls it before ``_run``; ``locals_``: SB3's locals)."""
-        if self.hooks is not None:
-            self.hooks.training_start(self.agent, locals_)
-
-    def episode_end(self) -> None:
-        """Take the checkpoint if one is due (call at an episode end, before the reset)."""
-        self._episode_done = True
-        if self.checkpoint_due():
-            assert self.ckpt_path is not None and self.ckpt_every is not None
-            self._clock()
-            self.agent.save_checkpoint(self.ckpt_path)
-            self.next_ckpt = self.agent.num_timesteps + self.ckpt_every
-
-    def step_done(self, done_steps: int) -> bool:
-        """Progress bar, log row and callback after a step; ``False``: stop training.
-
-        The log row goes to ``progress.csv`` (and TensorBoard, stdout) and, when the learner
-        has a user logger (:meth:`BaseLearner.set_logger`), to it as well:
-        ``logger.record(key, value)`` per column, then ``logger.dump(step=num_timesteps)``.
-        """
-        if self.bar is not None and done_steps % _BAR_CHUNK == 0:
-            self.bar.update(_BAR_CHUNK)
-        agent = self.agent
-        if agent.num_timesteps % self.log_interval == 0 or done_steps == self.total:
-            self._clock()
-            row = agent.get_stats()
-            self.logger.write(row)
-            if self.user_logger is not None:
-                for key, value in row.items():
-                    self.user_logger.record(key, value)
-                self.user_logger.dump(step=agent.num_timesteps)
-        if self.hooks is None:
-            return True
-        ended, self._episode_done = self._episode_done, False
-        if self.hooks.step(agent, done_steps, self.total, ended):
-            return True
-        self._stopped = True
-        return False
-
-    def finish(self, done_steps: int) -> None:
-        """Final wall-clock time and progress-bar update (call when ``_run`` ends)."""
-        self._clock()
-        if self.bar is not None:
-            self.bar.update(done_steps % _BAR_CHUNK)
-        if self.hooks is not None:
-            self.hooks.finish(self._stopped)
 
 
 class BaseLearner(SB3Habits, ABC):
@@ -313,23 +201,25 @@ class BaseLearner(SB3Habits, ABC):
         state: Any = None,
         episode_start: Any = None,
         deterministic: bool = True,
-    ) -> tuple[IntArray, None]:
+    ) -> tuple[IntArray, IntArray | None]:
         """Greedy action(s) of the deployed policy (SB3's signature and return value).
 
-        Works with SB3's ``evaluate_policy``.
+        Works with SB3's ``evaluate_policy``; with a decision every ``k > 1`` steps
+        (SPT-CPACE's ``decision_interval``) the returned ``state``, passed back, holds each
+        decision's action for ``k`` steps (:mod:`~spt_dgpq.learner.common.decisions`).
 
         Args:
             observation: ``(obs_dim,)`` or a batch ``(n, obs_dim)``.
-            state: Ignored (no recurrent state).
-            episode_start: Ignored.
+            state: ``None`` (decide now) or the state returned for the previous step.
+            episode_start: Where true (one boolean, or ``(n,)``), an episode begins.
             deterministic: Ties go to the lowest action index; otherwise they are broken at
                 random with the learner's generator.
 
         Returns:
-            ``(actions, None)``: a 0-d array for one observation, ``(n,)`` for a batch.
+            ``(actions, state)``: 0-d / ``(n,)`` actions; ``state`` ``None`` for ``k = 1``.
 
         Raises:
-            ConfigError: Wrong shape or non-finite observation.
+            ConfigError: Wrong shape or non-finite observation, or a malformed ``state``.
         """
         obs = as_real_array(observation, "observation")
         if obs.ndim not in (1, 2) or obs.shape[-1] != self.obs_dim:
@@ -339,7 +229,22 @@ class BaseLearner(SB3Habits, ABC):
             )
         if not np.all(np.isfinite(obs)):
             raise ConfigError("observation: contains NaN or inf")
-        return self._predict(obs, deterministic), None
+        return self._deploy(obs, state, episode_start, deterministic)
+
+    def _deploy(
+        self, obs: FloatArray, state: Any, episode_start: Any, deterministic: bool
+    ) -> tuple[IntArray, IntArray | None]:
+        """:meth:`predict` for checked observations: each decision held via ``state``."""
+        k = self.decision_interval
+        if k == 1:
+            return self._predict(obs, deterministic), None
+        decide = lambda rows: self._predict(rows, deterministic)  # noqa: E731
+        return held_actions(decide, obs, state, episode_start, k, self.n_actions)
+
+    @property
+    def decision_interval(self) -> int:
+        """Environment steps per decision (1: a decision at every step)."""
+        return 1
 
     @abstractmethod
     def _predict(self, obs: FloatArray, deterministic: bool) -> IntArray:

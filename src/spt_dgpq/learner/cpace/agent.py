@@ -162,7 +162,9 @@ class SPTCPace(BaseLearner):
         self.obs_dim = int(inner.observation_space.shape[0])  # type: ignore[index]
         self.dim = int(inner.task.dim)
         check_size(self.dim, self.n_actions)
-        self.gamma = float(reward.gamma)
+        #: The reward's discount per environment step, and the learner's per decision.
+        self.step_gamma = float(reward.gamma)
+        self.gamma = self.step_gamma**self.config.decision_interval
         self.reward_scale = float(reward.r_max)
         unsafe = unsafe_arrays(inner.task.unsafe, self.dim)
         if unsafe is None and self.config.shield_depth > 0:
@@ -327,28 +329,12 @@ class SPTCPace(BaseLearner):
         :func:`~spt_dgpq.learner.cpace.deploy.reach_lower`) decide where their best exceeds
         ``lower_floor`` (deploy ``"lower"``/``"sample"``), else the optimistic ones.
         """
-        obs = np.asarray(observation, dtype=np.float64)
-        oq, ol = self.values(obs)
-        cfg = self.config
-        if self.n:
-            ol = _cpace_deploy.reach_lower(self, self.features(obs), ol)
-        if cfg.shield_depth > 0 and self.n:
-            ok = self._shield(obs)
-            if ok.any():
-                ol = np.where(ok, ol, K.NEG)
-                oq = np.where(ok, oq, K.NEG)
-        if cfg.safety_radius > 0 and self.n:
-            if cfg.safety_rule == "relative":
-                bad = self._last_dc <= self._last_d + cfg.safety_radius
-            else:
-                bad = self._last_dc <= cfg.safety_radius
-            if bad.all():
-                bad = self._last_dc < self._last_dc.max()  # keep the farthest from collisions
-            ol = np.where(bad, K.NEG, ol)
-            oq = np.where(bad, K.NEG, oq)
-        if cfg.deploy in ("lower", "sample") and ol.max() > cfg.lower_floor:
-            return ol
-        return oq
+        return _cpace_deploy.policy_values(self, np.asarray(observation, dtype=np.float64))
+
+    @property
+    def decision_interval(self) -> int:
+        """Environment steps per decision (``config.decision_interval``)."""
+        return int(self.config.decision_interval)
 
     def _predict(self, obs: FloatArray, deterministic: bool) -> IntArray:
         """Greedy action(s) on :meth:`policy_values` (checked observations)."""
@@ -431,7 +417,12 @@ class SPTCPace(BaseLearner):
         self._cur_q = cq if dn == 0 else None
 
     def _run(self, total: int, loop: TrainLoop) -> None:
-        """Warm-up, then store-and-sweep, for ``total`` steps (the module docstring's steps)."""
+        """Warm-up, then store-and-sweep, for ``total`` steps (the module docstring's steps).
+
+        One decision holds its action for ``decision_interval`` environment steps (fewer
+        where the episode ends) and is stored as one transition; one cut short by the
+        horizon or by the end of training is dropped.
+        """
         env = self._step_env
         stats = self.stats
         if self._needs_reset or self._obs is None:
@@ -439,26 +430,46 @@ class SPTCPace(BaseLearner):
             self._needs_reset = False
         obs = self._obs
         r_scale = 1.0 / self.reward_scale
+        interval = self.config.decision_interval
         done_steps = 0
         while done_steps < total:
             a = self._act(obs)
-            obs2_raw, reward, term, trunc, info = env.step(a)
-            obs2 = np.asarray(obs2_raw, dtype=np.float64)
+            x0 = obs
+            ret, disc, held = 0.0, 1.0, 0
+            while True:
+                obs2_raw, reward, term, trunc, info = env.step(a)
+                obs2 = np.asarray(obs2_raw, dtype=np.float64)
+                x = float(reward) * r_scale
+                ret = x if held == 0 else ret + disc * x
+                disc *= self.step_gamma
+                held += 1
+                done_steps += 1
+                self.num_timesteps += 1
+                stats.timesteps += 1
+                if term or trunc or held == interval or done_steps >= total:
+                    break
+                obs = obs2
+                self._obs = obs
+                if not loop.step_done(done_steps):
+                    loop.finish(done_steps)  # stopped inside a decision: nothing stored
+                    return
             dn = 0
             if term:
                 reason = info["termination_reason"]
                 dn = 1 if reason == "target" else (2 if reason == "unsafe" else 3)
             self._cur_q = None
             self._prev_a = a
-            if self.settings is None:
-                self.warmup.add(obs[: self.dim], a, float(reward) * r_scale, obs2[: self.dim], dn)
-                if self.warmup.size >= self._warmup_steps() and (term or trunc):
-                    self._finish_warmup()
-            else:
-                self._store(obs, a, float(reward) * r_scale, obs2, dn)
-            done_steps += 1
-            self.num_timesteps += 1
-            stats.timesteps += 1
+            if held == interval or term:
+                if self.settings is None:
+                    self.warmup.add(x0[: self.dim], a, ret, obs2[: self.dim], dn)
+                else:
+                    self._store(x0, a, ret, obs2, dn)
+            if (
+                self.settings is None
+                and self.warmup.size >= self._warmup_steps()
+                and (term or trunc)
+            ):
+                self._finish_warmup()
             if term or trunc:
                 self._end_episode(info)
                 self._obs = None
@@ -471,8 +482,10 @@ class SPTCPace(BaseLearner):
         loop.finish(done_steps)
 
     def _warmup_steps(self) -> int:
+        """Warm-up transitions (decisions): ``warmup_steps`` or ``2 T`` environment steps."""
         w = self.config.warmup_steps
-        return int(w) if w is not None else 2 * int(self.inner.task.horizon)
+        steps = int(w) if w is not None else 2 * int(self.inner.task.horizon)
+        return -(-steps // int(self.config.decision_interval))
 
     def _end_episode(self, info: dict[str, Any]) -> None:
         """Episode-end bookkeeping: counters, the caps if larger steps were seen, the drain."""

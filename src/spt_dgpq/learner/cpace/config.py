@@ -78,6 +78,7 @@ _INT_FIELDS: tuple[tuple[str, int], ...] = (
     ("reach_nodes", 1),
     ("hold_steps", 0),
     ("merge_after", 0),
+    ("decision_interval", 1),
 )
 #: String fields and their allowed values.
 _CHOICES: dict[str, tuple[str, ...]] = {
@@ -180,6 +181,18 @@ class CPaceConfig:
             10; L1, feature units): a merged transition would move no bound by more than
             ``L * merge_cover * R``. 0 stores every transition past ``merge_after`` too
             (saves of earlier versions load with 0).
+        decision_interval: Environment steps per decision (``k``, an action repeat): the
+            learner holds each action for ``k`` steps (fewer where the episode ends) and
+            learns on the ``k``-step transitions with the reward's discount per step
+            (a decision discounts by ``gamma^k``; its reward is the discounted sum of its
+            steps). The learner's counts (``hold_steps``, ``reach_depth``, ``shield_depth``,
+            the caps' steps) are then in decisions; the warm-up, the episode, its reach
+            time and its safety stay in environment steps, and ``SPTCPace.predict``
+            decides afresh at every step. Plants sampled finely for their dynamics (the
+            fastest way to the target takes more than about 50 steps) explore and learn
+            far better with the decision every few steps (Gymnasium's mountain car: 4).
+            A transition cut short by the horizon or the training budget is not stored.
+            1: a decision every step (saves of earlier versions load with 1).
     """
 
     warmup_steps: int | None = None
@@ -211,6 +224,7 @@ class CPaceConfig:
     merge_radius: float = 0.0
     merge_after: int = 100_000
     merge_cover: float = 0.05
+    decision_interval: int = 1
 
     def __post_init__(self) -> None:
         if self.warmup_steps is not None:

@@ -31,6 +31,7 @@ __all__ = [
     "DeployState",
     "greedy_shielded",
     "model_error_rate",
+    "policy_values",
     "reach_lower",
     "shield_mask",
 ]
@@ -66,6 +67,8 @@ class DeployState(Protocol):
     _unsafe: tuple[FloatArray, FloatArray] | None
     _reach_sets: Any
     _kappa: tuple[int, float, np.ndarray] | None
+    _last_d: FloatArray
+    _last_dc: FloatArray
 
     @property
     def _fb(self) -> tuple[FloatArray, IntArray, np.ndarray, IntArray]:
@@ -386,3 +389,29 @@ def model_error_rate(agent: DeployState) -> float:
     kappa = float(np.quantile(sloped, ERROR_QUANTILE)) if sloped.size else 0.0
     agent._kappa = (n, kappa, fb)
     return kappa
+
+
+def policy_values(agent: DeployState, obs: FloatArray) -> FloatArray:
+    """:meth:`~spt_dgpq.learner.cpace.agent.SPTCPace.policy_values` at one observation."""
+    oq, ol = agent.values(obs)
+    cfg = agent.config
+    if agent.n:
+        ol = reach_lower(agent, agent.features(obs), ol)
+    if cfg.shield_depth > 0 and agent.n:
+        ok = shield_mask(agent, agent.features(obs))
+        if ok.any():
+            ol = np.where(ok, ol, _ck.NEG)
+            oq = np.where(ok, oq, _ck.NEG)
+    if cfg.safety_radius > 0 and agent.n:
+        near, near_c = agent._last_d, agent._last_dc
+        if cfg.safety_rule == "relative":
+            bad = near_c <= near + cfg.safety_radius
+        else:
+            bad = near_c <= cfg.safety_radius
+        if bad.all():
+            bad = near_c < near_c.max()  # keep the farthest from collisions
+        ol = np.where(bad, _ck.NEG, ol)
+        oq = np.where(bad, _ck.NEG, oq)
+    if cfg.deploy in ("lower", "sample") and ol.max() > cfg.lower_floor:
+        return ol
+    return oq
