@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import json
 import os
 import sys
 import time
@@ -143,6 +144,14 @@ def _notes(cfg: CompareConfig, oracles: dict[int, dict[str, Any]], warns: list[s
         f"{cfg.max_nodes}{seconds} per start){grid}, {infeasible} proved infeasible within T; "
         "its success % is the share of starts with a proved optimum and its 'train s' the "
         "oracle's wall time",
+        *(
+            [
+                "learner settings (--set, to every method whose learner has the field): "
+                + ", ".join(f"{k}={json.dumps(v)}" for k, v in sorted(cfg.learner.items()))
+            ]
+            if cfg.learner
+            else []
+        ),
         *warns,
     ]
 
