@@ -130,6 +130,16 @@ def test_a_decision_that_reaches_the_target_is_stored_with_the_discounted_reward
     assert np.all(rew[done == 1] > 0.95**3 - 1e-9)
 
 
+def test_a_callback_may_stop_training_inside_a_decision() -> None:
+    env = integrator_env(target_at=90.0)
+    agent = SPTCPace(env, seed=1, decision_interval=3).learn(300)
+    n = agent.n
+    agent.learn(2, callback=lambda a: False, reset_num_timesteps=False)  # stops after step 1
+    assert agent.num_timesteps == 301 and agent.n == n  # the cut decision is not stored
+    agent.learn(299, reset_num_timesteps=False)
+    assert agent.num_timesteps == 600 and agent.n > n
+
+
 def test_one_seed_one_run() -> None:
     a = SPTCPace(point_env(), seed=4, decision_interval=2).learn(1500)
     b = SPTCPace(point_env(), seed=4, decision_interval=2).learn(1500)

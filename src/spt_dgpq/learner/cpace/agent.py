@@ -450,8 +450,9 @@ class SPTCPace(BaseLearner):
                     break
                 obs = obs2
                 self._obs = obs
-                if not loop.step_done(done_steps):
-                    loop.finish(done_steps)  # stopped inside a decision: nothing stored
+                if not loop.step_done(done_steps):  # stopped inside a decision: none stored
+                    self._cur_q, self._prev_a = None, a
+                    loop.finish(done_steps)
                     return
             dn = 0
             if term:
