@@ -70,6 +70,8 @@ def state_of(agent: SPTCPace) -> dict[str, Any]:
         },
         "umax_seen": agent.umax_seen.tolist(),
         "settings": None if agent.settings is None else agent.settings.to_dict(),
+        "interval": agent.interval,
+        "level_mark": agent._level_mark,
     }
     if agent.settings is not None:
         out.update({f"s/{k}": v for k, v in compact_state(agent.buffers, agent.n).items()})

@@ -113,8 +113,8 @@ def test_a_stored_decision_spans_k_steps_of_one_action() -> None:
 
 
 def test_a_decision_cut_short_by_the_horizon_is_not_stored() -> None:
-    env = integrator_env(horizon=10, target_at=90.0)
-    agent = SPTCPace(env, seed=1, decision_interval=3).learn(600)
+    env = integrator_env(horizon=10, target_at=90.0)  # never reached: no escalation here
+    agent = SPTCPace(env, seed=1, decision_interval=3, escalate_after=0).learn(600)
     # 60 episodes of 10 steps: 3 full decisions and one of a single step each
     assert agent.n == 60 * 3
 

@@ -94,9 +94,15 @@ def test_dqn_smoke_train_evaluate_save(tmp_path: Path) -> None:
     assert peer.reward_scale == pytest.approx(r_max)
 
 
-def test_dqn_is_deterministic_for_a_seed() -> None:
+def test_dqn_is_deterministic_for_a_seed_and_writes_no_log(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("torch")
+    import tempfile
+
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # SB3's default logger folder
     starts = np.array([[-0.9, 0.0, 0.0], [0.9, 0.0, 0.0], [-0.6, 0.0, 0.0]])
     outcomes = []
     for _ in range(2):
@@ -104,6 +110,8 @@ def test_dqn_is_deterministic_for_a_seed() -> None:
         res = evaluate(peer.policy, gym.make(PITCH), starts=starts, seed=1)
         outcomes.append([(r.outcome, r.reach_time, r.steps) for r in res.records])
     assert outcomes[0] == outcomes[1]
+    # without a log_dir nothing is written (SB3 alone would make an SB3-<time> folder)
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")]
 
 
 def test_dqn_through_the_reproduction_pipeline(tmp_path: Path) -> None:

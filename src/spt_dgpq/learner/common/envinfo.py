@@ -22,6 +22,7 @@ from gymnasium import wrappers as W
 from spt_dgpq._checks import FloatArray
 from spt_dgpq._errors import ConfigError
 from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
+from spt_dgpq.rewards import SPTReward
 
 __all__ = [
     "HARMLESS_WRAPPERS",
@@ -30,6 +31,7 @@ __all__ = [
     "default_obs_scale",
     "env_id_of",
     "only_passive_wrappers",
+    "spt_task_parts",
 ]
 
 
@@ -167,3 +169,31 @@ def default_obs_scale(env: ReachAvoidEnv) -> tuple[FloatArray, FloatArray]:
     scale = np.concatenate([1.0 / width, np.full(extra, 1.0 / task.distance_bound)])
     offset = np.concatenate([lo, np.zeros(extra)])
     return scale, offset
+
+
+def spt_task_parts(
+    env: gym.Env[Any, Any], label: str
+) -> tuple[ReachAvoidEnv, gym.spaces.Discrete, SPTReward]:
+    """The reach-avoid env under ``env``, its Discrete action space and its SPT reward.
+
+    Args:
+        env: The env a learner is given (possibly wrapped).
+        label: The learner's name, for messages (``"SPT-CPACE"``).
+
+    Raises:
+        ConfigError: Not a reach-avoid env, not Discrete actions or not the SPT reward.
+    """
+    inner = env.unwrapped
+    if not isinstance(inner, ReachAvoidEnv):
+        raise ConfigError(
+            f"env: {label} needs a spt_dgpq ReachAvoidEnv (its task's sets derive the "
+            f"settings); got {type(inner).__name__}"
+        )
+    if not isinstance(inner.action_space, gym.spaces.Discrete):
+        raise ConfigError(f"env: {label} needs a Discrete action space (got {inner.action_space})")
+    if not isinstance(inner.reward_fn, SPTReward):
+        raise ConfigError(
+            f"env: {label} needs the SPT reward (reward='spt', Eq. 9); got "
+            f"{type(inner.reward_fn).__name__}"
+        )
+    return inner, inner.action_space, inner.reward_fn

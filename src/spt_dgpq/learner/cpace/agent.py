@@ -42,8 +42,8 @@ from numpy.typing import ArrayLike
 
 from spt_dgpq._checks import FloatArray, IntArray, finite_real, integer
 from spt_dgpq._errors import ConfigError
-from spt_dgpq.envs.reach_avoid import ReachAvoidEnv
 from spt_dgpq.learner.common.base import BaseLearner, SaveFormat, TrainLoop
+from spt_dgpq.learner.common.envinfo import spt_task_parts
 from spt_dgpq.learner.common.limits import check_memory
 from spt_dgpq.learner.cpace import deploy as _cpace_deploy
 from spt_dgpq.learner.cpace import persist
@@ -55,6 +55,7 @@ from spt_dgpq.learner.cpace.config import (
     step_cost,
     unsafe_arrays,
 )
+from spt_dgpq.learner.cpace.escalation import escalation_due, next_interval
 from spt_dgpq.learner.cpace.kernels import sweep as K
 from spt_dgpq.learner.cpace.kernels.grid import (
     N_PAR,
@@ -79,35 +80,8 @@ from spt_dgpq.learner.cpace.state import (
     grid_levels,
     grow_buffers,
 )
-from spt_dgpq.rewards import SPTReward
 
 __all__ = ["SPTCPace"]
-
-
-def _checked_env(
-    env: gym.Env[Any, Any],
-) -> tuple[ReachAvoidEnv, gym.spaces.Discrete, SPTReward]:
-    """The reach-avoid env under ``env``, its Discrete action space and its SPT reward.
-
-    Raises:
-        ConfigError: Not a reach-avoid env, not Discrete actions or not the SPT reward.
-    """
-    inner = env.unwrapped
-    if not isinstance(inner, ReachAvoidEnv):
-        raise ConfigError(
-            "env: SPT-CPACE needs a spt_dgpq ReachAvoidEnv (its task's sets derive the "
-            f"settings); got {type(inner).__name__}"
-        )
-    if not isinstance(inner.action_space, gym.spaces.Discrete):
-        raise ConfigError(
-            f"env: SPT-CPACE needs a Discrete action space (got {inner.action_space})"
-        )
-    if not isinstance(inner.reward_fn, SPTReward):
-        raise ConfigError(
-            "env: SPT-CPACE needs the SPT reward (reward='spt', Eq. 9); got "
-            f"{type(inner.reward_fn).__name__}"
-        )
-    return inner, inner.action_space, inner.reward_fn
 
 
 class SPTCPace(BaseLearner):
@@ -151,7 +125,7 @@ class SPTCPace(BaseLearner):
         **kwargs: Any,
     ) -> None:
         env = self.as_env(env)
-        inner, actions, reward = _checked_env(env)
+        inner, actions, reward = spt_task_parts(env, self.label)
         spec = asdict(config) if config is not None else {}
         spec.update(kwargs)
         self.config = CPaceConfig.from_dict(spec)
@@ -162,9 +136,8 @@ class SPTCPace(BaseLearner):
         self.obs_dim = int(inner.observation_space.shape[0])  # type: ignore[index]
         self.dim = int(inner.task.dim)
         check_size(self.dim, self.n_actions)
-        #: The reward's discount per environment step, and the learner's per decision.
+        #: The reward's discount per environment step.
         self.step_gamma = float(reward.gamma)
-        self.gamma = self.step_gamma**self.config.decision_interval
         self.reward_scale = float(reward.r_max)
         unsafe = unsafe_arrays(inner.task.unsafe, self.dim)
         if unsafe is None and self.config.shield_depth > 0:
@@ -176,6 +149,15 @@ class SPTCPace(BaseLearner):
         target = unsafe_arrays(inner.task.target, self.dim)
         self._reach_sets = None if unsafe is None or target is None else (target, unsafe)
         self.stats: CPaceStats = CPaceStats()
+        self._start_interval(self.config.decision_interval)
+
+    def _start_interval(self, k: int) -> None:
+        """Empty learner state at decision interval ``k`` (a new warm-up comes next)."""
+        #: Environment steps per decision, and the discount per decision.
+        self.interval = int(k)
+        self.gamma = self.step_gamma**self.interval
+        #: (episodes at the end of this interval's warm-up, successes at its start).
+        self._level_mark = (-1, self.stats.successes)
         self.settings: DerivedSettings | None = None
         self.warmup = Warmup(self.dim)
         self.n = 0
@@ -333,8 +315,8 @@ class SPTCPace(BaseLearner):
 
     @property
     def decision_interval(self) -> int:
-        """Environment steps per decision (``config.decision_interval``)."""
-        return int(self.config.decision_interval)
+        """Environment steps per decision (``config.decision_interval``, or as escalated)."""
+        return self.interval
 
     def _predict(self, obs: FloatArray, deterministic: bool) -> IntArray:
         """Greedy action(s) on :meth:`policy_values` (checked observations)."""
@@ -430,7 +412,6 @@ class SPTCPace(BaseLearner):
             self._needs_reset = False
         obs = self._obs
         r_scale = 1.0 / self.reward_scale
-        interval = self.config.decision_interval
         done_steps = 0
         while done_steps < total:
             a = self._act(obs)
@@ -446,7 +427,7 @@ class SPTCPace(BaseLearner):
                 done_steps += 1
                 self.num_timesteps += 1
                 stats.timesteps += 1
-                if term or trunc or held == interval or done_steps >= total:
+                if term or trunc or held == self.interval or done_steps >= total:
                     break
                 obs = obs2
                 self._obs = obs
@@ -460,7 +441,7 @@ class SPTCPace(BaseLearner):
                 dn = 1 if reason == "target" else (2 if reason == "unsafe" else 3)
             self._cur_q = None
             self._prev_a = a
-            if held == interval or term:
+            if held == self.interval or term:
                 if self.settings is None:
                     self.warmup.add(x0[: self.dim], a, ret, obs2[: self.dim], dn)
                 else:
@@ -486,13 +467,17 @@ class SPTCPace(BaseLearner):
         """Warm-up transitions (decisions): ``warmup_steps`` or ``2 T`` environment steps."""
         w = self.config.warmup_steps
         steps = int(w) if w is not None else 2 * int(self.inner.task.horizon)
-        return -(-steps // int(self.config.decision_interval))
+        return -(-steps // self.interval)
 
     def _end_episode(self, info: dict[str, Any]) -> None:
         """Episode-end bookkeeping: counters, the caps if larger steps were seen, the drain."""
         stats = self.stats
         stats.record_episode(info)
         if self.settings is None:
+            return
+        if escalation_due(self.config, self.interval, self._level_mark, stats):
+            stats.escalations += 1
+            self._start_interval(next_interval(self.config, self.interval))
             return
         cap_slack = self.config.cap_slack
         umax = self.buffers["umax"]
@@ -509,6 +494,7 @@ class SPTCPace(BaseLearner):
         S, a, r, S2, dn = w.arrays()
         st = derive_settings(self.inner.task, S, S2, self.gamma, self.config)
         self.settings = st
+        self._level_mark = (self.stats.episodes, self._level_mark[1])
         self.umax_seen = np.ones(self.dim)
         for k in range(S.shape[0]):
             if dn[k] in (0, 1):

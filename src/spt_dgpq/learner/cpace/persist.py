@@ -76,6 +76,8 @@ class CPaceState(SavedLearner, Protocol):
     par: np.ndarray
     _prev_a: int
     _level_check: int
+    interval: int
+    _level_mark: tuple[int, int]
 
     def __init__(
         self, env: gym.Env[Any, Any], *, seed: int | None, config: CPaceConfig
@@ -86,6 +88,9 @@ class CPaceState(SavedLearner, Protocol):
 
     def _make_par(self) -> None:
         """Set the kernels' parameter vector from the settings."""
+
+    def _start_interval(self, k: int) -> None:
+        """Empty learner state at decision interval ``k``."""
 
 
 _Agent = TypeVar("_Agent", bound=CPaceState)
@@ -100,6 +105,7 @@ _LEGACY_DEFAULTS: dict[str, Any] = {
     "check_claims": False,
     "target_inflation": 0.0,  # saved before it: any inside counted
     "check_values": False,  # saved before it: claims checked only
+    "escalate_after": 0,  # saved before escalation: the interval never changed
 }
 _WARM = ("S", "a", "r", "S2", "dn")
 
@@ -131,6 +137,8 @@ def _metadata(agent: CPaceState) -> dict[str, Any]:
         "settings": None if agent.settings is None else agent.settings.to_dict(),
         "umax_seen": agent.umax_seen.tolist(),
         "prev_a": agent._prev_a,
+        "interval": agent.interval,
+        "level_mark": list(agent._level_mark),
     }
 
 
@@ -211,6 +219,27 @@ def _restore(
     return agent
 
 
+def _restore_interval(agent: CPaceState, meta: dict[str, Any], path: Any) -> None:
+    """The decision interval and its escalation mark (files without them: the config's)."""
+    cfg = agent.config
+    k = meta.get("interval", cfg.decision_interval)
+    mark = meta.get("level_mark", [-1, 0] if meta["settings"] is None else [0, 0])
+    largest = max(cfg.decision_interval, cfg.max_decision_interval)
+    if isinstance(k, bool) or not (isinstance(k, int) and cfg.decision_interval <= k <= largest):
+        raise SaveFileError(
+            f"{path}: metadata.json interval must be an integer in "
+            f"[{cfg.decision_interval}, {largest}] (got {k!r}); re-save the agent"
+        )
+    ok = isinstance(mark, list) and len(mark) == 2 and all(isinstance(v, int) for v in mark)
+    if not ok or mark[0] < -1 or mark[1] < 0:
+        raise SaveFileError(
+            f"{path}: metadata.json level_mark must be two integers [>= -1, >= 0] "
+            f"(got {mark!r}); re-save the agent"
+        )
+    agent._start_interval(k)
+    agent._level_mark = (mark[0], mark[1])
+
+
 def _restore_state(
     agent: CPaceState, meta: dict[str, Any], arrays: dict[str, np.ndarray], path: Any
 ) -> None:
@@ -218,6 +247,7 @@ def _restore_state(
     agent.rng.bit_generator.state = meta["rng_state"]
     agent.num_timesteps = integer(meta["num_timesteps"], "metadata.json num_timesteps", 0)
     agent.stats = CPaceStats.from_record(meta["stats"], f"{path}: metadata.json stats")
+    _restore_interval(agent, meta, path)
     agent._prev_a = int(meta.get("prev_a", -1))
     umax_seen = np.asarray(meta["umax_seen"], np.float64)
     if umax_seen.shape != (d,) or not np.all(np.isfinite(umax_seen)):

@@ -82,9 +82,15 @@ class CPaceStats(LearnerStats):
     backups: int = 0
     cap_refreshes: int = 0
     refresh_queued: int = 0
+    #: Times ``escalate_after`` raised the decision interval.
+    escalations: int = 0
 
     def _train_columns(self) -> dict[str, float | int]:
-        return {"train/backups": self.backups, "train/cap_refreshes": self.cap_refreshes}
+        return {
+            "train/backups": self.backups,
+            "train/cap_refreshes": self.cap_refreshes,
+            "train/escalations": self.escalations,
+        }
 
 
 class Warmup:

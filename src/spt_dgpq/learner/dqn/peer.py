@@ -245,7 +245,7 @@ def train_dqn(
         import torch
         from stable_baselines3 import DQN
         from stable_baselines3.common.callbacks import BaseCallback
-        from stable_baselines3.common.logger import configure
+        from stable_baselines3.common.logger import Logger, configure
     except ImportError as exc:
         raise ConfigError(f"{PEERS_MISSING_MESSAGE} (import failed: {exc})") from None
 
@@ -267,8 +267,9 @@ def train_dqn(
         **hp,
     )
     policy.model = model
-    if log_dir is not None:
-        model.set_logger(configure(str(log_dir), ["csv"]))
+    # without a logger of its own SB3 makes an empty SB3-<time> folder in the temp directory
+    # at every learn
+    model.set_logger(configure(str(log_dir), ["csv"]) if log_dir is not None else Logger(None, []))
     excluded = [0.0, 0.0]
     every = int(checkpoint_every)
 
