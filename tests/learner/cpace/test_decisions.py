@@ -203,3 +203,27 @@ def test_deciding_every_4_steps_finds_a_target_that_lies_behind_a_back_swing() -
     res = evaluate(agent, valley_env(), n_episodes=20, seed=123)
     assert res.success_rate >= 0.9 and res.collision_rate == 0.0
     assert res.mean_reach_time < 140  # the fastest way takes about 100 steps
+
+
+# --------------------------------------------------------------------------- safety
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_held_decision_is_checked_between_its_ends(compiled: bool) -> None:
+    """The shield and the look-aheads test the chord of a ``k``-step decision, not its end only."""
+    from spt_dgpq.learner.cpace.kernels import shield as S
+
+    move = S._unsafe_move if compiled else S.PYTHON["_unsafe_move"]
+    balls = np.array([[2.0, 0.0, 0.5]])  # a ball of radius 0.5 at (2, 0)
+    boxes = np.zeros((0, 4))
+    scale = (np.zeros(2), np.ones(2))
+    x = np.array([0.0, 0.0])
+
+    def unsafe(end: list[float], sub: int, margin: float = 0.1) -> bool:
+        x1 = np.array(end)  # the features are the raw states here
+        return bool(move(x, x1, x1.copy(), sub, scale, balls, boxes, margin))
+
+    assert not unsafe([4.0, 0.0], 1)  # one step: its end only
+    assert unsafe([4.0, 0.0], 4)  # four steps pass (2, 0) on the way
+    assert not unsafe([4.0, 3.0], 4)  # the chord stays 1 away from the ball
+    assert unsafe([2.0, 0.4], 1, 0.0)  # an end inside

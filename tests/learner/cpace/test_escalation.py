@@ -29,35 +29,34 @@ from tests.learner.cpace.test_decisions import valley_env
 # --------------------------------------------------------------------------- the rule
 
 
-def _stats(episodes: int, successes: int) -> LearnerStats:
+def _stats(steps: int, successes: int) -> LearnerStats:
     s = LearnerStats()
-    s.episodes, s.successes = episodes, successes
+    s.timesteps, s.successes = steps, successes
     return s
 
 
 def test_the_interval_grows_by_the_factor_up_to_the_largest() -> None:
     cfg = CPaceConfig()
-    assert (cfg.escalate_after, cfg.max_decision_interval, ESCALATION_FACTOR) == (50, 16, 4)
+    assert (cfg.escalate_after, cfg.max_decision_interval, ESCALATION_FACTOR) == (10_000, 16, 4)
     assert [next_interval(cfg, k) for k in (1, 4, 5, 16, 20)] == [4, 16, 16, 16, 20]
     assert next_interval(CPaceConfig(max_decision_interval=6), 4) == 6
 
 
 @pytest.mark.parametrize(
-    ("kw", "k", "mark", "episodes", "successes", "due"),
+    ("kw", "k", "mark", "steps", "successes", "due"),
     [
-        ({}, 1, (10, 2), 60, 2, True),  # 50 episodes since the warm-up, none reached
-        ({}, 1, (10, 2), 59, 2, False),  # one episode short
-        ({}, 1, (10, 2), 60, 3, False),  # one reached
-        ({}, 1, (-1, 0), 100, 0, False),  # still in the warm-up
-        ({}, 16, (0, 0), 100, 0, False),  # already the largest
-        ({"escalate_after": 0}, 1, (0, 0), 100, 0, False),  # off
-        ({"escalate_after": 3}, 4, (5, 0), 8, 0, True),
+        ({}, 1, (500, 2), 10_500, 2, True),  # 10,000 steps since the interval began, no reach
+        ({}, 1, (500, 2), 10_499, 2, False),  # one step short
+        ({}, 1, (500, 2), 10_500, 3, False),  # one reached
+        ({}, 16, (0, 0), 99_000, 0, False),  # already the largest
+        ({"escalate_after": 0}, 1, (0, 0), 99_000, 0, False),  # off
+        ({"escalate_after": 300}, 4, (5, 0), 305, 0, True),
     ],
 )
 def test_when_the_interval_is_raised(
-    kw: dict[str, Any], k: int, mark: tuple[int, int], episodes: int, successes: int, due: bool
+    kw: dict[str, Any], k: int, mark: tuple[int, int], steps: int, successes: int, due: bool
 ) -> None:
-    assert escalation_due(CPaceConfig(**kw), k, mark, _stats(episodes, successes)) is due
+    assert escalation_due(CPaceConfig(**kw), k, mark, _stats(steps, successes)) is due
 
 
 @pytest.mark.parametrize(("field", "value"), [("escalate_after", -1), ("max_decision_interval", 0)])
@@ -73,7 +72,7 @@ def test_bad_settings_are_one_line_errors(field: str, value: int) -> None:
 def test_training_that_never_reaches_the_target_escalates_and_then_finds_it() -> None:
     plain = SPTCPace(valley_env(), seed=0, escalate_after=0).learn(12_000)
     assert plain.stats.successes == 0 and plain.interval == 1  # one step at a time: never
-    agent = SPTCPace(valley_env(), seed=0, escalate_after=10).learn(20_000)
+    agent = SPTCPace(valley_env(), seed=0, escalate_after=5_000).learn(20_000)
     assert agent.stats.escalations == 1 and agent.interval == agent.decision_interval == 4
     assert agent.config.decision_interval == 1  # the config is what was asked for
     assert agent.gamma == pytest.approx(agent.step_gamma**4)
@@ -91,8 +90,8 @@ def test_a_task_whose_training_reaches_the_target_never_escalates() -> None:
 
 
 def test_one_seed_one_run_across_an_escalation() -> None:
-    a = SPTCPace(valley_env(), seed=1, escalate_after=2).learn(2500)
-    b = SPTCPace(valley_env(), seed=1, escalate_after=2).learn(2500)
+    a = SPTCPace(valley_env(), seed=1, escalate_after=500).learn(2500)
+    b = SPTCPace(valley_env(), seed=1, escalate_after=500).learn(2500)
     assert a.stats.escalations >= 1
     assert_same(a, b)
 
@@ -102,7 +101,7 @@ def test_one_seed_one_run_across_an_escalation() -> None:
 
 @pytest.mark.parametrize("steps", [900, 2500])  # in the new warm-up, and after it
 def test_save_load_keeps_the_interval_and_the_mark(tmp_path: Path, steps: int) -> None:
-    agent = SPTCPace(valley_env(), seed=1, escalate_after=2).learn(steps)
+    agent = SPTCPace(valley_env(), seed=1, escalate_after=500).learn(steps)
     assert agent.interval > 1 and (agent.settings is None) == (steps == 900)
     back = SPTCPace.load(agent.save(tmp_path / "m.zip"), env=valley_env())
     assert_same(agent, back)
@@ -112,7 +111,7 @@ def test_save_load_keeps_the_interval_and_the_mark(tmp_path: Path, steps: int) -
 
 
 def test_checkpoints_on_both_sides_of_an_escalation_resume_the_same_run(tmp_path: Path) -> None:
-    ref = SPTCPace(valley_env(), seed=2, escalate_after=2).learn(2500)
+    ref = SPTCPace(valley_env(), seed=2, escalate_after=500).learn(2500)
     ck = tmp_path / "ck.zip"
     copies: list[Path] = []
     seen: set[int] = set()
@@ -122,7 +121,7 @@ def test_checkpoints_on_both_sides_of_an_escalation_resume_the_same_run(tmp_path
             seen.add(ck.stat().st_mtime_ns)
             copies.append(Path(shutil.copy(ck, tmp_path / f"copy{len(copies)}.zip")))
 
-    SPTCPace(valley_env(), seed=2, escalate_after=2).learn(
+    SPTCPace(valley_env(), seed=2, escalate_after=500).learn(
         2500, callback=keep, checkpoint_every=300, checkpoint_path=ck
     )
     intervals = set()
@@ -138,7 +137,7 @@ def test_checkpoints_on_both_sides_of_an_escalation_resume_the_same_run(tmp_path
     ("key", "value"), [("interval", 3.5), ("interval", 64), ("interval", True), ("level_mark", [1])]
 )
 def test_a_corrupt_interval_is_one_line(tmp_path: Path, key: str, value: object) -> None:
-    agent = SPTCPace(valley_env(), seed=1, escalate_after=2).learn(2500)
+    agent = SPTCPace(valley_env(), seed=1, escalate_after=500).learn(2500)
     path = agent.save(tmp_path / "m.zip")
 
     def edit(meta: dict[str, Any]) -> None:

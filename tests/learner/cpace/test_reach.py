@@ -24,7 +24,7 @@ from spt_dgpq.envs.benchmarks import AircraftPitchEnv
 from spt_dgpq.learner.cpace import deploy as _cpace_deploy
 from spt_dgpq.learner.cpace.agent import SPTCPace
 from spt_dgpq.learner.cpace.kernels import reach as _cpace_reach
-from spt_dgpq.learner.cpace.kernels.grid import P_L_LO
+from spt_dgpq.learner.cpace.kernels.grid import NEG, P_L_LO
 from spt_dgpq.learner.cpace.state import compact_state
 from spt_dgpq.sets import Ball, Box, Union
 from spt_dgpq.tasks import ReachAvoidTask
@@ -99,11 +99,14 @@ def reach(
     return steps, inside
 
 
-def hold(agent: SPTCPace, x: np.ndarray, kappa: float, kappa_t: float = 0.0) -> np.ndarray:
+def hold(
+    agent: SPTCPace, x: np.ndarray, kappa: float, kappa_t: float = 0.0, need: float = NEG
+) -> np.ndarray:
     """:func:`_cpace_reach.hold_values` for 12 steps, skipping 2: the held values ``(A,)``."""
     st = agent.settings
     assert st is not None
     held = np.empty(agent.n_actions)
+    vtop = float(agent.buffers["ql"][: agent.n].max())
     _cpace_reach.hold_values(
         *agent._fb,
         agent.par,
@@ -117,6 +120,8 @@ def hold(agent: SPTCPace, x: np.ndarray, kappa: float, kappa_t: float = 0.0) -> 
         agent.config.lower_floor,
         st.offset,
         st.unit,
+        need,
+        vtop,
         held,
     )
     return held
@@ -545,6 +550,21 @@ def test_hold_values_equal_plain_numpy(
             np.testing.assert_allclose(held[fin], want[fin], rtol=0, atol=1e-12)
             scored += int(fin.sum())
     assert scored > 100
+
+
+def test_hold_values_above_need_are_exact_and_the_rest_stay_below_it(agent: SPTCPace) -> None:
+    """``need`` prunes only what cannot score above it: the deploy rule sees the same holds."""
+    pruned = 0
+    for kappa, kappa_t in ((0.0, 0.0), (agent.model_error_rate(), 0.05)):
+        for x in agent.features(obs_of(agent, probe_states(40, 9))):
+            full = hold(agent, x, kappa, kappa_t)
+            for need in np.quantile(full[full > NEG], [0.0, 0.3, 0.7]):
+                got = hold(agent, x, kappa, kappa_t, float(need))
+                above = full > need
+                np.testing.assert_array_equal(got[above], full[above])
+                assert np.all(got[~above] <= need)
+                pruned += int((got != full).sum())
+    assert pruned > 0  # the pruning did cut some holds short
 
 
 def test_deployed_values_keep_the_claim_and_hold_rules(

@@ -68,6 +68,7 @@ from spt_dgpq.learner.cpace.kernels.grid import (
     P_MODEL_CAP,
     P_R,
     P_SAMPLE_DEPLOY,
+    P_SUBSTEPS,
     P_TOL,
 )
 from spt_dgpq.learner.cpace.state import (
@@ -156,8 +157,8 @@ class SPTCPace(BaseLearner):
         #: Environment steps per decision, and the discount per decision.
         self.interval = int(k)
         self.gamma = self.step_gamma**self.interval
-        #: (episodes at the end of this interval's warm-up, successes at its start).
-        self._level_mark = (-1, self.stats.successes)
+        #: (training steps, successes) when this interval began (``escalate_after``).
+        self._level_mark = (self.stats.timesteps, self.stats.successes)
         self.settings: DerivedSettings | None = None
         self.warmup = Warmup(self.dim)
         self.n = 0
@@ -198,6 +199,7 @@ class SPTCPace(BaseLearner):
         par[P_L_C] = st.L * cfg.collision_cone
         par[P_R] = st.R
         par[P_SAMPLE_DEPLOY] = 1.0 if cfg.deploy == "sample" else 0.0
+        par[P_SUBSTEPS] = self.interval
         self.par = par
         self._merge_at = cfg.merge_after if cfg.merge_cover > 0 else -1
         self._merge_check()
@@ -494,7 +496,6 @@ class SPTCPace(BaseLearner):
         S, a, r, S2, dn = w.arrays()
         st = derive_settings(self.inner.task, S, S2, self.gamma, self.config)
         self.settings = st
-        self._level_mark = (self.stats.episodes, self._level_mark[1])
         self.umax_seen = np.ones(self.dim)
         for k in range(S.shape[0]):
             if dn[k] in (0, 1):

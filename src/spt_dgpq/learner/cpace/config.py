@@ -196,15 +196,16 @@ class CPaceConfig:
             A transition cut short by the horizon or the training budget is not stored.
             1: a decision every step (saves of earlier versions load with 1). The
             starting interval: see ``escalate_after``.
-        escalate_after: Episodes after the warm-up with no training episode at the current
-            decision interval having reached the target, after which the interval is
-            multiplied by 4 (at most ``max_decision_interval``; never beyond) and learning
-            starts afresh (a new warm-up; the shorter interval's samples are dropped, the
-            step and episode counts go on): exploration that never finds the target one
-            step at a time, because one step changes the state less than the values
-            resolve (a car that must swing up a hill), is retried with held actions. Once
-            an episode at an interval has reached the target (warm-up included) the
-            interval stays. 0: never (saves of earlier versions load with 0).
+        escalate_after: Environment steps at the current decision interval (its warm-up
+            included) with no training episode having reached the target, after which (at
+            the next episode end) the interval is multiplied by 4 (at most
+            ``max_decision_interval``; never beyond) and learning starts afresh (a new
+            warm-up; the shorter interval's samples are dropped, the step and episode
+            counts go on): exploration that never finds the target one step at a time,
+            because one step changes the state less than the values resolve (a car that
+            must swing up a hill), is retried with held actions. Once an episode at an
+            interval has reached the target (warm-up included) the interval stays. 0: never
+            (saves of earlier versions load with 0).
         max_decision_interval: The largest interval ``escalate_after`` raises to.
     """
 
@@ -238,7 +239,7 @@ class CPaceConfig:
     merge_after: int = 100_000
     merge_cover: float = 0.05
     decision_interval: int = 1
-    escalate_after: int = 50
+    escalate_after: int = 10_000
     max_decision_interval: int = 16
 
     def __post_init__(self) -> None:

@@ -246,6 +246,10 @@ def _raise_by_hold(
     assert st is not None
     margin = float(agent.inner.task.safety_margin)
     held = np.empty(agent.n_actions)
+    # only a hold above max(out) / gamma changes out (below); a hair lower, as that rule rounds
+    need = float(out.max()) / agent.gamma
+    need -= 1e-9 * abs(need)
+    vtop = float(agent.buffers["q" if cfg.deploy == "sample" else "ql"][: agent.n].max())
     _cpace_reach.hold_values(
         *agent._fb,
         agent.par,
@@ -260,6 +264,8 @@ def _raise_by_hold(
         float(cfg.lower_floor),
         st.offset,
         st.unit,
+        need,
+        vtop,
         held,
     )
     # A hold overrides the demonstrated values only where it promises to reach at least

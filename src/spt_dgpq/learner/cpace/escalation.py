@@ -7,7 +7,7 @@ and no training episode ever reaches the target. Holding each action for several
 (a decision interval ``k``, an action repeat) makes every decision move the state ``k``
 times as far; the learner then starts afresh at ``4 k``. The rule looks only at the
 training episodes' outcomes, so a task whose training reaches the target within
-``escalate_after`` episodes learns exactly as with ``escalate_after = 0``.
+``escalate_after`` steps learns exactly as with ``escalate_after = 0``.
 """
 
 from __future__ import annotations
@@ -32,20 +32,19 @@ def escalation_due(config: CPaceConfig, k: int, mark: tuple[int, int], stats: Le
     Args:
         config: The learner's settings (``escalate_after``, ``max_decision_interval``).
         k: The current decision interval.
-        mark: ``(episodes, successes)``: the episode count when this interval's warm-up
-            ended (-1: not yet) and the success count when the interval began.
-        stats: The run's counters (``episodes``, ``successes``).
+        mark: ``(steps, successes)``: the training steps and successes (``stats``'s
+            cumulative counts) when this interval began.
+        stats: The run's counters (``timesteps``, ``successes``).
 
     Returns:
         ``True`` when ``escalate_after > 0``, the interval can still grow, no episode since
-        the interval began has reached the target and ``escalate_after`` episodes have
-        ended since its warm-up did.
+        the interval began has reached the target and ``escalate_after`` environment steps
+        have passed since it began (its warm-up included).
     """
-    episodes, successes = mark
+    steps, successes = mark
     return (
         config.escalate_after > 0
         and next_interval(config, k) > k
-        and episodes >= 0
         and stats.successes == successes
-        and stats.episodes - episodes >= config.escalate_after
+        and stats.timesteps - steps >= config.escalate_after
     )

@@ -223,7 +223,7 @@ def _restore_interval(agent: CPaceState, meta: dict[str, Any], path: Any) -> Non
     """The decision interval and its escalation mark (files without them: the config's)."""
     cfg = agent.config
     k = meta.get("interval", cfg.decision_interval)
-    mark = meta.get("level_mark", [-1, 0] if meta["settings"] is None else [0, 0])
+    mark = meta.get("level_mark", [0, 0])
     largest = max(cfg.decision_interval, cfg.max_decision_interval)
     if isinstance(k, bool) or not (isinstance(k, int) and cfg.decision_interval <= k <= largest):
         raise SaveFileError(
@@ -231,9 +231,9 @@ def _restore_interval(agent: CPaceState, meta: dict[str, Any], path: Any) -> Non
             f"[{cfg.decision_interval}, {largest}] (got {k!r}); re-save the agent"
         )
     ok = isinstance(mark, list) and len(mark) == 2 and all(isinstance(v, int) for v in mark)
-    if not ok or mark[0] < -1 or mark[1] < 0:
+    if not ok or mark[0] < 0 or mark[1] < 0:
         raise SaveFileError(
-            f"{path}: metadata.json level_mark must be two integers [>= -1, >= 0] "
+            f"{path}: metadata.json level_mark must be two integers >= 0 "
             f"(got {mark!r}); re-save the agent"
         )
     agent._start_interval(k)

@@ -67,6 +67,7 @@ __all__ = [
     "P_MODEL_CAP",
     "P_R",
     "P_SAMPLE_DEPLOY",
+    "P_SUBSTEPS",
     "P_TOL",
     "Grid",
     "Int8Array",
@@ -117,8 +118,10 @@ P_R = 7
 P_SAMPLE_DEPLOY = 8
 #: ``par[P_MERGE_RADIUS]``: the merge radius of redundant transitions (0: store every one).
 P_MERGE_RADIUS = 9
+#: ``par[P_SUBSTEPS]``: environment steps per decision (the decision interval; 0 or 1: one).
+P_SUBSTEPS = 10
 #: Length of ``par``.
-N_PAR = 10
+N_PAR = 11
 
 # The slots of ``meta`` (int64, :func:`meta_vector`).
 #: ``meta[M_C]``: the sample capacity ``C``.

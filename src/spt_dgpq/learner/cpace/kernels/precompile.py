@@ -63,7 +63,7 @@ def signatures() -> dict[tuple[str, str], tuple[Any, ...]]:
         ("shield", "shield"): (*buffers, f1, f1, i, *sets.types, f, f1, f1, i1, i, f, i),
         ("reach", "next_lower"): (*buffers, f1, f1, f, sets, f1, f1, f1),
         ("reach", "reach_depths"): (*buffers, f1, f1, i, sets, sets, f, f, f, f1, f1, i, i1, f1),
-        ("reach", "hold_values"): (*buffers, f1, f1, i, i, sets, sets, f, f, f, f, f1, f1, f1),
+        ("reach", "hold_values"): (*buffers, f1, f1, i, i, sets, sets, *[f] * 4, f1, f1, f, f, f1),
     }
 
 

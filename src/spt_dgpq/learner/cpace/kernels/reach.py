@@ -54,6 +54,7 @@ from spt_dgpq.learner.cpace.kernels.grid import (
     NEG,
     P_GAMMA,
     P_R,
+    P_SUBSTEPS,
     Grid,
     Int8Array,
     Store,
@@ -80,6 +81,8 @@ class _Look(NamedTuple):
     offset: FloatArray
     #: ``(d,)``: see ``offset``.
     unit: FloatArray
+    #: Environment steps per decision (``par[P_SUBSTEPS]``, at least 1).
+    sub: int
 
 
 class _Front(NamedTuple):
@@ -151,7 +154,7 @@ def reach_depths(
     G, H = views(fb, ib, bb, meta)
     A = meta[M_A]
     d = G.X.shape[1]
-    look = _Look(target, unsafe, margin, kappa, kappa_t, offset, unit)
+    look = _Look(target, unsafe, margin, kappa, kappa_t, offset, unit, int(par[P_SUBSTEPS]))
     xr = np.empty(d)
     cur, new = _front(max_nodes, d), _front(max_nodes, d)
     vkeys, vused = _cs._visit_table(max_nodes, d)
@@ -253,6 +256,12 @@ def _path_step(
     s1 = slack + e * e  # independent one-step errors add in quadrature
     if not _step_clear(G, k, xr, look.unsafe, look.margin + np.sqrt(s1), look.unit):
         return False, x1, s1, tslack, BIG
+    scale = (look.offset, look.unit)
+    m = look.margin + np.sqrt(s1)
+    if look.sub > 1 and _cs._unsafe_move(
+        x, x1, xr, look.sub, scale, look.unsafe[0], look.unsafe[1], m
+    ):
+        return False, x1, s1, tslack, BIG  # a held action would pass through it
     et = look.kappa_t * dist
     t1 = tslack + et * et
     return True, x1, s1, t1, _cs._sdist(xr, look.target[0], look.target[1])
@@ -338,15 +347,21 @@ def _lower_checked(
     offset: FloatArray,
     unit: FloatArray,
     xr: FloatArray,
+    thr: float,
 ) -> float:
-    """:func:`_lower_at` with every claim of reaching now checked by :func:`_claim_cap`."""
+    """:func:`_lower_at` with every claim of reaching now checked by :func:`_claim_cap`.
+
+    Exact where the result exceeds ``thr``; at most ``thr`` otherwise (a claim that could
+    not lift the result above ``max(best so far, thr)`` is not checked: checking only
+    lowers it).
+    """
     best = NEG
     for b in range(A):
         k, dist = _ck.nearest(G.X, H, x, b, par[P_R], -1)
         if k < 0:
             continue
         v = _ck.lent_lower(G, par, k, dist)
-        if v > par[P_GAMMA]:
+        if v > par[P_GAMMA] and v > best and v > thr:
             c = _claim_cap(G, H, par, x, k, kappa_t * dist, target, offset, unit, A, xr)
             if c < v:
                 v = c
@@ -372,6 +387,8 @@ def hold_values(
     floor: float,
     offset: FloatArray,
     unit: FloatArray,
+    need: float,
+    vtop: float,
     out: FloatArray,
 ) -> None:
     """``out[b]``: the best value of holding ``b`` for ``1 .. steps`` model steps.
@@ -396,6 +413,10 @@ def hold_values(
             ``lower_floor``: below it nothing known continues from there).
         offset: Features to raw states: ``raw = x * unit + offset``.
         unit: See ``offset``.
+        need: Only values above this matter to the caller (``NEG``: every value): a hold
+            stops where no later step can score above ``max(need, out[b])``, and a value
+            that ends at most ``need`` may be any value at most ``need``.
+        vtop: An upper bound on every pessimistic value lent (the largest stored one).
         out: Output ``(A,)``: ``max_m gamma^m max_b' ql(x_m, b')`` over the held states
             ``x_m`` before the target, or ``gamma^(m - 1)`` where ``x_m`` lies in it
             (``m > skip_reach``); ``NEG`` where no held step scores. The hold stops at a
@@ -409,7 +430,7 @@ def hold_values(
     d = G.X.shape[1]
     R = par[P_R]
     g = par[P_GAMMA]
-    look = _Look(target, unsafe, margin, kappa, kappa_t, offset, unit)
+    look = _Look(target, unsafe, margin, kappa, kappa_t, offset, unit, int(par[P_SUBSTEPS]))
     xr = np.empty(d)
     xr2 = np.empty(d)
     for b in range(A):
@@ -418,7 +439,11 @@ def hold_values(
         slack = 0.0
         tslack = 0.0
         disc = 1.0  # gamma^(m - 1)
+        top = max(1.0, g * vtop)  # step m scores at most disc * top
         for m in range(1, steps + 1):
+            cut = max(need, out[b])
+            if disc * top <= cut:
+                break  # no later step scores above cut
             ok, xc, slack, tslack, sd = _path_step(G, H, R, look, xc, b, slack, tslack, xr)
             if not ok:
                 break
@@ -427,7 +452,8 @@ def hold_values(
                     out[b] = disc
                 break
             disc *= g
-            lv = _lower_checked(G, H, par, xc, A, kappa_t, target, offset, unit, xr2)
+            thr = cut / disc * (1.0 - 1e-12)  # a value at most thr cannot score above cut
+            lv = _lower_checked(G, H, par, xc, A, kappa_t, target, offset, unit, xr2, thr)
             if lv > floor and disc * lv > out[b]:
                 out[b] = disc * lv
 

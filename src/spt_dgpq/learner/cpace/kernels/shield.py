@@ -37,7 +37,16 @@ import numpy as np
 from spt_dgpq._checks import FloatArray, IntArray
 from spt_dgpq._numba import compile_kernels
 from spt_dgpq.learner.cpace.kernels import sweep as _ck
-from spt_dgpq.learner.cpace.kernels.grid import BIG, M_A, P_R, Grid, Int8Array, Store, views
+from spt_dgpq.learner.cpace.kernels.grid import (
+    BIG,
+    M_A,
+    P_R,
+    P_SUBSTEPS,
+    Grid,
+    Int8Array,
+    Store,
+    views,
+)
 
 __all__ = ["PYTHON", "error_rates", "gram_sums", "shield"]
 
@@ -72,6 +81,37 @@ def _sdist(xr: FloatArray, balls: FloatArray, boxes: FloatArray) -> float:
 def _unsafe_raw(xr: FloatArray, balls: FloatArray, boxes: FloatArray, margin: float) -> bool:
     """Whether a raw state is within ``margin`` of the unsafe set (signed distance)."""
     return bool(_sdist(xr, balls, boxes) <= margin)
+
+
+def _unsafe_move(
+    x: FloatArray,
+    x1: FloatArray,
+    xr: FloatArray,
+    sub: int,
+    scale: tuple[FloatArray, FloatArray],
+    balls: FloatArray,
+    boxes: FloatArray,
+    margin: float,
+) -> bool:
+    """Whether a model step from features ``x`` to ``x1`` (raw ``xr``) comes within ``margin``.
+
+    At ``x1`` and, for a decision of ``sub > 1`` environment steps (whose states in between
+    the model does not predict), at the ``sub - 1`` evenly spaced points of the chord from
+    ``x`` to ``x1``: a held action must not pass through the unsafe set between two decisions.
+    """
+    if _unsafe_raw(xr, balls, boxes, margin):
+        return True
+    if sub <= 1:
+        return False
+    offset, unit = scale
+    p = np.empty(x.shape[0])
+    for j in range(1, sub):
+        f = j / sub
+        for t in range(x.shape[0]):
+            p[t] = (x[t] + (x1[t] - x[t]) * f) * unit[t] + offset[t]
+        if _unsafe_raw(p, balls, boxes, margin):
+            return True
+    return False
 
 
 def _visit(vkeys: IntArray, vused: Int8Array, x: FloatArray, depth: int, d: int) -> bool:
@@ -156,10 +196,12 @@ def _safe_rec(
     vused: Int8Array,
     budget: IntArray,
     slack: float,
+    sub: int,
 ) -> bool:
     """Whether some action sequence of ``depth`` steps from ``x`` avoids the unsafe set.
 
-    ``slack`` is the sum of the squared error bounds ``(kappa * dist)^2`` of the path so far.
+    ``slack`` is the sum of the squared error bounds ``(kappa * dist)^2`` of the path so far;
+    ``sub`` the environment steps per decision (:func:`_unsafe_move`).
     """
     if depth == 0:
         return True
@@ -174,11 +216,11 @@ def _safe_rec(
         x1 = _model_step(G, x, k, scale[0], scale[1], xr)
         e = sets[3] * dist
         s1 = slack + e * e  # independent one-step errors add in quadrature
-        if _unsafe_raw(xr, sets[0], sets[1], sets[2] + np.sqrt(s1)):
+        if _unsafe_move(x, x1, xr, sub, scale, sets[0], sets[1], sets[2] + np.sqrt(s1)):
             continue
         if not _visit(vkeys, vused, x1, depth - 1, d):
             continue  # an equivalent state was (or is being) explored
-        if _safe_rec(G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget, s1):
+        if _safe_rec(G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget, s1, sub):
             return True
     return False
 
@@ -208,7 +250,8 @@ def shield(
         ib: Its int64 buffer.
         bb: Its int8 buffer.
         meta: Its dimensions.
-        par: The learner's parameters (``par[P_R]`` is the neighbour radius).
+        par: The learner's parameters (``par[P_R]`` the neighbour radius, ``par[P_SUBSTEPS]``
+            the environment steps per decision).
         x: Features ``(d,)``.
         depth: Steps of the look-ahead (``>= 1``).
         balls: Unsafe balls ``(nb, d + 1)``: centre, radius (raw units).
@@ -233,6 +276,7 @@ def shield(
     budget = np.empty(1, np.int64)
     sets = (balls, boxes, margin, kappa)
     scale = (offset, unit)
+    sub = int(par[P_SUBSTEPS])
     for b in range(A):
         if only >= 0 and b != only:
             continue
@@ -243,10 +287,23 @@ def shield(
         x1 = _model_step(G, x, k, offset, unit, xr)
         vused[:] = 0
         budget[0] = max_nodes
-        if _unsafe_raw(xr, balls, boxes, margin + kappa * dist):
+        if _unsafe_move(x, x1, xr, sub, scale, balls, boxes, margin + kappa * dist):
             out_safe[b] = 0
         elif _safe_rec(
-            G, H, R, x1, depth - 1, A, sets, scale, xr, vkeys, vused, budget, (kappa * dist) ** 2
+            G,
+            H,
+            R,
+            x1,
+            depth - 1,
+            A,
+            sets,
+            scale,
+            xr,
+            vkeys,
+            vused,
+            budget,
+            (kappa * dist) ** 2,
+            sub,
         ):
             out_safe[b] = 1
         else:
@@ -278,7 +335,8 @@ def error_rates(
         ib: Its int64 buffer.
         bb: Its int8 buffer.
         meta: Its dimensions.
-        par: The learner's parameters (``par[P_R]`` is the neighbour radius).
+        par: The learner's parameters (``par[P_R]`` the neighbour radius, ``par[P_SUBSTEPS]``
+            the environment steps per decision).
         n: Stored samples.
         stride: Every ``stride``-th sample is measured.
         unit: State units per feature unit ``(d,)``.
