@@ -63,12 +63,12 @@ def run(env_id: str, steps: int, seed: int, settings: dict[str, Any]) -> list[di
         elif n in marks:
             cpu, wall = time.process_time() - start["cpu"], time.perf_counter() - start["wall"]
             mib = sum(a.buffers[k].nbytes for k in ("fb", "ib", "bb")) / 2**20
-            us = cpu / WINDOW * 1e6
-            first = rows[0]["cpu_us_per_step"] if rows else round(us, 1)
+            us = round(cpu / WINDOW * 1e6, 1)  # the ratio is that of the printed figures
+            first = rows[0]["cpu_us_per_step"] if rows else us
             row = {
                 "env": env_id,
                 "steps": n,
-                "cpu_us_per_step": round(us, 1),
+                "cpu_us_per_step": us,
                 "wall_us_per_step": round(wall / WINDOW * 1e6, 1),
                 "cpu_ratio": round(us / first, 2) if first > 0 else None,
                 "samples": a.n,
